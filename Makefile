@@ -1,0 +1,42 @@
+# Two entry points that work on a fresh clone with Python 3.11, make and apt:
+#   make demo   set up .venv and run the main job on the bundled frames (writes demo_out/)
+#   make test   set up .venv and run the test suite
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+
+.PHONY: demo test lint bench clean
+
+$(STAMP): pyproject.toml
+	@# open3d needs Debian's libusb-1.0-0 at import time.
+	@ldconfig -p | grep -q 'libusb-1.0.so.0' || \
+		($(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libusb-1.0-0)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	@# torch first, pinned: a looser requirement with no torch installed pulls a CUDA build.
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e ".[train,data,dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	rm -rf demo_out
+	$(BIN)/edgeseg encode tests/data/mosd/test0.pcd tests/data/mosd/test31.pcd \
+		--profile mosd --out demo_out/mosd
+	$(BIN)/edgeseg encode tests/data/esanet/sample_depth.png --rgb tests/data/esanet/sample_rgb.png \
+		--intrinsics 365.5,365.5,255.5,211.5 --depth-scale 0.0001 --max-valid-raw 65534 \
+		--profile esanet --out demo_out/esanet
+	@echo "demo: previews in demo_out/*/*_preview.png, timings in demo_out/*/encode.md"
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check edgeseg export compress tests
+
+bench: $(STAMP)
+	$(BIN)/edgeseg encode --benchmark --out bench_out --overwrite
+
+clean:
+	rm -rf $(VENV) demo_out bench_out build dist *.egg-info

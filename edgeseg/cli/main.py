@@ -1,0 +1,51 @@
+"""The ``edgeseg`` command: subcommands, and one place that turns errors into exit codes.
+
+User mistakes (``EdgesegError``) print one line and exit 2; anything else is a failure:
+traceback, exit 1. Ctrl-C exits 130 after the subcommand has left its outputs valid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from collections.abc import Sequence
+
+from edgeseg import __version__
+from edgeseg.cli import encode
+from edgeseg.errors import EdgesegError
+
+SUBCOMMANDS = (encode,)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="edgeseg", description="RGB-D semantic segmentation for warehouse robots.")
+    parser.add_argument("--version", action="version", version=f"edgeseg {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in SUBCOMMANDS:
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except EdgesegError as err:
+        print(f"edgeseg {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"edgeseg {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception:  # a failure, not a user mistake: show everything
+        traceback.print_exc()
+        print(f"edgeseg {args.command}: failed (see the traceback above)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,125 @@
+"""Depth encodings of thesis § 4.1: H (height over ground), horizontal disparity, angle (HHA).
+
+Float channels are in physical units (metres, disparity units, degrees); ``scale_to_uint8``
+maps them linearly to 8 bit over configured ranges (H: [0, 5] m, disparity: [9, 60] with
+B·f = 120, angle: [0, 180]°).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from edgeseg.camera import check_points
+from edgeseg.config.schema import EncodingConfig
+from edgeseg.errors import InputError
+from edgeseg.plane import GroundPlane
+from edgeseg.preprocess.inpaint import inpaint_holes
+from edgeseg.preprocess.normals import surface_angle_deg
+
+
+@dataclass(frozen=True)
+class EncodedDepth:
+    """The encoded depth of one frame.
+
+    values: float32 (H, W, C), physical units, holes filled (C = 1 for "h", 3 for "hha" in
+        the order height m, disparity, angle °).
+    image_u8: uint8 (H, W, C), the same mapped to 8 bit — what the network sees.
+    valid: bool (H, W, C), True where the value was measured (False = inpainted).
+    """
+
+    values: np.ndarray
+    image_u8: np.ndarray
+    valid: np.ndarray
+
+
+def points_to_height(points: np.ndarray, plane: GroundPlane) -> np.ndarray:
+    """Signed height over the ground plane, float32 (H, W) metres, NaN = no return."""
+    check_points(points)
+    return plane.height_of(points)
+
+
+def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0) -> np.ndarray:
+    """Horizontal disparity B·f / z of an emulated stereo rig (thesis eq. 4.2), float32 (H, W)."""
+    check_points(points)
+    # z > 0 wherever there is a return; NaN (no return) stays NaN.
+    return np.float32(disparity_bf) / points[..., 2]
+
+
+def normals_to_angle(normals: np.ndarray, up: "tuple[float, float, float] | np.ndarray"
+                     ) -> np.ndarray:
+    """Angle between unit normals (H, W, 3) and the up/gravity axis, float32 degrees.
+
+    0° for floor-like surfaces, 90° for walls (thesis eq. 4.3); NaN where normals are NaN.
+    """
+    g = np.asarray(up, np.float64)
+    g = (g / np.linalg.norm(g)).astype(np.float32)
+    cos = np.clip(normals @ g, np.float32(-1), np.float32(1))
+    return np.degrees(np.arccos(cos)).astype(np.float32)
+
+
+def scale_to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.ndarray:
+    """Map float32 ``values`` linearly from [lo, hi] to [0, 255], rounding and clipping.
+
+    NaN becomes 0 (thesis fig. 4.1: black = missing).
+    """
+    lo, hi = value_range
+    if not hi > lo:
+        raise InputError(f"expected a range lo < hi, got {list(value_range)}")
+    values = np.asarray(values, np.float32)
+    if np.isnan(values).any():
+        values = values.copy()
+        cv2.patchNaNs(values, float(lo))
+    alpha = 255.0 / (hi - lo)
+    # One saturating pass (round, clip to [0, 255]) instead of numpy's four.
+    return cv2.addWeighted(values, alpha, values, 0.0, -lo * alpha, dtype=cv2.CV_8U)
+
+
+def _angle_pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="edgeseg-normals")
+    return _POOL
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
+                 parallel: bool = True) -> EncodedDepth:
+    """Encode an organized cloud as H (``channels: h``) or HHA, inpainted, float and 8 bit.
+
+    points: float32 (H, W, 3), camera frame, metres, NaN = no return.
+    plane: the ground plane in the same camera frame.
+    parallel: for HHA, compute the angle channel on a second thread while H and disparity
+        are inpainted (numpy and OpenCV release the GIL; about 1.6x faster on 2 cores).
+    """
+    check_points(points)
+    height = points_to_height(points, plane)
+    if np.isnan(height).all():
+        raise InputError("expected a cloud with at least one valid point, got all NaN")
+    if config.channels == "h":
+        raw = height[..., None]
+        values = inpaint_holes(height, config.inpaint_scale, config.inpaint_radius_px)[..., None]
+        image_u8 = scale_to_uint8(values[..., 0], config.height_range_m)[..., None]
+        return EncodedDepth(values, image_u8, ~np.isnan(raw))
+    angle_args = (points, np.asarray(plane.normal), config.normal_window_px,
+                  config.normal_max_depth_change, config.normal_step_px)
+    future = _angle_pool().submit(surface_angle_deg, *angle_args) if parallel else None
+    # H and disparity share their holes (no return), so they are inpainted together.
+    height_disparity = cv2.merge([height, points_to_disparity(points, config.disparity_bf)])
+    valid_hd = ~np.isnan(height_disparity)
+    filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px)
+    angle = future.result() if future is not None else surface_angle_deg(*angle_args)
+    valid_a = ~np.isnan(angle)
+    filled_a = inpaint_holes(angle, config.inpaint_scale, config.inpaint_radius_px)
+    h_plane, d_plane = cv2.split(filled_hd)
+    values = cv2.merge([h_plane, d_plane, filled_a])
+    image_u8 = cv2.merge([scale_to_uint8(h_plane, config.height_range_m),
+                          scale_to_uint8(d_plane, config.disparity_range),
+                          scale_to_uint8(filled_a, config.angle_range_deg)])
+    valid = np.concatenate([valid_hd, valid_a[..., None]], axis=2)
+    return EncodedDepth(values, image_u8, valid)

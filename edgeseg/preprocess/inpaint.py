@@ -1,0 +1,56 @@
+"""Hole filling: Navier–Stokes inpainting on a downsampled image (thesis § 4.1, fig. 4.2).
+
+The expensive inpainting runs on a ``scale``-times image (0.25 in the thesis) with radius 3;
+the result is upsampled and used only at the holes of the full-resolution image, so every
+valid value stays bit-identical.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from edgeseg.errors import InputError, describe_array
+
+
+def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0) -> np.ndarray:
+    """Fill the NaN holes of a float32 (H, W) or (H, W, C) image; valid pixels are unchanged.
+
+    Each channel is inpainted on its own (thesis: "processes each color channel
+    separately"); resampling runs on all channels at once. Returns a new array without NaN.
+    Raises ``InputError`` when a channel has no valid value at all.
+    """
+    if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.dtype != np.float32:
+        raise InputError(f"expected a float32 image (H, W) or (H, W, C) with NaN holes, got "
+                         f"{describe_array(image)}")
+    if not 0 < scale <= 1:
+        raise InputError(f"scale: expected a value in (0, 1], got {scale}")
+    holes = np.isnan(image)
+    out = image.copy()
+    if not holes.any():
+        return out
+    h, w = image.shape[:2]
+    size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
+    # The output doubles as the zero-filled source: its holes are overwritten at the end.
+    cv2.patchNaNs(out, 0.0)
+    weight_full = np.logical_not(holes).astype(np.float32)
+    # NaN-aware area downsampling: each small pixel is the mean of its valid pixels only.
+    total = cv2.resize(out, size, interpolation=cv2.INTER_AREA)
+    weight = cv2.resize(weight_full, size, interpolation=cv2.INTER_AREA)
+    if total.ndim == 2:
+        total, weight = total[..., None], weight[..., None]
+    filled_small = []
+    for c in range(total.shape[2]):
+        empty = weight[..., c] < 1e-6
+        if empty.all():
+            raise InputError(f"expected channel {c} to have some valid values to inpaint from, "
+                             "got only holes")
+        small = total[..., c] / np.maximum(weight[..., c], np.float32(1e-6))
+        if empty.any():
+            small = cv2.inpaint(small, empty.view(np.uint8), float(radius_px), cv2.INPAINT_NS)
+        filled_small.append(small)
+    small_image = filled_small[0] if image.ndim == 2 else cv2.merge(filled_small)
+    filled = cv2.resize(small_image, (w, h), interpolation=cv2.INTER_LINEAR)
+    # Only hole pixels are written: every valid value stays bit-identical.
+    cv2.copyTo(filled, holes.view(np.uint8), out)
+    return out

@@ -1,0 +1,1 @@
+"""The bundled YAML profiles, installed as ``edgeseg.profiles`` (data only, no code)."""
