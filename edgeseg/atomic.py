@@ -42,7 +42,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
-def atomic_write_png(path: str | Path, image: "object") -> Path:
+def atomic_write_png(path: str | Path, image: object) -> Path:
     """Write an 8- or 16-bit image (numpy array, RGB or gray) as PNG atomically.
 
     RGB arrays (H, W, 3) are converted to OpenCV's BGR order before writing.

@@ -22,7 +22,7 @@ class GroundPlane:
     offset_m: float
 
     @classmethod
-    def from_coefficients(cls, coefficients: "np.ndarray | list[float]") -> GroundPlane:
+    def from_coefficients(cls, coefficients: np.ndarray | list[float]) -> GroundPlane:
         """From ``[a, b, c, d]`` with ``a x + b y + c z + d = 0`` (thesis eq. 4.1), any scale.
 
         The result is normalised and oriented so the camera (origin) has positive height.
@@ -48,7 +48,7 @@ class GroundPlane:
         """Height of the camera centre above the plane, metres."""
         return self.offset_m
 
-    def tilt_deg(self, expected_normal: "tuple[float, float, float] | np.ndarray") -> float:
+    def tilt_deg(self, expected_normal: tuple[float, float, float] | np.ndarray) -> float:
         """Angle between this plane's up-normal and ``expected_normal`` (any length), degrees."""
         e = np.asarray(expected_normal, np.float64)
         cos = float(np.dot(self.normal, e) / np.linalg.norm(e))

@@ -53,54 +53,60 @@ def _open3d_cloud(points: np.ndarray) -> Any:
     return cloud
 
 
-def run_encoding_benchmark(profile: Profile, out_dir: Path, repeats: int = 20) -> dict[str, Any]:
-    """Time ours vs Open3D at both sizes; write ``encoding_benchmark.json``/``.md``; return data."""
+def _bench_size(intrinsics: Intrinsics, profile: Profile, repeats: int) -> dict[str, Any]:
     import open3d as o3d
 
     cfg_g, cfg_e = profile.ground, profile.encoding
     h_cfg = dataclasses.replace(cfg_e, channels="h")
     hha_cfg = dataclasses.replace(cfg_e, channels="hha")
+    scene = render_box_scene(intrinsics, camera_height_m=1.6, pitch_deg=12.0,
+                             boxes=warehouse_boxes(), depth_noise_m=0.002, hole_fraction=0.08,
+                             seed=1)
+    points = scene.points
+    fitted = fit_ground_plane(points, cfg_g).plane
+    ours = {
+        "plane_fit_ms": median_ms(lambda: fit_ground_plane(points, cfg_g), repeats),
+        "normals_ms": median_ms(lambda: estimate_normals(
+            points, cfg_e.normal_window_px, cfg_e.normal_max_depth_change, cfg_e.normal_step_px),
+            repeats),
+        "h_only_cached_ms": median_ms(lambda: encode_depth(points, fitted, h_cfg), repeats),
+        "hha_cached_ms": median_ms(lambda: encode_depth(points, fitted, hha_cfg), repeats),
+    }
+    cloud = _open3d_cloud(points)
+    o3d_repeats = max(3, repeats // 4)
+
+    def o3d_normals() -> None:
+        cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
+        cloud.orient_normals_towards_camera_location(np.zeros(3))
+
+    theirs = {
+        "normals_ms": median_ms(o3d_normals, o3d_repeats),
+        "segment_plane_ms": median_ms(lambda: cloud.segment_plane(
+            distance_threshold=cfg_g.ransac_threshold_m, ransac_n=3, num_iterations=1000),
+            o3d_repeats),
+    }
+    ours_total = ours["normals_ms"] + ours["plane_fit_ms"]
+    theirs_total = theirs["normals_ms"] + theirs["segment_plane_ms"]
+    return {
+        "points_valid": int(np.isfinite(points[..., 2]).sum()), "ours": ours, "open3d": theirs,
+        "speedup_normals_plus_plane": theirs_total / ours_total,
+        "plane_error_deg": fitted.tilt_deg(scene.plane.normal),
+        "plane_error_mm": abs(fitted.offset_m - scene.plane.offset_m) * 1e3,
+    }
+
+
+def run_encoding_benchmark(profile: Profile, out_dir: Path, repeats: int = 20) -> dict[str, Any]:
+    """Time ours vs Open3D at both sizes; write ``encoding_benchmark.json``/``.md``; return data."""
+    import open3d as o3d
+
     results: dict[str, Any] = {}
     rows = []
     for size, intrinsics in BENCH_SIZES.items():
-        scene = render_box_scene(intrinsics, camera_height_m=1.6, pitch_deg=12.0,
-                                 boxes=warehouse_boxes(), depth_noise_m=0.002,
-                                 hole_fraction=0.08, seed=1)
-        points = scene.points
-        plane = fit_ground_plane(points, cfg_g).plane
-        ours = {
-            "plane_fit_ms": median_ms(lambda: fit_ground_plane(points, cfg_g), repeats),
-            "normals_ms": median_ms(lambda: estimate_normals(
-                points, cfg_e.normal_window_px, cfg_e.normal_max_depth_change,
-                cfg_e.normal_step_px), repeats),
-            "h_only_cached_ms": median_ms(lambda: encode_depth(points, plane, h_cfg), repeats),
-            "hha_cached_ms": median_ms(lambda: encode_depth(points, plane, hha_cfg), repeats),
-        }
-        cloud = _open3d_cloud(points)
-        o3d_repeats = max(3, repeats // 4)
-
-        def o3d_normals() -> None:
-            cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(30))
-            cloud.orient_normals_towards_camera_location(np.zeros(3))
-
-        theirs = {
-            "normals_ms": median_ms(o3d_normals, o3d_repeats),
-            "segment_plane_ms": median_ms(lambda: cloud.segment_plane(
-                distance_threshold=cfg_g.ransac_threshold_m, ransac_n=3,
-                num_iterations=1000), o3d_repeats),
-        }
-        ours_total = ours["normals_ms"] + ours["plane_fit_ms"]
-        theirs_total = theirs["normals_ms"] + theirs["segment_plane_ms"]
-        fitted = fit_ground_plane(points, cfg_g).plane
-        results[size] = {
-            "points_valid": int(np.isfinite(points[..., 2]).sum()), "ours": ours,
-            "open3d": theirs, "speedup_normals_plus_plane": theirs_total / ours_total,
-            "plane_error_deg": fitted.tilt_deg(scene.plane.normal),
-            "plane_error_mm": abs(fitted.offset_m - scene.plane.offset_m) * 1e3,
-        }
+        results[size] = _bench_size(intrinsics, profile, repeats)
+        ours, theirs = results[size]["ours"], results[size]["open3d"]
         rows.append([size, ours["plane_fit_ms"], ours["normals_ms"], ours["h_only_cached_ms"],
                      ours["hha_cached_ms"], theirs["normals_ms"], theirs["segment_plane_ms"],
-                     f"{theirs_total / ours_total:.1f}x"])
+                     f"{results[size]['speedup_normals_plus_plane']:.1f}x"])
     report = {"benchmark": "encoding", "repeats": repeats, "profile": profile.name,
               "environment": environment_info(), "open3d_version": o3d.__version__,
               "results": results}

@@ -12,24 +12,10 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from edgeseg.config.checks import check_interval, check_range
 from edgeseg.errors import ConfigError
 
 DEFAULT_CLASS_NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
-
-
-def check_range(name: str, value: float, lo: float, hi: float) -> None:
-    """Raise ``ConfigError`` unless ``lo <= value <= hi`` (and value is finite)."""
-    if not (math.isfinite(value) and lo <= value <= hi):
-        raise ConfigError(f"{name}: expected a value in [{lo}, {hi}], got {value!r}")
-
-
-def check_interval(name: str, interval: tuple[float, float], lo: float, hi: float) -> None:
-    """Raise ``ConfigError`` unless ``lo <= interval[0] < interval[1] <= hi``."""
-    a, b = interval
-    if not (math.isfinite(a) and math.isfinite(b) and lo <= a < b <= hi):
-        raise ConfigError(
-            f"{name}: expected [min, max] with {lo} <= min < max <= {hi}, got {list(interval)}"
-        )
 
 
 @dataclass(frozen=True)

@@ -49,7 +49,7 @@ def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0) -> np.n
     return np.float32(disparity_bf) / points[..., 2]
 
 
-def normals_to_angle(normals: np.ndarray, up: "tuple[float, float, float] | np.ndarray"
+def normals_to_angle(normals: np.ndarray, up: tuple[float, float, float] | np.ndarray
                      ) -> np.ndarray:
     """Angle between unit normals (H, W, 3) and the up/gravity axis, float32 degrees.
 
