@@ -48,10 +48,16 @@ def _region_slices(shape: tuple[int, int], region: tuple[float, float, float, fl
 
 
 def _least_squares_plane(points: np.ndarray) -> np.ndarray:
-    """Plane [a, b, c, d] through (N, 3) points minimising orthogonal distances (float64)."""
-    centroid = points.mean(axis=0)
+    """Plane [a, b, c, d] through (N, 3) points minimising weighted orthogonal distances.
+
+    Depth-camera noise grows with range (σ ∝ z² for ToF and structured light), so each point
+    is weighted by 1/z²: near points, which are measured best, pull hardest (float64).
+    """
+    weights = 1.0 / np.square(points[:, 2])
+    weights /= weights.sum()
+    centroid = weights @ points
     centred = points - centroid
-    _, vectors = np.linalg.eigh(centred.T @ centred)
+    _, vectors = np.linalg.eigh((centred * weights[:, None]).T @ centred)
     normal = vectors[:, 0]
     return np.array([*normal, -float(normal @ centroid)])
 
@@ -124,7 +130,7 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     plane = GroundPlane.from_coefficients(coef)
     if not _prior_ok(np.asarray([plane.normal]), np.asarray([plane.offset_m]), config)[0]:
         raise PlaneNotFoundError(
-            f"expected the refined plane within {config.max_tilt_deg}° of "
+            f"expected the refined plane to match the mount prior: within {config.max_tilt_deg}° of "
             f"{list(config.expected_normal)} at camera height {list(config.camera_height_range_m)} "
             f"m, got {plane.tilt_deg(config.expected_normal):.1f}° at {plane.offset_m:.2f} m")
     height = plane.height_of(points)
@@ -132,9 +138,10 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     region_heights = height[rows, cols][mask[rows, cols]]
     count = int(region_heights.size)
     if count < need:
-        raise PlaneNotFoundError(f"expected a ground plane supported by at least {need} points "
-                                 f"({config.min_inlier_fraction:.0%} of {n_valid} valid), got "
-                                 f"{count} within {config.ransac_threshold_m} m")
+        raise PlaneNotFoundError(f"expected a ground plane matching the mount prior supported by "
+                                 f"at least {need} points ({config.min_inlier_fraction:.0%} of "
+                                 f"{n_valid} valid), got {count} within "
+                                 f"{config.ransac_threshold_m} m")
     rms = float(np.sqrt(np.mean(np.square(region_heights, dtype=np.float64))))
     return PlaneFit(plane, mask, count, int(n_valid), rms)
 

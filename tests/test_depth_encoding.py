@@ -1,0 +1,127 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from edgeseg.config import load_profile
+from edgeseg.errors import InputError
+from edgeseg.frame import Frame
+from edgeseg.preprocess import (
+    FramePreprocessor,
+    encode_depth,
+    points_to_disparity,
+    points_to_height,
+    prepare_network_input,
+    scale_to_uint8,
+)
+from edgeseg.synthetic_cloud import Box, render_box_scene
+
+from .conftest import KINECT_960
+
+THESIS = load_profile("thesis")
+HHA = dataclasses.replace(THESIS.encoding, channels="hha")
+BOX = Box((-0.5, 3.0, 0.0), (0.5, 3.8, 1.2))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return render_box_scene(KINECT_960, camera_height_m=1.5, pitch_deg=15.0, boxes=(BOX,),
+                            hole_fraction=0.1, seed=0)
+
+
+def test_height_is_metres_over_the_plane(scene):
+    height = points_to_height(scene.points, scene.plane)
+    valid = np.isfinite(height)
+    assert np.abs(height[(scene.labels == 0) & valid]).max() < 1e-4
+    box = height[(scene.labels == 2) & valid]
+    assert box.max() == pytest.approx(1.2, abs=1e-3) and box.min() > -1e-3
+    assert np.isnan(height[~np.isfinite(scene.points[..., 2])]).all()
+
+
+def test_disparity_is_bf_over_z(scene):
+    disparity = points_to_disparity(scene.points, 120.0)
+    valid = np.isfinite(scene.points[..., 2])
+    np.testing.assert_allclose(disparity[valid], 120.0 / scene.points[..., 2][valid], rtol=1e-6)
+
+
+def test_scale_to_uint8_is_linear_clipped_and_black_for_missing():
+    values = np.array([[-1.0, 0.0, 2.5, 5.0, 7.0, np.nan]], np.float32)
+    assert scale_to_uint8(values, (0.0, 5.0)).tolist() == [[0, 0, 128, 255, 255, 0]]
+    disparity = np.array([[9.0, 34.5, 60.0]], np.float32)
+    assert scale_to_uint8(disparity, (9.0, 60.0)).tolist() == [[0, 128, 255]]
+
+
+def test_h_only_encoding(scene):
+    encoded = encode_depth(scene.points, scene.plane, THESIS.encoding)
+    assert encoded.values.shape == (540, 960, 1) and encoded.values.dtype == np.float32
+    assert encoded.image_u8.shape == (540, 960, 1) and encoded.image_u8.dtype == np.uint8
+    assert not np.isnan(encoded.values).any()
+    measured = encoded.valid[..., 0]
+    raw = points_to_height(scene.points, scene.plane)
+    assert np.array_equal(encoded.values[..., 0][measured], raw[measured])  # untouched
+    top = (scene.labels == 2) & measured & (raw > 1.19)
+    assert (encoded.image_u8[..., 0][top] == round(1.2 / 5 * 255)).mean() > 0.9
+
+
+def test_hha_encoding_channels(scene):
+    encoded = encode_depth(scene.points, scene.plane, HHA)
+    assert encoded.values.shape == (540, 960, 3) and encoded.image_u8.shape == (540, 960, 3)
+    assert not np.isnan(encoded.values).any()
+    h, d, a = (encoded.values[..., c] for c in range(3))
+    measured = np.isfinite(scene.points[..., 2])
+    np.testing.assert_allclose(d[measured], 120.0 / scene.points[..., 2][measured], rtol=1e-6)
+    floor = (scene.labels == 0) & encoded.valid[..., 2]
+    wall = (scene.labels == 1) & encoded.valid[..., 2]
+    assert np.median(a[floor]) < 1.0 and abs(np.median(a[wall]) - 90.0) < 1.0
+    # The parallel and sequential paths compute the same thing.
+    sequential = encode_depth(scene.points, scene.plane, HHA, parallel=False)
+    assert np.array_equal(sequential.image_u8, encoded.image_u8)
+    # H is the same channel in both modes (resampling 2 channels at once may round differently).
+    h_only = encode_depth(scene.points, scene.plane, THESIS.encoding).values[..., 0]
+    assert np.array_equal(h[measured], h_only[measured])
+    np.testing.assert_allclose(h, h_only, atol=1e-5)
+
+
+def test_bad_inputs_are_input_errors(scene):
+    with pytest.raises(InputError, match="got all NaN"):
+        encode_depth(np.full((30, 40, 3), np.nan, np.float32), scene.plane, HHA)
+    with pytest.raises(InputError, match=r"expected an organized cloud of shape \(H, W, 3\)"):
+        encode_depth(scene.points[..., :2], scene.plane, HHA)
+    with pytest.raises(InputError, match="expected dtype float32"):
+        encode_depth(scene.points.astype(np.float64), scene.plane, HHA)
+
+
+def test_frame_checks_rgb_and_cloud_sizes(scene):
+    rgb = np.zeros((540, 960, 3), np.uint8)
+    Frame(points=scene.points, rgb=rgb)
+    with pytest.raises(InputError, match=r"expected RGB of the cloud's size \(540, 960\), got \(270, 480\)"):
+        Frame(points=scene.points, rgb=rgb[::2, ::2])
+    with pytest.raises(InputError, match=r"rgb: expected uint8 \(H, W, 3\)"):
+        Frame(points=scene.points, rgb=rgb.astype(np.float32))
+    with pytest.raises(InputError, match="labels: expected uint8"):
+        Frame(points=scene.points, labels=np.zeros((540, 960), np.int32))
+
+
+def test_network_input(scene):
+    encoded = encode_depth(scene.points, scene.plane, HHA)
+    rgb = np.full((540, 960, 3), 200, np.uint8)
+    rgb_in, depth_in = prepare_network_input(rgb, encoded.image_u8, HHA)
+    assert rgb_in.shape == (3, 540, 960) and depth_in.shape == (3, 540, 960)
+    assert rgb_in.dtype == np.float32 and rgb_in.flags.c_contiguous
+    np.testing.assert_allclose(rgb_in[:, 0, 0], 200 - np.array(HHA.rgb_mean, np.float32))
+    np.testing.assert_array_equal(depth_in[0], encoded.image_u8[..., 0] - np.float32(127.5))
+    with pytest.raises(InputError, match=r"expected uint8 \(H, W, 1\) for channels='h'"):
+        prepare_network_input(rgb, encoded.image_u8, THESIS.encoding)
+    with pytest.raises(InputError, match="same size"):
+        prepare_network_input(rgb[:100], encoded.image_u8[..., :1], THESIS.encoding)
+
+
+def test_frame_preprocessor_fits_once_and_uses_known_planes(scene):
+    pre = FramePreprocessor(THESIS.ground, THESIS.encoding)
+    first = pre.process(Frame(points=scene.points))
+    second = pre.process(Frame(points=scene.points))
+    assert first.plane_fitted and not second.plane_fitted and pre.tracker.fit_count == 1
+    assert first.plane.tilt_deg(scene.plane.normal) < 0.1
+    known = pre.process(Frame(points=scene.points, ground_plane=scene.plane))
+    assert known.plane == scene.plane and not known.plane_fitted
+    assert set(first.timings_ms) == {"plane_ms", "encode_ms"}
