@@ -99,27 +99,38 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     """
     check_points(points)
     height = points_to_height(points, plane)
-    if np.isnan(height).all():
+    no_return = np.isnan(height)
+    if no_return.all():  # short-circuits at the first valid pixel
         raise InputError("expected a cloud with at least one valid point, got all NaN")
     if config.channels == "h":
-        raw = height[..., None]
-        values = inpaint_holes(height, config.inpaint_scale, config.inpaint_radius_px)[..., None]
+        values = inpaint_holes(height, config.inpaint_scale, config.inpaint_radius_px,
+                               holes=no_return)[..., None]
         image_u8 = scale_to_uint8(values[..., 0], config.height_range_m)[..., None]
-        return EncodedDepth(values, image_u8, ~np.isnan(raw))
-    angle_args = (points, np.asarray(plane.normal), config.normal_window_px,
-                  config.normal_max_depth_change, config.normal_step_px)
-    future = _angle_pool().submit(surface_angle_deg, *angle_args) if parallel else None
+        return EncodedDepth(values, image_u8, np.logical_not(no_return)[..., None])
+    angle_args = (points, plane.normal, no_return, config)
+    future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
     # H and disparity share their holes (no return), so they are inpainted together.
     height_disparity = cv2.merge([height, points_to_disparity(points, config.disparity_bf)])
-    valid_hd = ~np.isnan(height_disparity)
-    filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px)
-    angle = future.result() if future is not None else surface_angle_deg(*angle_args)
-    valid_a = ~np.isnan(angle)
-    filled_a = inpaint_holes(angle, config.inpaint_scale, config.inpaint_radius_px)
+    holes_hd = np.stack([no_return, no_return], axis=-1)
+    filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px,
+                              holes=holes_hd)
     h_plane, d_plane = cv2.split(filled_hd)
+    h_u8 = scale_to_uint8(h_plane, config.height_range_m)
+    d_u8 = scale_to_uint8(d_plane, config.disparity_range)
+    filled_a, a_u8, holes_a = future.result() if future is not None else _angle_channel(*angle_args)
     values = cv2.merge([h_plane, d_plane, filled_a])
-    image_u8 = cv2.merge([scale_to_uint8(h_plane, config.height_range_m),
-                          scale_to_uint8(d_plane, config.disparity_range),
-                          scale_to_uint8(filled_a, config.angle_range_deg)])
-    valid = np.concatenate([valid_hd, valid_a[..., None]], axis=2)
+    image_u8 = cv2.merge([h_u8, d_u8, a_u8])
+    valid = np.logical_not(np.concatenate([holes_hd, holes_a[..., None]], axis=2))
     return EncodedDepth(values, image_u8, valid)
+
+
+def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return: np.ndarray,
+                   config: EncodingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The A channel: (inpainted angle °, its 8-bit image, its holes) — one worker's task."""
+    angle = surface_angle_deg(points, np.asarray(up), config.normal_window_px,
+                              config.normal_max_depth_change, config.normal_step_px,
+                              mask_holes=False)
+    holes = np.isnan(angle)
+    holes |= no_return
+    filled = inpaint_holes(angle, config.inpaint_scale, config.inpaint_radius_px, holes=holes)
+    return filled, scale_to_uint8(filled, config.angle_range_deg), holes

@@ -13,9 +13,12 @@ import numpy as np
 from edgeseg.errors import InputError, describe_array
 
 
-def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0) -> np.ndarray:
-    """Fill the NaN holes of a float32 (H, W) or (H, W, C) image; valid pixels are unchanged.
+def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0,
+                  holes: np.ndarray | None = None) -> np.ndarray:
+    """Fill the holes of a float32 (H, W) or (H, W, C) image; valid pixels are unchanged.
 
+    holes: bool mask of the image's shape; default ``isnan(image)``. A caller may mark
+        more pixels as holes (their values are then replaced) but every NaN must be marked.
     Each channel is inpainted on its own (thesis: "processes each color channel
     separately"); resampling runs on all channels at once. Returns a new array without NaN.
     Raises ``InputError`` when a channel has no valid value at all.
@@ -25,7 +28,11 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
                          f"{describe_array(image)}")
     if not 0 < scale <= 1:
         raise InputError(f"scale: expected a value in (0, 1], got {scale}")
-    holes = np.isnan(image)
+    if holes is None:
+        holes = np.isnan(image)
+    elif holes.shape != image.shape or holes.dtype != np.bool_:
+        raise InputError(f"holes: expected a bool mask of shape {image.shape}, got "
+                         f"{describe_array(holes)}")
     out = image.copy()
     if not holes.any():
         return out

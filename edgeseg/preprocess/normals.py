@@ -61,24 +61,18 @@ def _gradients(points: np.ndarray, window_px: int, max_depth_change: float, step
 
 
 def _strided(points: np.ndarray, window_px: int, step_px: int) -> tuple[np.ndarray, int]:
-    """The cloud on a step_px-coarser grid (NaN-aware block means) and the matching window.
+    """The cloud on a step_px-coarser grid (block means) and the matching window.
 
-    Averaging, not decimating: each coarse point keeps the noise reduction of the
-    step_px² points it replaces, so the smoothing window sees as many returns as before.
+    Averaging, not decimating: each coarse point keeps the noise reduction of the step_px²
+    points it replaces. A block with any hole becomes a hole (NaN propagates through the
+    area filter); the NaN-aware box filter that follows simply has one sample less there.
     """
     if step_px == 1:
         return points, window_px
     h, w = points.shape[:2]
     hs, ws = h // step_px, w // step_px
     crop = points[:hs * step_px, :ws * step_px]
-    valid = np.isfinite(crop[..., 2]).astype(np.float32)
-    zeroed = crop.copy()
-    cv2.patchNaNs(zeroed.reshape(hs * step_px, -1), 0.0)
-    total = cv2.resize(zeroed, (ws, hs), interpolation=cv2.INTER_AREA)
-    weight = cv2.resize(valid, (ws, hs), interpolation=cv2.INTER_AREA)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        weight[weight < 1e-6] = np.nan
-        small = total / weight[..., None]
+    small = cv2.resize(crop, (ws, hs), interpolation=cv2.INTER_AREA)
     return small, max(3, (window_px // step_px) | 1)
 
 
@@ -122,11 +116,14 @@ def estimate_normals(points: np.ndarray, window_px: int = 9, max_depth_change: f
 
 
 def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
-                      max_depth_change: float = 0.05, step_px: int = 1) -> np.ndarray:
+                      max_depth_change: float = 0.05, step_px: int = 1,
+                      mask_holes: bool = True) -> np.ndarray:
     """Angle between the camera-facing surface normal and ``up``, float32 (H, W) degrees.
 
     Equals ``arccos(estimate_normals(points) · up)``, computed as atan2(|n × g|, n · g) on
     unnormalised normals: no per-pixel normalisation and no slow arccos.
+    mask_holes: set pixels without a return to NaN; a caller that already holds the hole
+        mask may skip this pass (with ``step_px`` > 1 holes then carry interpolated angles).
     """
     check_points(points)
     g = np.asarray(up, np.float64)
@@ -142,5 +139,6 @@ def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
     angle = cv2.phase(along, across, angleInDegrees=True)
     angle[undefined] = np.nan
     angle = _upsample(angle, points.shape[:2], step_px)
-    angle[np.isnan(points[..., 2])] = np.nan  # no return, no normal
+    if mask_holes:
+        angle[np.isnan(points[..., 2])] = np.nan  # no return, no normal
     return angle
