@@ -111,16 +111,16 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
     # H and disparity share their holes (no return), so they are inpainted together.
     height_disparity = cv2.merge([height, points_to_disparity(points, config.disparity_bf)])
-    holes_hd = np.stack([no_return, no_return], axis=-1)
     filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px,
-                              holes=holes_hd)
+                              holes=no_return)
     h_plane, d_plane = cv2.split(filled_hd)
     h_u8 = scale_to_uint8(h_plane, config.height_range_m)
     d_u8 = scale_to_uint8(d_plane, config.disparity_range)
     filled_a, a_u8, holes_a = future.result() if future is not None else _angle_channel(*angle_args)
     values = cv2.merge([h_plane, d_plane, filled_a])
     image_u8 = cv2.merge([h_u8, d_u8, a_u8])
-    valid = np.logical_not(np.concatenate([holes_hd, holes_a[..., None]], axis=2))
+    measured = np.logical_not(no_return).view(np.uint8)
+    valid = cv2.merge([measured, measured, np.logical_not(holes_a).view(np.uint8)]).view(np.bool_)
     return EncodedDepth(values, image_u8, valid)
 
 

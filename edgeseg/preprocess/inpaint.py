@@ -17,8 +17,9 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
                   holes: np.ndarray | None = None) -> np.ndarray:
     """Fill the holes of a float32 (H, W) or (H, W, C) image; valid pixels are unchanged.
 
-    holes: bool mask of the image's shape; default ``isnan(image)``. A caller may mark
-        more pixels as holes (their values are then replaced) but every NaN must be marked.
+    holes: bool mask of the image's shape, or (H, W) shared by all channels; default
+        ``isnan(image)``. A caller may mark more pixels as holes (their values are then
+        replaced) but every NaN must be marked.
     Each channel is inpainted on its own (thesis: "processes each color channel
     separately"); resampling runs on all channels at once. Returns a new array without NaN.
     Raises ``InputError`` when a channel has no valid value at all.
@@ -30,34 +31,39 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
         raise InputError(f"scale: expected a value in (0, 1], got {scale}")
     if holes is None:
         holes = np.isnan(image)
-    elif holes.shape != image.shape or holes.dtype != np.bool_:
-        raise InputError(f"holes: expected a bool mask of shape {image.shape}, got "
-                         f"{describe_array(holes)}")
-    out = image.copy()
+    elif holes.shape not in (image.shape, image.shape[:2]) or holes.dtype != np.bool_:
+        raise InputError(f"holes: expected a bool mask of shape {image.shape} or "
+                         f"{image.shape[:2]}, got {describe_array(holes)}")
     if not holes.any():
-        return out
+        return image.copy()
     h, w = image.shape[:2]
     size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
-    # The output doubles as the zero-filled source: its holes are overwritten at the end.
-    cv2.patchNaNs(out, 0.0)
-    weight_full = np.logical_not(holes).astype(np.float32)
+    measured = np.logical_not(holes)
+    # The output doubles as the zero-filled source (copyTo zero-fills a new array outside
+    # its mask); its holes are overwritten at the end.
+    out = cv2.copyTo(image, measured.view(np.uint8))
+    weight_full = measured.astype(np.float32)
     # NaN-aware area downsampling: each small pixel is the mean of its valid pixels only.
     total = cv2.resize(out, size, interpolation=cv2.INTER_AREA)
     weight = cv2.resize(weight_full, size, interpolation=cv2.INTER_AREA)
     if total.ndim == 2:
-        total, weight = total[..., None], weight[..., None]
+        total = total[..., None]
+    if weight.ndim == 2:
+        weight = weight[..., None]  # one mask shared by every channel
     filled_small = []
     for c in range(total.shape[2]):
-        empty = weight[..., c] < 1e-6
+        channel_weight = weight[..., min(c, weight.shape[2] - 1)]
+        empty = channel_weight < 1e-6
         if empty.all():
             raise InputError(f"expected channel {c} to have some valid values to inpaint from, "
                              "got only holes")
-        small = total[..., c] / np.maximum(weight[..., c], np.float32(1e-6))
+        small = total[..., c] / np.maximum(channel_weight, np.float32(1e-6))
         if empty.any():
             small = cv2.inpaint(small, empty.view(np.uint8), float(radius_px), cv2.INPAINT_NS)
         filled_small.append(small)
     small_image = filled_small[0] if image.ndim == 2 else cv2.merge(filled_small)
     filled = cv2.resize(small_image, (w, h), interpolation=cv2.INTER_LINEAR)
-    # Only hole pixels are written: every valid value stays bit-identical.
+    # Only hole pixels are written: every valid value stays bit-identical. (A 2-D mask
+    # applies to all channels of a multi-channel image.)
     cv2.copyTo(filled, holes.view(np.uint8), out)
     return out
