@@ -1,0 +1,74 @@
+import numpy as np
+import pytest
+
+from edgeseg.errors import InputError
+from edgeseg.metrics import ConfusionAccumulator, confusion_matrix, scores_from_confusion, trimap_band
+
+sklearn_metrics = pytest.importorskip("sklearn.metrics")
+NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
+
+
+def _random_maps(seed, shape=(48, 64)):
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 6, shape).astype(np.uint8)
+    labels[rng.random(shape) < 0.05] = 255
+    predictions = labels.copy()
+    flip = rng.random(shape) < 0.3
+    predictions[flip] = rng.integers(0, 6, flip.sum())
+    predictions[labels == 255] = rng.integers(0, 6, (labels == 255).sum())
+    return labels, predictions
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_scores_match_scikit_learn(seed):
+    labels, predictions = _random_maps(seed)
+    confusion = confusion_matrix(labels, predictions, 6)
+    keep = labels != 255
+    y, p = labels[keep], predictions[keep]
+    np.testing.assert_array_equal(confusion, sklearn_metrics.confusion_matrix(y, p, labels=range(6)))
+    scores = scores_from_confusion(confusion, NAMES)
+    assert scores["PA"] == pytest.approx(sklearn_metrics.accuracy_score(y, p))
+    iu = sklearn_metrics.jaccard_score(y, p, labels=range(6), average=None)
+    assert scores["mIU"] == pytest.approx(iu.mean())
+    recall = sklearn_metrics.recall_score(y, p, labels=range(6), average=None)
+    assert scores["mPA"] == pytest.approx(recall.mean())
+    support = np.bincount(y, minlength=6)
+    assert scores["fwIU"] == pytest.approx((support * iu).sum() / support.sum())
+    fpr = [((p == i) & (y != i)).sum() / (y != i).sum() for i in range(6)]
+    assert scores["mFP"] == pytest.approx(np.mean(fpr))
+    assert scores["per_class"]["person"]["IU"] == pytest.approx(iu[2])
+
+
+def test_absent_classes_are_left_out_of_the_means():
+    labels = np.array([[0, 0, 1, 1]], np.uint8)
+    predictions = np.array([[0, 1, 1, 1]], np.uint8)
+    scores = scores_from_confusion(confusion_matrix(labels, predictions, 6), NAMES)
+    assert scores["per_class"]["person"]["IU"] is None
+    assert scores["mIU"] == pytest.approx((0.5 + 2 / 3) / 2)
+    assert scores["mPA"] == pytest.approx((0.5 + 1.0) / 2)
+
+
+def test_trimap_band_width():
+    labels = np.zeros((40, 40), np.uint8)
+    labels[:, 20:] = 1
+    band = trimap_band(labels, 10)
+    columns = np.flatnonzero(band[0])
+    # The boundary lies between columns 19 and 20; a 10 px band covers columns 15…24.
+    assert columns.min() == 15 and columns.max() == 24 and band.all(axis=0)[columns].all()
+    assert not trimap_band(np.zeros((5, 5), np.uint8), 10).any()
+
+
+def test_accumulator_reports_trimap_curve():
+    acc = ConfusionAccumulator(NAMES, trimap_widths_px=(4, 20))
+    for seed in range(3):
+        acc.add(*_random_maps(seed))
+    scores = acc.scores()
+    assert scores["frames"] == 3 and set(scores["trimap"]) == {"4", "20"}
+    assert 0 < scores["trimap"]["4"]["mIU"] <= 1 and len(scores["confusion"]) == 6
+
+
+def test_bad_labels_are_reported():
+    with pytest.raises(InputError, match=r"expected labels in 0…5 or 255, got \[7\]"):
+        confusion_matrix(np.array([[7]], np.uint8), np.array([[0]], np.uint8), 6)
+    with pytest.raises(InputError, match="one shape"):
+        confusion_matrix(np.zeros((2, 2), np.uint8), np.zeros((2, 3), np.uint8), 6)
