@@ -9,3 +9,7 @@ ground:
   ransac_threshold_m: 0.03
 encoding:
   channels: hha
+# HHA encoding feeds the two-stream RGB-HHA net (thesis table A.1 (d): late fusion).
+model:
+  input: rgb_hha
+  fusion: late

@@ -12,3 +12,7 @@ ground:
 encoding:
   channels: hha
   height_range_m: [0.0, 0.5]
+# HHA encoding feeds the two-stream RGB-HHA net (thesis table A.1 (d): late fusion).
+model:
+  input: rgb_hha
+  fusion: late

@@ -9,3 +9,19 @@ ground:
 encoding:
   channels: hha
   normal_window_px: 5
+data:
+  frames: 8
+  resolution: [160, 90]
+augment:
+  cut_paste_max_objects: 1
+  marker_max_count: 1
+# A thin network of the same graph (1/32 of VGG16's channels); tiny's encoding is HHA, so the
+# model is the RGB-HHA late-fusion net (config d) with the CRF on top.
+model:
+  input: rgb_hha
+  fusion: late
+  width_multiplier: 0.03125
+# Fewer mean-field iterations keep CPU tests fast; the algorithm is the thesis's.
+crf:
+  iterations_train: 2
+  iterations_infer: 3

@@ -12,10 +12,10 @@ import traceback
 from collections.abc import Sequence
 
 from edgeseg import __version__
-from edgeseg.cli import encode
+from edgeseg.cli import encode, synth
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode,)
+SUBCOMMANDS = (encode, synth)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from edgeseg.config.checks import check_interval, check_range
+from edgeseg.config.data import AugmentConfig, BalanceConfig, DataConfig
+from edgeseg.config.model import CRFConfig, ModelConfig
 from edgeseg.errors import ConfigError
 
 DEFAULT_CLASS_NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
@@ -144,6 +146,11 @@ class Profile:
     classes: ClassesConfig = field(default_factory=ClassesConfig)
     ground: GroundConfig = field(default_factory=GroundConfig)
     encoding: EncodingConfig = field(default_factory=EncodingConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    balance: BalanceConfig = field(default_factory=BalanceConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    crf: CRFConfig = field(default_factory=CRFConfig)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "_").replace(".", "_").isidentifier():

@@ -1,0 +1,95 @@
+"""The torch ``Dataset`` for training: reader → (augmentation) → the shared preprocessing.
+
+Imported by training code only: it imports torch, so ``edgeseg``, ``edgeseg.data`` and
+``edgeseg.runtime`` never import it. It does not reimplement preprocessing: depth is encoded
+by ``edgeseg.preprocess.encode_depth`` with the frame's recorded ground plane (fitted with
+``fit_ground_plane`` when the folder has none) and the network input is built by
+``prepare_network_input``, exactly what ``edgeseg.runtime.FramePreprocessor`` +
+``prepare_network_input`` do at run time (a parity test checks it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from edgeseg.config.schema import Profile
+from edgeseg.data.augment import DonorPool, FrameAugmenter
+from edgeseg.data.balance import check_balance_config, subsample_ignore
+from edgeseg.data.reader import DatasetReader
+from edgeseg.errors import InputError
+from edgeseg.frame import Frame
+from edgeseg.preprocess.depth_encoding import encode_depth
+from edgeseg.preprocess.ground_plane import fit_ground_plane
+from edgeseg.preprocess.network_input import prepare_network_input
+
+# contract: keys of every sample; training code and collate functions rely on them.
+SAMPLE_KEYS = ("rgb", "depth", "labels", "index")
+
+
+class SegmentationDataset(torch.utils.data.Dataset):
+    """Samples of one split: ``{"rgb": float32 (3, H, W), "depth": float32 (C, H, W),
+    "labels": int64 (H, W) (255 = ignore), "index": int}``, inputs minus the profile's means.
+
+    augment: apply the profile's ``augment`` section (with cut-and-paste donors from this
+    split); balance_labels: apply ``balance.method: ignore_subsample`` to the labels.
+    Randomness is a function of (seed, epoch, index): call ``set_epoch`` each epoch.
+    """
+
+    def __init__(self, reader: DatasetReader, profile: Profile, *, augment: bool = False,
+                 balance_labels: bool = False, seed: int = 0) -> None:
+        names = tuple(profile.classes.names)
+        if tuple(reader.info.class_names) != names:
+            raise InputError(f"{reader.info.root}: expected the profile's classes {list(names)}, "
+                             f"got {list(reader.info.class_names)}")
+        check_balance_config(profile.balance, len(names))
+        self.reader = reader
+        self.profile = profile
+        self.seed = seed
+        self.epoch = 0
+        self.balance_labels = balance_labels and profile.balance.method == "ignore_subsample"
+        self.augmenter = None
+        if augment and profile.augment.enabled:
+            donors = DonorPool(load=self.load_frame, class_pixels=reader.class_pixels())
+            self.augmenter = FrameAugmenter(profile.augment, class_names=names,
+                                            ignore_index=profile.classes.ignore_index,
+                                            donors=donors)
+
+    def __len__(self) -> int:
+        return len(self.reader)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Make the next pass draw new augmentations (deterministically per epoch)."""
+        self.epoch = int(epoch)
+
+    def load_frame(self, index: int) -> Frame:
+        """Frame ``index`` as read, with a ground plane (fitted if the folder has none)."""
+        frame = self.reader[index]
+        if frame.ground_plane is None:
+            fit = fit_ground_plane(frame.points, self.profile.ground)
+            frame = replace(frame, ground_plane=fit.plane)
+        return frame
+
+    def frame(self, index: int) -> Frame:
+        """The (augmented) frame behind sample ``index``."""
+        frame = self.load_frame(index)
+        if self.augmenter is not None:
+            frame = self.augmenter(frame, self._rng(index, 1))
+        return frame
+
+    def _rng(self, index: int, stream: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, index, stream]))
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
+        frame = self.frame(index)
+        assert frame.rgb is not None and frame.labels is not None and frame.ground_plane
+        encoded = encode_depth(frame.points, frame.ground_plane, self.profile.encoding)
+        rgb, depth = prepare_network_input(frame.rgb, encoded.image_u8, self.profile.encoding)
+        labels = frame.labels
+        if self.balance_labels:
+            labels = subsample_ignore(labels, self.profile.balance.keep_fractions,
+                                      self._rng(index, 2), self.profile.classes.ignore_index)
+        return {"rgb": torch.from_numpy(rgb), "depth": torch.from_numpy(depth),
+                "labels": torch.from_numpy(labels.astype(np.int64)), "index": index}

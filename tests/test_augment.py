@@ -1,0 +1,202 @@
+"""Augmentations keep labels and geometry in agreement; cut-and-paste moves class frequencies.
+
+Frames are rendered without sensor noise (ideal depth), so "ground ↔ height ≈ 0" holds
+exactly before a transform and any violation afterwards is the transform's fault.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from edgeseg.camera import depth_to_points
+from edgeseg.config.data import AugmentConfig
+from edgeseg.data.augment import (
+    DonorPool,
+    FrameAugmenter,
+    jitter_colour,
+    object_masks,
+    paste_marker,
+    paste_object,
+    random_background,
+    replace_void,
+    warp_frame,
+)
+from edgeseg.data.statistics import class_pixel_counts
+from edgeseg.frame import Frame
+from edgeseg.synth.dataset_writer import render_indexed_frame
+from edgeseg.synth.objects import CLASS_NAMES, GROUND, MARKER, PALLET, PERSON, VOID
+from edgeseg.synth.scene_config import load_scene
+
+
+def _clean_frame(index: int) -> Frame:
+    r, _, _ = render_indexed_frame(load_scene("warehouse"), seed=7, index=index, width=192,
+                                   height=108)
+    return Frame(points=depth_to_points(r.depth_clean_m, r.intrinsics), rgb=r.rgb,
+                 labels=r.labels, intrinsics=r.intrinsics, ground_plane=r.plane, name=str(index))
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[Frame]:
+    return [_clean_frame(i) for i in range(8)]
+
+
+def _check_geometry(frame: Frame) -> None:
+    """Ground pixels on the plane, pallets low, points where the intrinsics project them."""
+    h = frame.ground_plane.height_of(frame.points)
+    ok = np.isfinite(h)
+    ground = (frame.labels == GROUND) & ok
+    assert ground.sum() > 100
+    assert np.abs(h[ground]).max() < 0.02
+    pallets = (frame.labels == PALLET) & ok
+    if pallets.any():
+        assert h[pallets].min() > -0.02
+    marker = (frame.labels == MARKER) & ok
+    if marker.any():
+        assert np.abs(h[marker]).max() < 0.02
+
+
+def _projection_error_px(frame: Frame) -> float:
+    k, p = frame.intrinsics, frame.points
+    ok = np.isfinite(p[..., 2])
+    vv, uu = np.nonzero(ok)
+    u = k.fx * p[ok][:, 0] / p[ok][:, 2] + k.cx
+    v = k.fy * p[ok][:, 1] / p[ok][:, 2] + k.cy
+    return float(max(np.abs(u - uu).max(), np.abs(v - vv).max()))
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"mirror": True},
+    {"angle_deg": 12.0},
+    {"scale": 1.4, "offset_px": (30.0, 15.0)},
+    {"scale": 0.7, "offset_px": (-20.0, -10.0)},
+    {"out_size": (128, 72), "offset_px": (40.0, 20.0)},
+    {"mirror": True, "scale": 1.2, "angle_deg": -8.0, "out_size": (160, 90),
+     "offset_px": (20.0, 10.0)},
+])
+def test_geometric_transforms_keep_heights_and_camera_consistent(frames: list[Frame],
+                                                                 kwargs: dict) -> None:
+    for frame in frames[:3]:
+        _check_geometry(frame)
+        out = warp_frame(frame, **kwargs)
+        assert out.size == (kwargs.get("out_size", (192, 108))[1],
+                            kwargs.get("out_size", (192, 108))[0])
+        _check_geometry(out)
+        # Each output point is one input point moved with the camera: heights are preserved.
+        h_in = frame.ground_plane.height_of(frame.points)
+        h_out = out.ground_plane.height_of(out.points)
+        for cls in (PALLET, PERSON, VOID):
+            a, b = h_in[(frame.labels == cls) & np.isfinite(h_in)], \
+                h_out[(out.labels == cls) & np.isfinite(h_out)]
+            if a.size and b.size:
+                # every output height is one of the input heights of the same class
+                a = np.sort(a)
+                pos = np.clip(np.searchsorted(a, b), 1, a.size - 1)
+                nearest = np.minimum(np.abs(a[pos] - b), np.abs(a[pos - 1] - b))
+                assert nearest.max() < 1e-4
+        assert _projection_error_px(out) <= 0.75 * kwargs.get("scale", 1.0) + 0.05
+        outside = out.labels == 255
+        assert np.isnan(out.points[outside]).all()
+
+
+def test_mirror_is_exact_flip(frames: list[Frame]) -> None:
+    frame = frames[0]
+    out = warp_frame(frame, mirror=True)
+    assert np.array_equal(out.labels, frame.labels[:, ::-1])
+    assert np.allclose(out.points[..., 2], frame.points[:, ::-1, 2], equal_nan=True)
+    assert np.allclose(out.points[..., 0], -frame.points[:, ::-1, 0], equal_nan=True)
+    assert out.ground_plane.normal[0] == pytest.approx(-frame.ground_plane.normal[0])
+
+
+def test_colour_jitter_changes_only_rgb(frames: list[Frame]) -> None:
+    rng = np.random.default_rng(0)
+    rgb = jitter_colour(frames[0].rgb, rng, brightness=0.3, contrast=0.3, saturation=0.3,
+                        hue_deg=10)
+    assert rgb.shape == frames[0].rgb.shape and rgb.dtype == np.uint8
+    assert np.abs(rgb.astype(int) - frames[0].rgb).mean() > 1.0
+
+
+def _pool(frames: list[Frame]) -> DonorPool:
+    pixels = np.stack([class_pixel_counts(f.labels, len(CLASS_NAMES)) for f in frames])
+    return DonorPool(load=lambda i: frames[i], class_pixels=pixels)
+
+
+def test_cut_paste_keeps_donor_heights_on_the_target_floor(frames: list[Frame]) -> None:
+    pool = _pool(frames)
+    donor_index = pool.frame_with(PERSON, np.random.default_rng(0), min_pixels=100)
+    assert donor_index is not None
+    donor = frames[donor_index]
+    mask = object_masks(donor.labels, PERSON, min_pixels=50)[0]
+    target = frames[(donor_index + 1) % len(frames)]
+    out = paste_object(target, donor, mask, PERSON)
+    pasted = (out.labels == PERSON) & (target.labels != PERSON)
+    assert pasted.sum() > 20
+    h_donor = donor.ground_plane.height_of(donor.points)
+    h_out = out.ground_plane.height_of(out.points)
+    both = pasted & np.isfinite(h_out) & np.isfinite(h_donor)
+    assert both.sum() > 10
+    assert np.allclose(h_out[both], h_donor[both], atol=1e-3)
+    # Pasted only where it is in front of what the target saw.
+    tz = target.points[..., 2]
+    assert np.all(out.points[both][:, 2] <= tz[both] + 1e-4) or not np.isfinite(tz[both]).any()
+    _check_geometry(out)
+
+
+def test_cut_paste_prefers_rare_classes_and_shifts_frequencies(frames: list[Frame]) -> None:
+    pool = _pool(frames)
+    weights = pool.class_weights([PALLET, PERSON], power=1.0)
+    totals = pool.class_pixels.sum(axis=0)
+    assert (weights[1] > weights[0]) == (totals[PERSON] < totals[PALLET])
+    config = AugmentConfig(cut_paste_probability=1.0, cut_paste_max_objects=3,
+                           cut_paste_classes=("person",), void_replace_probability=0.0,
+                           marker_probability=0.0, mirror_probability=0.0, scale_range=(1.0, 1.0),
+                           rotation_deg=0.0, brightness=0.0, contrast=0.0, saturation=0.0,
+                           hue_deg=0.0)
+    augment = FrameAugmenter(config, class_names=CLASS_NAMES, donors=pool)
+    before = sum(class_pixel_counts(f.labels, 6) for f in frames)
+    after = sum(class_pixel_counts(augment(f, np.random.default_rng(i)).labels, 6)
+                for i, f in enumerate(frames))
+    share = lambda c: c[PERSON] / c.sum()  # noqa: E731
+    assert share(after) > 1.3 * share(before)
+
+
+def test_void_replacement_changes_only_void_colours(frames: list[Frame]) -> None:
+    frame = frames[1]
+    background = random_background(np.random.default_rng(3), 50, 80)
+    out = replace_void(frame, background, VOID)
+    void = frame.labels == VOID
+    assert np.array_equal(out.rgb[~void], frame.rgb[~void])
+    assert (np.abs(out.rgb[void].astype(int) - frame.rgb[void]).sum(axis=1) > 0).mean() > 0.5
+    assert np.array_equal(out.labels, frame.labels)
+    assert np.array_equal(out.points, frame.points, equal_nan=True)
+
+
+def test_markers_are_painted_on_ground_pixels_only(frames: list[Frame]) -> None:
+    rng = np.random.default_rng(4)
+    frame = frames[2]
+    out = frame
+    for _ in range(3):
+        out = paste_marker(out, rng, size_m=0.5, ground_index=GROUND, marker_index=MARKER)
+    new = (out.labels == MARKER) & (frame.labels != MARKER)
+    assert new.sum() > 30
+    assert np.all(frame.labels[new] == GROUND)
+    assert np.array_equal(out.points, frame.points, equal_nan=True)
+    assert out.rgb[new].mean() > frame.rgb[new].mean()  # white paint
+    _check_geometry(out)
+
+
+def test_full_augmenter_with_crop_gives_valid_frames(frames: list[Frame]) -> None:
+    config = AugmentConfig(crop_size=(160, 96), cut_paste_probability=1.0,
+                           void_replace_probability=1.0, marker_probability=1.0)
+    augment = FrameAugmenter(config, class_names=CLASS_NAMES, donors=_pool(frames))
+    for i, frame in enumerate(frames[:4]):
+        out = augment(frame, np.random.default_rng(i))
+        assert out.size == (96, 160) and out.intrinsics.width == 160
+        assert set(np.unique(out.labels)) <= set(range(6)) | {255}
+        _check_geometry(out)
+        same = augment(frame, np.random.default_rng(i))
+        assert np.array_equal(same.rgb, out.rgb)  # a function of the generator's state
+    disabled = FrameAugmenter(replace(config, enabled=False), class_names=CLASS_NAMES)
+    assert disabled(frames[0], np.random.default_rng(0)) is frames[0]

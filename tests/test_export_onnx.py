@@ -1,0 +1,44 @@
+"""The whole model, CRF included, as one ONNX graph with dynamic height and width."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import onnx
+import torch
+
+from edgeseg.config.loader import load_profile
+from edgeseg.export.onnx_graph import export_onnx, verify_onnx
+from edgeseg.model import build_model_from_profile
+from edgeseg.runtime.model_file import read_pipeline_metadata
+
+FORBIDDEN_OPS = {"Col2Im", "Unfold"}
+
+
+def test_fcn_plus_crf_exports_and_matches_torch_at_other_sizes(tmp_path: Path) -> None:
+    profile = load_profile("net_i", ["model.width_multiplier=0.03125", "crf.iterations_infer=10"])
+    torch.manual_seed(0)
+    net = build_model_from_profile(profile).eval()
+    path = export_onnx(net, profile, tmp_path / "net_i.onnx", example_size=(64, 96))
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model, full_check=True)
+    ops = {node.op_type for node in model.graph.node}
+    assert not ops & FORBIDDEN_OPS and "MatMul" in ops and "Resize" in ops
+    assert all(node.domain in ("", "ai.onnx") for node in model.graph.node)  # no custom ops
+    g = torch.Generator().manual_seed(1)
+    for h, w in ((37, 45), (81, 123)):
+        rgb = torch.randn(1, 3, h, w, generator=g) * 50
+        depth = torch.randn(1, 1, h, w, generator=g) * 50
+        parity = verify_onnx(path, net, rgb, depth)
+        assert parity.max_abs_diff < 1e-3, parity
+        assert parity.argmax_agreement >= 0.999, parity
+    meta = read_pipeline_metadata(path)
+    assert meta.profile.crf == profile.crf and meta.class_names == profile.classes.names
+
+
+def test_two_stream_net_exports(tmp_path: Path) -> None:
+    profile = load_profile("net_e", ["model.width_multiplier=0.03125"])
+    net = build_model_from_profile(profile).eval()
+    path = export_onnx(net, profile, tmp_path / "net_e.onnx", example_size=(64, 64))
+    parity = verify_onnx(path, net, torch.randn(1, 3, 45, 70) * 50, torch.randn(1, 3, 45, 70) * 50)
+    assert parity.max_abs_diff < 1e-3 and parity.argmax_agreement >= 0.999
