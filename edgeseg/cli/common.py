@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from edgeseg.config import load_profile
 from edgeseg.config.schema import Profile
@@ -32,3 +33,16 @@ def parse_floats(text: str, count: int, name: str) -> tuple[float, ...]:
     if len(values) != count:
         raise InputError(f"{name}: expected {count} comma-separated numbers, got {text!r}")
     return values
+
+
+def prepare_out_dir(out: Path, overwrite: bool) -> None:
+    """Create ``out``; refuse a folder that already holds files unless ``overwrite``.
+
+    Nothing is lost: the check runs before anything is written.
+    """
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out: expected a folder, got the file {out}")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise InputError(f"--out: expected an empty or new folder, got {out} holding files "
+                         "(pass --overwrite to write into it; nothing was changed)")
+    out.mkdir(parents=True, exist_ok=True)

@@ -10,7 +10,7 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write, atomic_write_png, atomic_write_text
 from edgeseg.camera import Intrinsics
-from edgeseg.cli.common import add_profile_arguments, parse_floats
+from edgeseg.cli.common import add_profile_arguments, parse_floats, prepare_out_dir
 from edgeseg.config import load_profile, write_resolved_profile
 from edgeseg.errors import InputError
 from edgeseg.io.frames import load_frame
@@ -51,15 +51,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _check_out_dir(out: Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out: expected a folder, got the file {out}")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise InputError(f"--out: expected an empty or new folder, got {out} holding files "
-                         "(pass --overwrite to write into it)")
-    out.mkdir(parents=True, exist_ok=True)
-
-
 def _save_npy(path: Path, array: np.ndarray) -> None:
     buffer = io.BytesIO()
     np.save(buffer, array)
@@ -96,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if args.benchmark:
         from edgeseg.benchmarks.encoding import run_encoding_benchmark
 
-        _check_out_dir(args.out, args.overwrite)
+        prepare_out_dir(args.out, args.overwrite)
         write_resolved_profile(profile, args.out)
         run_encoding_benchmark(profile, args.out, repeats=args.repeats)
         return 0
@@ -113,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
         intrinsics = Intrinsics(fx, fy, cx, cy, 1, 1)  # size taken from each depth image
     plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane")) \
         if args.plane else None
-    _check_out_dir(args.out, args.overwrite)
+    prepare_out_dir(args.out, args.overwrite)
     write_resolved_profile(profile, args.out)
     pre = FramePreprocessor(profile.ground, profile.encoding, plane)
     report = {"command": "encode", "profile": profile.name, "channels": profile.encoding.channels,

@@ -7,6 +7,7 @@ import os
 import sys
 from pathlib import Path
 
+from edgeseg.cli.common import prepare_out_dir
 from edgeseg.errors import InputError
 
 
@@ -44,17 +45,9 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def _check_out_dir(out: Path, overwrite: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out: expected a folder, got the file {out}")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise InputError(f"--out: expected an empty or new folder, got {out} holding files "
-                         "(pass --overwrite to write into it; nothing was changed)")
-    out.mkdir(parents=True, exist_ok=True)
-
-
 def run(args: argparse.Namespace) -> int:
     """Generate the dataset, print class frequencies and the throughput."""
+    from edgeseg.atomic import atomic_write_png
     from edgeseg.data.format import default_colours
     from edgeseg.data.preview import frame_preview
     from edgeseg.data.reader import DatasetReader
@@ -75,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
-    _check_out_dir(args.out, args.overwrite)
+    prepare_out_dir(args.out, args.overwrite)
     print(f"synth: scene {scene.name!r} ({resolve_scene_path(args.scene)}), {args.frames} "
           f"frame(s) at {width}x{height}, seed {args.seed}, "
           f"{'sequence, ' if args.sequence else ''}{workers} worker(s)")
@@ -84,8 +77,6 @@ def run(args: argparse.Namespace) -> int:
                    workers=workers)
     result = generate_dataset(job, progress=not args.no_progress and sys.stderr.isatty())
     reader = DatasetReader(args.out, validate=False)
-    from edgeseg.atomic import atomic_write_png
-
     atomic_write_png(args.out / "preview.png",
                      frame_preview(reader[0], default_colours(reader.info.class_names)))
     print("class pixel frequencies [%] (cf. thesis table 4.2):")

@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -40,6 +40,10 @@ from edgeseg.errors import InputError
 from edgeseg.io.depth_png import write_depth_png
 from edgeseg.synth.objects import CLASS_NAMES
 from edgeseg.synth.scene_config import SceneConfig, scene_to_dict
+
+if TYPE_CHECKING:
+    from edgeseg.synth.layout import SceneLayout
+    from edgeseg.synth.render import RenderedFrame
 
 GENERATOR_VERSION = 1
 SCENE_STREAM = 2**31 - 1
@@ -146,7 +150,8 @@ def _sequence_layout(scene: SceneConfig, seed: int, frames: int):
 
 
 def render_indexed_frame(scene: SceneConfig, *, seed: int, index: int, width: int, height: int,
-                         sequence: bool = False, sequence_frames: int = 1, nthreads: int = 0):
+                         sequence: bool = False, sequence_frames: int = 1, nthreads: int = 0
+                         ) -> tuple[RenderedFrame, float | None, SceneLayout]:
     """Render frame ``index`` of a dataset exactly as the generator does.
 
     Returns (RenderedFrame, timestamp_s or None, SceneLayout).

@@ -233,23 +233,6 @@ class _FloorPlan:
         self.taken.append((x, y, radius))
 
 
-def tiled_box(builder: GeometryBuilder, *, centre: tuple[float, float, float],
-              size: tuple[float, float, float], material: Material, class_id: int,
-              tile_m: float = 1000.0) -> None:
-    """An axis-aligned box (floor slab, wall, ceiling) split into tiles of at most ``tile_m``.
-
-    Tiles give the ray caster's BVH small, local triangles: a few huge triangles spanning the
-    hall overlap every node and make primary rays ~30 % slower. Textures use world
-    coordinates for these parts, so tiles join seamlessly.
-    """
-    counts = [max(1, int(math.ceil(s / tile_m))) for s in size]
-    steps = [s / n for s, n in zip(size, counts)]
-    grids = np.meshgrid(*[c - s / 2 + (np.arange(n) + 0.5) * st
-                          for c, s, n, st in zip(centre, size, counts, steps)], indexing="ij")
-    centres = np.stack([g.reshape(-1) for g in grids], axis=1)
-    builder.add(BOX, centres=centres, sizes=np.array(steps), material=material, class_id=class_id)
-
-
 def sample_layout(config: SceneConfig, rng: np.random.Generator, *,
                   duration_s: float = 0.0) -> SceneLayout:
     """Draw a scene. ``duration_s`` > 0 makes a sequence scene: the trolley moves forward
@@ -279,20 +262,21 @@ def sample_layout(config: SceneConfig, rng: np.random.Generator, *,
 
     # Floor (ground): the top face of a slab at Z = 0.
     floor_len = end_y - start_y + 2
-    floor_albedo = pick_colour(rng, config.floor.colours)
-    tiled_box(builder, centre=(0.0, (start_y + end_y) / 2, -0.1), size=(2 * outer + 4, floor_len, 0.2),
-              material=Material(albedo=floor_albedo, texture=TEX_FLOOR), class_id=GROUND)
-    # Walls, ceiling, lamps (void).
-    wall = Material(albedo=pick_colour(rng, hall.wall_colours), tex_scale_m=2.0, contrast=0.06)
-    for centre, size in (((0.0, end_y + 0.15, ceiling / 2), (2 * outer + 4, 0.3, ceiling)),
-                         ((0.0, start_y - 0.15, ceiling / 2), (2 * outer + 4, 0.3, ceiling)),
-                         ((-outer - 0.15, (start_y + end_y) / 2, ceiling / 2), (0.3, floor_len, ceiling)),
-                         ((outer + 0.15, (start_y + end_y) / 2, ceiling / 2), (0.3, floor_len, ceiling))):
-        tiled_box(builder, centre=centre, size=size, material=wall, class_id=VOID)
-    tiled_box(builder, centre=(0.0, (start_y + end_y) / 2, ceiling + 0.15),
-              size=(2 * outer + 4, floor_len, 0.3),
-              material=Material(albedo=pick_colour(rng, hall.ceiling_colours), contrast=0.05),
-              class_id=VOID)
+    builder.add(BOX, centres=(0.0, (start_y + end_y) / 2, -0.1), sizes=(2 * outer + 4, floor_len, 0.2),
+                material=Material(albedo=pick_colour(rng, config.floor.colours), texture=TEX_FLOOR),
+                class_id=GROUND)
+    # Walls and ceiling (void); their textures use world coordinates.
+    walls = [((0.0, end_y + 0.15, ceiling / 2), (2 * outer + 4, 0.3, ceiling)),
+             ((0.0, start_y - 0.15, ceiling / 2), (2 * outer + 4, 0.3, ceiling)),
+             ((-outer - 0.15, (start_y + end_y) / 2, ceiling / 2), (0.3, floor_len, ceiling)),
+             ((outer + 0.15, (start_y + end_y) / 2, ceiling / 2), (0.3, floor_len, ceiling))]
+    builder.add(BOX, centres=np.array([w[0] for w in walls]), sizes=np.array([w[1] for w in walls]),
+                material=Material(albedo=pick_colour(rng, hall.wall_colours), tex_scale_m=2.0,
+                                  contrast=0.06), class_id=VOID)
+    builder.add(BOX, centres=(0.0, (start_y + end_y) / 2, ceiling + 0.15),
+                sizes=(2 * outer + 4, floor_len, 0.3),
+                material=Material(albedo=pick_colour(rng, hall.ceiling_colours), contrast=0.05),
+                class_id=VOID)
     lamp_y = np.arange(start_y + 2.0, end_y, rng.uniform(4.0, 7.0))
     lamp_x = (-half * 0.5, half * 0.5)
     lamps = np.array([(x, y, ceiling - 0.4) for x in lamp_x for y in lamp_y])
