@@ -103,3 +103,31 @@ crf:
   downsample: 8
   guide_radius_px: 3
   guide_eps: 0.0003
+# Training (issue 5; thesis § 4.3, § 4.5; docs/training.md): SGD + momentum, L2 weight decay
+# 5e-4, one 768x432 crop per batch with gradients accumulated over 10 iterations, and the three
+# stages of § 4.5: RGB only → transplant to RGB-H → CRF added, fine-tuned end to end.
+# Learning rates are for a per-pixel mean loss (Caffe's FCN used an unnormalised sum).
+train:
+  stages: [rgb, rgbh, crf]
+  rgb: {iterations: 4000, learning_rate: 0.0001}
+  rgbh: {iterations: 2000, learning_rate: 0.0001}
+  crf: {iterations: 1000, learning_rate: 0.00001}
+  momentum: 0.9
+  weight_decay: 0.0005
+  batch_size: 1
+  accumulate_steps: 10
+  lr_schedule: poly
+  lr_power: 0.9
+  lr_step_every: 1000
+  lr_gamma: 0.1
+  crop_size: [768, 432]
+  augment: true
+  train_split: train
+  val_split: val
+  validate_every: 200
+  val_max_frames: 50
+  checkpoint_every: 100
+  trimap_width_px: 20.0
+  height_init_std: 0.001
+  num_workers: 0
+  seed: 0

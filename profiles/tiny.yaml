@@ -25,3 +25,15 @@ model:
 crf:
   iterations_train: 2
   iterations_infer: 3
+# Seconds-long training for tests: tiny's net is the HHA late-fusion one, which has no RGB → RGB-H
+# transplant, so its chain is rgbh → crf (see docs/training.md).
+train:
+  stages: [rgbh, crf]
+  rgb: {iterations: 4, learning_rate: 0.001}
+  rgbh: {iterations: 4, learning_rate: 0.001}
+  crf: {iterations: 2, learning_rate: 0.0001}
+  accumulate_steps: 2
+  crop_size: [64, 48]
+  validate_every: 0
+  val_max_frames: 2
+  checkpoint_every: 0

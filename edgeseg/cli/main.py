@@ -12,10 +12,10 @@ import traceback
 from collections.abc import Sequence
 
 from edgeseg import __version__
-from edgeseg.cli import encode, synth
+from edgeseg.cli import encode, evaluate, synth, train
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode, synth)
+SUBCOMMANDS = (encode, synth, train, evaluate)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,7 @@ from typing import Literal
 from edgeseg.config.checks import check_interval, check_range
 from edgeseg.config.data import AugmentConfig, BalanceConfig, DataConfig
 from edgeseg.config.model import CRFConfig, ModelConfig
+from edgeseg.config.train import TrainConfig
 from edgeseg.errors import ConfigError
 
 DEFAULT_CLASS_NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
@@ -151,6 +152,7 @@ class Profile:
     balance: BalanceConfig = field(default_factory=BalanceConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     crf: CRFConfig = field(default_factory=CRFConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "_").replace(".", "_").isidentifier():

@@ -18,7 +18,7 @@ from edgeseg.config.schema import EncodingConfig
 from edgeseg.errors import InputError
 from edgeseg.plane import GroundPlane
 from edgeseg.preprocess.inpaint import inpaint_holes
-from edgeseg.preprocess.normals import surface_angle_deg
+from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
 
 
 @dataclass(frozen=True)
@@ -126,11 +126,26 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
 
 def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return: np.ndarray,
                    config: EncodingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The A channel: (inpainted angle °, its 8-bit image, its holes) — one worker's task."""
-    angle = surface_angle_deg(points, np.asarray(up), config.normal_window_px,
-                              config.normal_max_depth_change, config.normal_step_px,
-                              mask_holes=False)
-    holes = np.isnan(angle)
-    holes |= no_return
-    filled = inpaint_holes(angle, config.inpaint_scale, config.inpaint_radius_px, holes=holes)
+    """The A channel: (inpainted angle °, its 8-bit image, its holes) — one worker's task.
+
+    With ``normal_step_px`` > 1 the angle lives on a coarser grid anyway, so its holes are
+    inpainted there (the inpainting still runs at 0.25x of the full image, same radius and
+    method) before the one bilinear upsampling: a quarter of the full-resolution passes.
+    Full-resolution holes are the upsampled coarse holes plus the pixels without a return.
+    """
+    step = config.normal_step_px
+    coarse = coarse_surface_angle_deg(points, np.asarray(up), config.normal_window_px,
+                                      config.normal_max_depth_change, step)
+    if step == 1:
+        holes = np.isnan(coarse)
+        holes |= no_return
+        filled = inpaint_holes(coarse, config.inpaint_scale, config.inpaint_radius_px, holes=holes)
+    else:
+        coarse_holes = np.isnan(coarse)
+        filled_coarse = inpaint_holes(coarse, min(1.0, config.inpaint_scale * step),
+                                      config.inpaint_radius_px, holes=coarse_holes)
+        filled = upsample_grid(filled_coarse, no_return.shape, step)
+        holes = upsample_grid(coarse_holes.view(np.uint8), no_return.shape, step,
+                              cv2.INTER_NEAREST).view(np.bool_)
+        holes |= no_return
     return filled, scale_to_uint8(filled, config.angle_range_deg), holes

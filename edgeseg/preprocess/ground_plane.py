@@ -20,10 +20,14 @@ from edgeseg.config.schema import GroundConfig
 from edgeseg.errors import InputError, PlaneNotFoundError
 from edgeseg.plane import GroundPlane
 
+REFINE_POINTS = 65536  # grid points the fit works on (RANSAC sample and refinement)
+
 
 @dataclass(frozen=True)
 class PlaneFit:
-    """Result of a fit. ``inlier_mask``: bool (H, W), points within the threshold of ``plane``."""
+    """Result of a fit. ``inlier_mask``: bool (H, W), points within the threshold of ``plane``;
+    ``inlier_count`` / ``valid_count`` over the searched region; ``rms_m`` of the inliers'
+    distances, estimated on the fit's point grid."""
 
     plane: GroundPlane
     inlier_mask: np.ndarray
@@ -84,8 +88,7 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     rows, cols = _region_slices(points.shape[:2], region if region is not None else config.region)
     region_points = points[rows, cols]
     # contract: an organized cloud marks "no return" with NaN in all of x, y, z.
-    valid_idx = np.flatnonzero(np.isfinite(region_points[..., 2]))
-    n_valid = valid_idx.size
+    n_valid = int(np.count_nonzero(np.isfinite(region_points[..., 2])))
     if n_valid == 0:
         raise InputError("expected a cloud with valid (non-NaN) points in the search region, "
                          "got only NaN")
@@ -93,11 +96,19 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     if n_valid < need:
         raise PlaneNotFoundError(f"expected at least {need} valid points to fit the ground plane, "
                                  f"got {n_valid}")
-    flat = region_points.reshape(-1, 3)
+    # Fit on a regular pixel grid of at most ~65k points: the least-squares error (σ/√N) is
+    # far below the threshold already, the cost stays O(1) in the image size, and reading a
+    # strided grid is cache-friendly where random gathers from 500k points are not.
+    h, w = region_points.shape[:2]
+    step = max(1, int(np.ceil(np.sqrt(h * w / REFINE_POINTS))))
+    grid = region_points[::step, ::step].reshape(-1, 3)
+    grid = grid[np.isfinite(grid[:, 2])].astype(np.float64)
+    if grid.shape[0] < 3:
+        grid = region_points.reshape(-1, 3)
+        grid = grid[np.isfinite(grid[:, 2])].astype(np.float64)
     rng = np.random.default_rng(config.seed)
-    # Sampling with replacement: a permutation of ~500k indices would cost more than the fit.
-    m = min(config.ransac_sample_points, n_valid)
-    sample = flat[valid_idx[rng.integers(0, n_valid, size=m)]].astype(np.float64)
+    m = min(config.ransac_sample_points, grid.shape[0])
+    sample = grid[rng.integers(0, grid.shape[0], size=m)]
 
     # All hypotheses at once: (K, 3) normals from random triples, oriented camera-side.
     triples = sample[rng.integers(0, m, size=(config.ransac_iterations, 3))]
@@ -119,14 +130,11 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     best = int(np.argmax(scores))
     coef = np.array([*normals[best], offsets[best]])
 
-    # Least-squares refinement on a large subsample: its error (σ/√N) is far below the
-    # threshold already at 64k points, and it keeps the fit O(1) in the image size.
-    refine = flat[valid_idx[rng.integers(0, n_valid, size=min(n_valid, 65536))]].astype(np.float64)
     for _ in range(config.refine_iterations):
-        inliers = np.abs(refine @ coef[:3] + coef[3]) < config.ransac_threshold_m
+        inliers = np.abs(grid @ coef[:3] + coef[3]) < config.ransac_threshold_m
         if inliers.sum() < 3:
             break
-        coef = _least_squares_plane(refine[inliers])
+        coef = _least_squares_plane(grid[inliers])
     plane = GroundPlane.from_coefficients(coef)
     if not _prior_ok(np.asarray([plane.normal]), np.asarray([plane.offset_m]), config)[0]:
         raise PlaneNotFoundError(
@@ -135,14 +143,14 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
             f"m, got {plane.tilt_deg(config.expected_normal):.1f}° at {plane.offset_m:.2f} m")
     height = plane.height_of(points)
     mask = np.abs(height) < config.ransac_threshold_m  # NaN compares False
-    region_heights = height[rows, cols][mask[rows, cols]]
-    count = int(region_heights.size)
+    count = int(np.count_nonzero(mask[rows, cols]))
     if count < need:
         raise PlaneNotFoundError(f"expected a ground plane matching the mount prior supported by "
                                  f"at least {need} points ({config.min_inlier_fraction:.0%} of "
                                  f"{n_valid} valid), got {count} within "
                                  f"{config.ransac_threshold_m} m")
-    rms = float(np.sqrt(np.mean(np.square(region_heights, dtype=np.float64))))
+    residual = grid @ np.asarray(plane.normal) + plane.offset_m
+    rms = float(np.sqrt(np.mean(np.square(residual[np.abs(residual) < config.ransac_threshold_m]))))
     return PlaneFit(plane, mask, count, int(n_valid), rms)
 
 

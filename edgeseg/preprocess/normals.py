@@ -76,16 +76,20 @@ def _strided(points: np.ndarray, window_px: int, step_px: int) -> tuple[np.ndarr
     return small, max(3, (window_px // step_px) | 1)
 
 
-def _upsample(image: np.ndarray, shape: tuple[int, int], step_px: int) -> np.ndarray:
+def upsample_grid(image: np.ndarray, shape: tuple[int, int], step_px: int,
+                  interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
+    """Bring an image on the step_px-coarser block grid back to ``shape`` (H, W).
+
+    Coarse pixel k is the mean of full pixels k·step … k·step + step - 1, so its centre is
+    at k·step + (step - 1) / 2: an affine warp with that offset (BORDER_REPLICATE at edges).
+    """
     if step_px == 1:
         return image
     h, w = shape
-    # Coarse pixel k is the mean of full pixels k·step … k·step + step - 1, so its centre
-    # is at k·step + (step - 1) / 2: map with that affine warp (BORDER_REPLICATE at edges).
     shift = (step_px - 1) / 2.0
     m = np.array([[1.0 / step_px, 0, -shift / step_px], [0, 1.0 / step_px, -shift / step_px]],
                  np.float32)
-    return cv2.warpAffine(image, m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+    return cv2.warpAffine(image, m, (w, h), flags=interpolation | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -107,7 +111,7 @@ def estimate_normals(points: np.ndarray, window_px: int = 9, max_depth_change: f
     with np.errstate(invalid="ignore", divide="ignore"):
         unit = cv2.merge([nx / length, ny / length, nz / length])
     if step_px > 1:
-        unit = _upsample(unit, points.shape[:2], step_px)
+        unit = upsample_grid(unit, points.shape[:2], step_px)
         length = np.linalg.norm(unit, axis=2, keepdims=True)
         with np.errstate(invalid="ignore", divide="ignore"):
             unit = unit / length
@@ -115,15 +119,12 @@ def estimate_normals(points: np.ndarray, window_px: int = 9, max_depth_change: f
     return unit
 
 
-def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
-                      max_depth_change: float = 0.05, step_px: int = 1,
-                      mask_holes: bool = True) -> np.ndarray:
-    """Angle between the camera-facing surface normal and ``up``, float32 (H, W) degrees.
+def coarse_surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
+                             max_depth_change: float = 0.05, step_px: int = 1) -> np.ndarray:
+    """The angle channel on the step_px-coarser block grid, float32 (H // step, W // step) °.
 
-    Equals ``arccos(estimate_normals(points) · up)``, computed as atan2(|n × g|, n · g) on
-    unnormalised normals: no per-pixel normalisation and no slow arccos.
-    mask_holes: set pixels without a return to NaN; a caller that already holds the hole
-        mask may skip this pass (with ``step_px`` > 1 holes then carry interpolated angles).
+    NaN where there is no normal (depth edges, blocks without returns). Computed as
+    atan2(|n × g|, n · g) on unnormalised normals: no normalisation and no slow arccos.
     """
     check_points(points)
     g = np.asarray(up, np.float64)
@@ -138,7 +139,16 @@ def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
     cv2.patchNaNs(across, 0.0)
     angle = cv2.phase(along, across, angleInDegrees=True)
     angle[undefined] = np.nan
-    angle = _upsample(angle, points.shape[:2], step_px)
-    if mask_holes:
-        angle[np.isnan(points[..., 2])] = np.nan  # no return, no normal
+    return angle
+
+
+def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
+                      max_depth_change: float = 0.05, step_px: int = 1) -> np.ndarray:
+    """Angle between the camera-facing surface normal and ``up``, float32 (H, W) degrees.
+
+    Equals ``arccos(estimate_normals(points) · up)``; NaN where there is no normal.
+    """
+    angle = coarse_surface_angle_deg(points, up, window_px, max_depth_change, step_px)
+    angle = upsample_grid(angle, points.shape[:2], step_px)
+    angle[np.isnan(points[..., 2])] = np.nan  # no return, no normal
     return angle

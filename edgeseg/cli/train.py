@@ -1,0 +1,68 @@
+"""``edgeseg train``: the three-stage training of thesis § 4.5 (see docs/training.md).
+
+Under ``torchrun --nproc_per_node=N -m edgeseg train …`` it trains with DistributedDataParallel
+(gloo on CPU, NCCL on GPU); the global batch stays ``batch_size x accumulate_steps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from edgeseg.cli.common import add_profile_arguments, profile_from_args
+from edgeseg.errors import InputError
+
+STAGE_CHOICES = ("rgb", "rgbh", "crf", "all")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``train``."""
+    p = sub.add_parser(
+        "train", help="train the FCN (+ CRF) in the thesis's stages",
+        description="Train on a dataset folder (edgeseg synth writes one): --stage all runs the "
+                    "profile's train.stages (thesis § 4.5: RGB only → RGB-H → + CRF). Writes "
+                    "checkpoints, CSV logs and learning curves under --out; Ctrl-C or SIGTERM "
+                    "writes a checkpoint first, and --resume RUN continues exactly.")
+    add_profile_arguments(p)
+    p.add_argument("--data", type=Path, help="dataset folder (dataset.yaml + rgb/depth/label)")
+    p.add_argument("--out", type=Path, help="run folder to create (new or empty)")
+    p.add_argument("--stage", choices=STAGE_CHOICES, default="all",
+                   help="one stage, or all of train.stages (default: all)")
+    p.add_argument("--resume", type=Path, metavar="RUN",
+                   help="continue the run in this folder (its profile, data and stages)")
+    p.add_argument("--init", type=Path, metavar="FILE",
+                   help="initial weights of the first stage: an edgeseg checkpoint, a state dict "
+                        "of that network or the stage before it, or torchvision VGG16 weights")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                   help="training device (default: CUDA if available)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Check the inputs, train, print where the model is."""
+    from edgeseg.train.loop import RunSpec, read_run_spec, train_run
+
+    if args.resume is not None:
+        extra = [flag for flag, value in (("--out", args.out), ("--init", args.init),
+                                          ("--data", args.data)) if value is not None]
+        extra += ["--set"] if args.overrides else []
+        if extra:
+            raise InputError(f"--resume: expected no {', '.join(extra)} (a resumed run keeps its "
+                             "profile, data and stages), got them")
+        spec = read_run_spec(args.resume, device=args.device, progress=not args.no_progress)
+    else:
+        if args.data is None or args.out is None:
+            raise InputError("expected --data DIR and --out RUN (or --resume RUN), got "
+                             f"{'neither' if args.data is None and args.out is None else 'one'}")
+        if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+            raise InputError(f"--out: expected a new or empty folder, got {args.out} holding files "
+                             f"(continue it with --resume {args.out})")
+        profile = profile_from_args(args)
+        stages = profile.train.stages if args.stage == "all" else (args.stage,)
+        spec = RunSpec(profile=profile, data_dir=args.data, out_dir=args.out, stages=tuple(stages),
+                       init_path=args.init, device=args.device, progress=not args.no_progress)
+    model_path = train_run(spec)
+    print(f"train: done; model {model_path} (evaluate with: edgeseg eval --model {model_path} "
+          f"--data DIR --split test --out DIR)")
+    return 0

@@ -1,0 +1,107 @@
+"""The ``train`` profile section: the training recipe of thesis § 4.3 and § 4.5.
+
+SGD with momentum, L2 weight decay 5e-4, one image per batch with gradients accumulated over
+10 iterations (thesis § 4.3), and the three stages of thesis § 4.5: ``rgb`` (the FCN on
+colour only), ``rgbh`` (its weights transplanted into the RGB-H net, fine-tuned on colour and
+height) and ``crf`` (the CRF-RNN added, fine-tuned end to end). Iteration counts are
+optimiser steps; one step consumes ``batch_size x accumulate_steps`` crops.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from edgeseg.config.checks import check_range
+from edgeseg.errors import ConfigError
+
+# contract: the stage names, in the only order they chain (edgeseg.train.stages relies on it).
+STAGE_ORDER = ("rgb", "rgbh", "crf")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """One stage: optimiser steps and base learning rate (of a per-pixel mean loss)."""
+
+    iterations: int = 1000
+    learning_rate: float = 1e-4
+
+    def __post_init__(self) -> None:
+        check_range("iterations", self.iterations, 1, 100_000_000)
+        check_range("learning_rate", self.learning_rate, 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train (thesis § 4.3, § 4.5); see docs/training.md.
+
+    stages: what ``edgeseg train --stage all`` runs, a chain out of rgb → rgbh → crf.
+    lr_schedule: "poly" (lr · (1 − step/iterations)^lr_power), "step" (× lr_gamma every
+        lr_step_every steps) or "constant".
+    crop_size: (width, height) random training crop in pixels; None = whole frames.
+    validate_every / checkpoint_every: in optimiser steps; 0 = only at the end of a stage.
+    val_max_frames: frames of ``val_split`` used per validation; 0 = all.
+    height_init_std: the RGB → RGB-H transplant's initial height weights (thesis § 4.5).
+    num_workers: DataLoader processes that prepare samples (0 = in the training process).
+    """
+
+    stages: tuple[str, ...] = STAGE_ORDER
+    rgb: StageConfig = field(default_factory=lambda: StageConfig(4000, 1e-4))
+    rgbh: StageConfig = field(default_factory=lambda: StageConfig(2000, 1e-4))
+    crf: StageConfig = field(default_factory=lambda: StageConfig(1000, 1e-5))
+    momentum: float = 0.9
+    weight_decay: float = 5e-4
+    batch_size: int = 1
+    accumulate_steps: int = 10
+    lr_schedule: Literal["poly", "step", "constant"] = "poly"
+    lr_power: float = 0.9
+    lr_step_every: int = 1000
+    lr_gamma: float = 0.1
+    crop_size: tuple[int, int] | None = (768, 432)
+    augment: bool = True
+    train_split: str = "train"
+    val_split: str = "val"
+    validate_every: int = 200
+    val_max_frames: int = 50
+    checkpoint_every: int = 100
+    trimap_width_px: float = 20.0
+    height_init_std: float = 1e-3
+    num_workers: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.stages:
+            raise ConfigError(f"stages: expected a chain out of {list(STAGE_ORDER)}, got []")
+        unknown = [s for s in self.stages if s not in STAGE_ORDER]
+        if unknown:
+            raise ConfigError(f"stages: expected names from {list(STAGE_ORDER)}, got {unknown}")
+        check_range("momentum", self.momentum, 0.0, 0.999)
+        check_range("weight_decay", self.weight_decay, 0.0, 1.0)
+        check_range("batch_size", self.batch_size, 1, 1024)
+        check_range("accumulate_steps", self.accumulate_steps, 1, 10_000)
+        if self.lr_schedule not in ("poly", "step", "constant"):
+            raise ConfigError(f"lr_schedule: expected poly, step or constant, got {self.lr_schedule!r}")
+        check_range("lr_power", self.lr_power, 0.0, 10.0)
+        check_range("lr_step_every", self.lr_step_every, 1, 100_000_000)
+        check_range("lr_gamma", self.lr_gamma, 0.0, 1.0)
+        if self.crop_size is not None:
+            w, h = self.crop_size
+            if not (16 <= w <= 8192 and 16 <= h <= 8192):
+                raise ConfigError(f"crop_size: expected [width, height] in 16..8192 or null, got "
+                                  f"{[w, h]}")
+        for name in ("train_split", "val_split"):
+            if not getattr(self, name):
+                raise ConfigError(f"{name}: expected a split name, got ''")
+        check_range("validate_every", self.validate_every, 0, 100_000_000)
+        check_range("val_max_frames", self.val_max_frames, 0, 100_000_000)
+        check_range("checkpoint_every", self.checkpoint_every, 0, 100_000_000)
+        check_range("trimap_width_px", self.trimap_width_px, 1.0, 1000.0)
+        check_range("height_init_std", self.height_init_std, 0.0, 1.0)
+        check_range("num_workers", self.num_workers, 0, 64)
+        check_range("seed", self.seed, 0, 2**32 - 1)
+
+    def stage(self, name: str) -> StageConfig:
+        """The ``StageConfig`` of stage ``name`` (rgb, rgbh or crf)."""
+        if name not in STAGE_ORDER:
+            raise ConfigError(f"stage: expected one of {list(STAGE_ORDER)}, got {name!r}")
+        return getattr(self, name)

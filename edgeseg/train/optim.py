@@ -1,0 +1,42 @@
+"""SGD with momentum and L2 weight decay (thesis § 4.3), and the learning-rate schedule.
+
+Weight decay applies to convolution kernels only: biases, L2-normalisation scales and CRF
+weights are not pulled towards zero (Caffe's FCN recipe sets ``decay_mult: 0`` on biases).
+Frozen tensors (the fixed bilinear 2x upsamplers, thesis § 4.4.2) are not optimised.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from edgeseg.config.train import StageConfig, TrainConfig
+
+
+def build_optimizer(net: nn.Module, *, train: TrainConfig, stage: StageConfig) -> torch.optim.SGD:
+    """SGD over ``net``'s trainable parameters: two groups, with and without weight decay."""
+    decay, no_decay = [], []
+    for name, param in net.named_parameters():
+        if not param.requires_grad:
+            continue
+        is_kernel = param.dim() > 1 and not name.startswith("crf.")
+        (decay if is_kernel else no_decay).append(param)
+    groups = [{"params": decay, "weight_decay": train.weight_decay},
+              {"params": no_decay, "weight_decay": 0.0}]
+    return torch.optim.SGD(groups, lr=stage.learning_rate, momentum=train.momentum)
+
+
+def learning_rate_factor(step: int, *, train: TrainConfig, iterations: int) -> float:
+    """The schedule's multiplier of the base learning rate at optimiser step ``step``."""
+    if train.lr_schedule == "poly":
+        return max(0.0, 1.0 - step / iterations) ** train.lr_power
+    if train.lr_schedule == "step":
+        return train.lr_gamma ** (step // train.lr_step_every)
+    return 1.0
+
+
+def build_scheduler(optimizer: torch.optim.Optimizer, *, train: TrainConfig,
+                    iterations: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """A ``LambdaLR`` stepping once per optimiser step with ``learning_rate_factor``."""
+    return torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: learning_rate_factor(step, train=train, iterations=iterations))

@@ -1,0 +1,96 @@
+"""Everything checked before the first training step, reported together.
+
+A run that would fail after an hour fails now, with one ``InputError`` listing every
+problem: the dataset's class list against the profile's, empty or missing splits, label
+values outside the class list and other bad files (``validate_dataset``), a crop larger than
+the frames, stages that do not chain, a process count that does not divide the
+accumulation. (``--init`` weights are checked against the network when it is built, also
+before the first step.)
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from edgeseg.config.schema import Profile
+from edgeseg.data.format import read_dataset_info
+from edgeseg.data.reader import DatasetReader, read_image_header, validate_dataset
+from edgeseg.errors import InputError
+from edgeseg.train.stages import chain_problems
+
+
+@dataclass
+class TrainingData:
+    """Readers of the training split and (None when absent) the validation split."""
+
+    train: DatasetReader
+    val: DatasetReader | None
+
+
+def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Sequence[str],
+                          world_size: int = 1) -> TrainingData:
+    """Open the splits and check them and the profile; ``InputError`` listing all problems."""
+    cfg = profile.train
+    problems = chain_problems(profile, stages)
+    if cfg.accumulate_steps % world_size:
+        problems.append(f"train.accumulate_steps: expected a multiple of the {world_size} "
+                        f"processes, got {cfg.accumulate_steps}")
+    if profile.balance.method == "ignore_subsample" and \
+            len(profile.balance.keep_fractions) != len(profile.classes.names):
+        problems.append(f"balance.keep_fractions: expected {len(profile.classes.names)} fractions "
+                        f"(one per class), got {len(profile.balance.keep_fractions)}")
+    try:
+        info = read_dataset_info(data_dir)
+    except InputError as err:
+        raise InputError("training cannot start:\n  " + "\n  ".join(problems + [str(err)])) from None
+    names = tuple(profile.classes.names)
+    if tuple(info.class_names) != names:
+        problems.append(f"{info.root}: expected the profile's classes {list(names)}, got "
+                        f"{list(info.class_names)}")
+    if info.ignore_index != profile.classes.ignore_index:
+        problems.append(f"{info.root}: expected ignore_index {profile.classes.ignore_index}, got "
+                        f"{info.ignore_index}")
+    splits = info.split_names()
+    train_records = [f for f in info.frames if f.split == cfg.train_split]
+    if not train_records:
+        problems.append(f"{info.root}: expected frames in the training split {cfg.train_split!r}, "
+                        f"got none (splits: {splits or 'none'})")
+    has_val = any(f.split == cfg.val_split for f in info.frames)
+    if cfg.validate_every > 0 and not has_val:
+        problems.append(f"{info.root}: train.validate_every {cfg.validate_every} expects frames in "
+                        f"the validation split {cfg.val_split!r}, got none (splits: {splits or 'none'}"
+                        "; set train.validate_every=0 to train without validation)")
+    if profile.data.validate:
+        for split in [cfg.train_split] + ([cfg.val_split] if has_val else []):
+            if split == cfg.train_split and not train_records:
+                continue
+            report = validate_dataset(info, split)
+            if not report.ok:
+                problems.append(report.summary(max_lines=10).replace("\n", "\n  "))
+    crop = cfg.crop_size
+    if crop is not None and train_records:
+        size_of = profile.augment.crop_size if (cfg.augment and profile.augment.enabled) else None
+        small = []
+        for record in train_records:
+            path = info.root / record.rgb
+            if size_of is not None:
+                w, h = size_of
+            elif path.is_file():
+                header = read_image_header(path)
+                w, h = header.width, header.height
+            else:
+                continue  # reported by the validation
+            if w < crop[0] or h < crop[1]:
+                small.append(f"{record.name} ({w}x{h})")
+        if small:
+            problems.append(f"train.crop_size {crop[0]}x{crop[1]}: expected frames at least that "
+                            f"large, got {len(small)} smaller: {', '.join(small[:5])}"
+                            f"{' …' if len(small) > 5 else ''}")
+    if problems:
+        raise InputError("training cannot start:\n  " + "\n  ".join(problems))
+    train = DatasetReader(info.root, split=cfg.train_split, validate=False,
+                          depth_scale_m=None)
+    val = DatasetReader(info.root, split=cfg.val_split, validate=False) if has_val else None
+    return TrainingData(train, val)

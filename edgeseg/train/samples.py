@@ -1,0 +1,108 @@
+"""The training sample stream: position → (epoch, frame) → augmented, balanced, cropped sample.
+
+Every sample is a pure function of (seed, stage, position in the stream), so a resumed run,
+a run with DataLoader workers and a DDP run with N processes all see exactly the samples of
+an uninterrupted single-process run: position p of stage s is frame ``order(s, p // F)[p % F]``
+of a seeded permutation (F frames), augmented with the frame dataset's (seed, epoch, index)
+randomness and cropped at a seeded offset.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+import torch
+
+from edgeseg.data.torch_dataset import SegmentationDataset
+from edgeseg.errors import InputError
+
+
+def sample_seed(seed: int, stage_index: int, position: int, stream: int) -> np.random.SeedSequence:
+    """The seed of one sample's randomness (stream: 0 order, 1 crop, 2 dropout)."""
+    return np.random.SeedSequence([seed, stage_index, position, stream])
+
+
+def dropout_seed(seed: int, stage_index: int, position: int) -> int:
+    """A torch seed for the forward pass of sample ``position`` (dropout masks follow the
+    sample, not the process, so DDP and resumed runs draw the same masks)."""
+    return int(sample_seed(seed, stage_index, position, 2).generate_state(1, np.uint64)[0] >> 1)
+
+
+class SampleStream(torch.utils.data.Dataset):
+    """Dataset over stream positions: ``stream[p]`` is the sample at position ``p``.
+
+    frames: the split's ``SegmentationDataset`` (augmenting and balancing as configured);
+    crop_size: (width, height) or None. Samples are those of ``SegmentationDataset`` plus
+    ``"position"``.
+    """
+
+    def __init__(self, frames: SegmentationDataset, *, seed: int, stage_index: int,
+                 crop_size: tuple[int, int] | None, ignore_index: int = 255) -> None:
+        if len(frames) == 0:
+            raise InputError("training split: expected at least one frame, got none")
+        self.frames = frames
+        self.seed = seed
+        self.stage_index = stage_index
+        self.crop_size = crop_size
+        self.ignore_index = ignore_index
+        self._orders: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return 2**62  # positions are unbounded; samplers say which ones to read
+
+    def frame_of(self, position: int) -> tuple[int, int]:
+        """(epoch, frame index) of stream position ``position``."""
+        n = len(self.frames)
+        epoch = position // n
+        if epoch not in self._orders:
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.stage_index, epoch]))
+            self._orders = {epoch: rng.permutation(n)}  # one epoch cached at a time
+        return epoch, int(self._orders[epoch][position % n])
+
+    def __getitem__(self, position: int) -> dict[str, torch.Tensor | int]:
+        epoch, index = self.frame_of(position)
+        self.frames.set_epoch(epoch)
+        sample = dict(self.frames[index])
+        sample["position"] = position
+        if self.crop_size is None:
+            return sample
+        width, height = self.crop_size
+        h, w = sample["labels"].shape
+        if w < width or h < height:
+            raise InputError(f"train.crop_size: expected frames of at least {width}x{height}, got "
+                             f"{w}x{h} (frame {index})")
+        rng = np.random.default_rng(sample_seed(self.seed, self.stage_index, position, 1))
+        y0 = int(rng.integers(0, h - height + 1))
+        x0 = int(rng.integers(0, w - width + 1))
+        for key in ("rgb", "depth"):
+            sample[key] = sample[key][:, y0:y0 + height, x0:x0 + width].contiguous()
+        sample["labels"] = sample["labels"][y0:y0 + height, x0:x0 + width].contiguous()
+        return sample
+
+
+class PositionSampler(torch.utils.data.Sampler[int]):
+    """Yields the stream positions one process reads, from ``start`` (a resumed run) on.
+
+    Optimiser step t consumes positions t·S … t·S + S − 1, S = batch_size · accumulate_steps;
+    micro-batch k of a step (batch_size positions) goes to rank k mod world_size.
+    """
+
+    def __init__(self, *, start_step: int, end_step: int, batch_size: int, accumulate_steps: int,
+                 rank: int = 0, world_size: int = 1) -> None:
+        if accumulate_steps % world_size:
+            raise InputError(f"train.accumulate_steps: expected a multiple of the {world_size} "
+                             f"processes, got {accumulate_steps}")
+        self.start, self.end = start_step, end_step
+        self.batch, self.accumulate = batch_size, accumulate_steps
+        self.rank, self.world = rank, world_size
+
+    def __len__(self) -> int:
+        return (self.end - self.start) * self.batch * (self.accumulate // self.world)
+
+    def __iter__(self) -> Iterator[int]:
+        per_step = self.batch * self.accumulate
+        for step in range(self.start, self.end):
+            for micro in range(self.rank, self.accumulate, self.world):
+                first = step * per_step + micro * self.batch
+                yield from range(first, first + self.batch)

@@ -1,0 +1,44 @@
+"""Validation during training: whole frames of the val split → confusion → thesis metrics."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from edgeseg.data.torch_dataset import SegmentationDataset
+from edgeseg.metrics import ConfusionAccumulator
+from edgeseg.model.net import SegmentationNet
+
+
+def predict_labels(net: SegmentationNet, rgb: torch.Tensor, depth: torch.Tensor | None) -> np.ndarray:
+    """uint8 (N, H, W) argmax labels of ``net`` in eval mode on batched inputs."""
+    with torch.no_grad():
+        scores = net(rgb, depth if net.depth_channels else None)
+    return scores.argmax(1).to(torch.uint8).cpu().numpy()
+
+
+def validate(net: SegmentationNet, frames: SegmentationDataset, *, class_names: Sequence[str],
+             ignore_index: int, trimap_widths_px: Sequence[float], max_frames: int = 0,
+             device: torch.device | None = None) -> dict[str, Any]:
+    """``ConfusionAccumulator.scores()`` of ``net`` over (the first ``max_frames`` of) ``frames``.
+
+    The net is put in eval mode (CRF with its inference iterations) and back in train mode.
+    """
+    device = device or torch.device("cpu")
+    accumulator = ConfusionAccumulator(class_names, ignore_index, trimap_widths_px)
+    count = len(frames) if max_frames <= 0 else min(max_frames, len(frames))
+    was_training = net.training
+    net.eval()
+    try:
+        for index in range(count):
+            sample = frames[index]
+            rgb = sample["rgb"][None].to(device)
+            depth = sample["depth"][None].to(device)
+            predicted = predict_labels(net, rgb, depth)[0]
+            accumulator.add(sample["labels"].numpy(), predicted)
+    finally:
+        net.train(was_training)
+    return accumulator.scores()
