@@ -107,9 +107,14 @@ def _to_plain(value: Any) -> Any:
     return value
 
 
+def section_to_dict(section: Any) -> dict[str, Any]:
+    """Any frozen config dataclass as plain YAML/JSON data (tuples become lists)."""
+    return _to_plain(dataclasses.asdict(section))
+
+
 def profile_to_dict(profile: Profile) -> dict[str, Any]:
     """The profile as plain YAML/JSON data (tuples become lists); inverse of ``profile_from_dict``."""
-    return _to_plain(dataclasses.asdict(profile))
+    return section_to_dict(profile)
 
 
 def profile_from_dict(data: dict[str, Any]) -> Profile:

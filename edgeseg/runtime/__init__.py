@@ -1,7 +1,8 @@
 """The torch-free runtime a robot process embeds (numpy, OpenCV, ONNX Runtime only).
 
-Today: frame loading, the shared preprocessing (ground plane → H/HHA) and reading an ONNX
-file's pipeline metadata. Inference, the fast CRF and per-stage profiling build on these.
+Frame loading, the shared preprocessing (ground plane → H/HHA), an ONNX Runtime segmenter
+that rebuilds its pipeline from the ONNX file's metadata, and the separable CRF in
+numpy/OpenCV. Per-stage profiling against the thesis baseline builds on these.
 Importing this package never imports torch or open3d (a test checks it).
 """
 
@@ -13,9 +14,12 @@ from edgeseg.preprocess.depth_encoding import EncodedDepth, encode_depth
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, fit_ground_plane
 from edgeseg.preprocess.network_input import prepare_network_input
 from edgeseg.preprocess.pipeline import FramePreprocessor, PreprocessedFrame
+from edgeseg.runtime.crf import CRFParameters, SeparableCRF
 from edgeseg.runtime.model_file import PipelineMetadata, read_pipeline_metadata
+from edgeseg.runtime.segmenter import OnnxSegmenter, Segmentation, frame_network_input
 
 __all__ = [
+    "CRFParameters",
     "EncodedDepth",
     "EncodingConfig",
     "Frame",
@@ -23,11 +27,15 @@ __all__ = [
     "GroundConfig",
     "GroundPlane",
     "GroundPlaneTracker",
+    "OnnxSegmenter",
     "PipelineMetadata",
     "PreprocessedFrame",
     "Profile",
+    "Segmentation",
+    "SeparableCRF",
     "encode_depth",
     "fit_ground_plane",
+    "frame_network_input",
     "load_frame",
     "prepare_network_input",
     "read_pipeline_metadata",

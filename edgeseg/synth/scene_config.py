@@ -426,13 +426,6 @@ def load_scene(name_or_path: str | Path = "warehouse") -> SceneConfig:
 
 def scene_to_dict(scene: SceneConfig) -> dict[str, Any]:
     """Plain YAML/JSON data of a scene (tuples become lists); inverse of ``scene_from_dict``."""
-    import dataclasses
+    from edgeseg.config.loader import section_to_dict
 
-    def plain(value: Any) -> Any:
-        if isinstance(value, tuple):
-            return [plain(v) for v in value]
-        if isinstance(value, dict):
-            return {k: plain(v) for k, v in value.items()}
-        return value
-
-    return plain(dataclasses.asdict(scene))
+    return section_to_dict(scene)
