@@ -73,6 +73,12 @@ def scale_to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.n
     if np.isnan(values).any():
         values = values.copy()
         cv2.patchNaNs(values, float(lo))
+    return _to_uint8(values, value_range)
+
+
+def _to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.ndarray:
+    """``scale_to_uint8`` for NaN-free float32 input (the encoder's inpainted channels)."""
+    lo, hi = value_range
     alpha = 255.0 / (hi - lo)
     # One saturating pass (round, clip to [0, 255]) instead of numpy's four.
     return cv2.addWeighted(values, alpha, values, 0.0, -lo * alpha, dtype=cv2.CV_8U)
@@ -105,7 +111,7 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     if config.channels == "h":
         values = inpaint_holes(height, config.inpaint_scale, config.inpaint_radius_px,
                                holes=no_return)[..., None]
-        image_u8 = scale_to_uint8(values[..., 0], config.height_range_m)[..., None]
+        image_u8 = _to_uint8(values[..., 0], config.height_range_m)[..., None]
         return EncodedDepth(values, image_u8, np.logical_not(no_return)[..., None])
     angle_args = (points, plane.normal, no_return, config)
     future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
@@ -114,8 +120,8 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px,
                               holes=no_return)
     h_plane, d_plane = cv2.split(filled_hd)
-    h_u8 = scale_to_uint8(h_plane, config.height_range_m)
-    d_u8 = scale_to_uint8(d_plane, config.disparity_range)
+    h_u8 = _to_uint8(h_plane, config.height_range_m)
+    d_u8 = _to_uint8(d_plane, config.disparity_range)
     filled_a, a_u8, holes_a = future.result() if future is not None else _angle_channel(*angle_args)
     values = cv2.merge([h_plane, d_plane, filled_a])
     image_u8 = cv2.merge([h_u8, d_u8, a_u8])
@@ -148,4 +154,4 @@ def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return
         holes = upsample_grid(coarse_holes.view(np.uint8), no_return.shape, step,
                               cv2.INTER_NEAREST).view(np.bool_)
         holes |= no_return
-    return filled, scale_to_uint8(filled, config.angle_range_deg), holes
+    return filled, _to_uint8(filled, config.angle_range_deg), holes

@@ -39,13 +39,14 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
     h, w = image.shape[:2]
     size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
     measured = np.logical_not(holes)
-    # The output doubles as the zero-filled source (copyTo zero-fills a new array outside
-    # its mask); its holes are overwritten at the end.
-    out = cv2.copyTo(image, measured.view(np.uint8))
-    weight_full = measured.astype(np.float32)
+    # The output doubles as the zero-filled source: copying the measured pixels into a zeroed
+    # array (one pass; faster than a fresh masked copy) leaves the holes at zero until the
+    # end, when they are overwritten.
+    out = np.zeros_like(image)
+    cv2.copyTo(image, measured.view(np.uint8), out)
     # NaN-aware area downsampling: each small pixel is the mean of its valid pixels only.
     total = cv2.resize(out, size, interpolation=cv2.INTER_AREA)
-    weight = cv2.resize(weight_full, size, interpolation=cv2.INTER_AREA)
+    weight = cv2.resize(measured.astype(np.float32), size, interpolation=cv2.INTER_AREA)
     if total.ndim == 2:
         total = total[..., None]
     if weight.ndim == 2:
@@ -65,5 +66,5 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
     filled = cv2.resize(small_image, (w, h), interpolation=cv2.INTER_LINEAR)
     # Only hole pixels are written: every valid value stays bit-identical. (A 2-D mask
     # applies to all channels of a multi-channel image.)
-    cv2.copyTo(filled, holes.view(np.uint8), out)
+    cv2.copyTo(filled.reshape(image.shape), holes.view(np.uint8), out)
     return out
