@@ -26,6 +26,7 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write_png, atomic_write_text
 from edgeseg.benchmarks.crf_agreement import AgreementAccumulator
+from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.config.model import CRFConfig
 from edgeseg.config.schema import Profile
 from edgeseg.report import environment_info, markdown_table, write_json
@@ -60,16 +61,6 @@ def pydensecrf_labels(rgb: np.ndarray, unary_logits: np.ndarray, config: CRFConf
     return q.reshape(c, h, w).argmax(0).astype(np.uint8), end - start, end - setup_start
 
 
-def _median_seconds(fn: Any, repeats: int) -> tuple[Any, float]:
-    result = fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        result = fn()
-        times.append(time.perf_counter() - start)
-    return result, statistics.median(times)
-
-
 def _torch_seconds(config: CRFConfig, rgb: np.ndarray, unary: np.ndarray) -> float:
     import torch
 
@@ -100,7 +91,7 @@ def run_crf_benchmark(*, out_dir: Path, config: CRFConfig, frames: int = 8, widt
                       desc="crf benchmark", unit="frame"):
         reference, ref_s, ref_total_s = pydensecrf_labels(frame.rgb, frame.unary_logits, config,
                                              config.iterations_infer)
-        labels, ours_s = _median_seconds(lambda f=frame: ours.refine_labels(f.unary_logits, f.rgb),
+        labels, ours_s = median_seconds(lambda f=frame: ours.refine_labels(f.unary_logits, f.rgb),
                                          repeats)
         unary = frame.unary_logits.argmax(0).astype(np.uint8)
         agreement = acc.add(ours=labels, reference=reference, unary=unary, truth=frame.labels)

@@ -10,8 +10,6 @@ Median of ``repeats`` runs after one warm-up. Results: JSON + Markdown + printed
 from __future__ import annotations
 
 import dataclasses
-import statistics
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -19,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from edgeseg.atomic import atomic_write_text
+from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.camera import Intrinsics
 from edgeseg.config.schema import Profile
 from edgeseg.preprocess.depth_encoding import encode_depth
@@ -35,13 +34,7 @@ BENCH_SIZES = {"960x540": KINECT_COLOR.scaled(960, 540), "512x424": KINECT_DEPTH
 
 def median_ms(fn: Callable[[], Any], repeats: int) -> float:
     """Median wall time of ``fn`` in milliseconds over ``repeats`` calls after one warm-up."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times)
+    return median_seconds(fn, repeats)[1] * 1e3
 
 
 def _open3d_cloud(points: np.ndarray) -> Any:

@@ -23,17 +23,30 @@ class PipelineMetadata:
     edgeseg_version: str
 
 
-def read_pipeline_metadata(path: str | Path) -> PipelineMetadata:
-    """Read and validate the ``edgeseg.pipeline`` metadata of an ONNX file."""
+def open_session(path: str | Path, options: object | None = None,
+                 providers: tuple[str, ...] = ("CPUExecutionProvider",)) -> object:
+    """An ``onnxruntime.InferenceSession`` for ``path``; ``InputError`` for a missing or bad file."""
     import onnxruntime as ort
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"expected an ONNX file, got missing path {path}")
     try:
-        session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        return ort.InferenceSession(str(path), options, providers=list(providers))
     except Exception as err:  # onnxruntime raises its own exception types
         raise InputError(f"{path}: expected a valid ONNX model, got {err}") from None
+
+
+def read_pipeline_metadata(path: str | Path) -> PipelineMetadata:
+    """Read and validate the ``edgeseg.pipeline`` metadata of an ONNX file."""
+    return pipeline_metadata_of(open_session(path), path)
+
+
+def pipeline_metadata_of(session: object, path: str | Path) -> PipelineMetadata:
+    """The pipeline metadata of an open ``onnxruntime.InferenceSession`` (``path`` for errors).
+
+    Lets a caller that runs the model read its pipeline without loading the file twice.
+    """
     meta = session.get_modelmeta().custom_metadata_map
     if METADATA_KEY not in meta:
         raise InputError(f"{path}: expected edgeseg pipeline metadata ({METADATA_KEY!r}), got "

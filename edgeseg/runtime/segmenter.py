@@ -17,7 +17,7 @@ from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.network_input import prepare_network_input
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.model_file import read_pipeline_metadata
+from edgeseg.runtime.model_file import open_session, pipeline_metadata_of
 
 INPUT_RGB, INPUT_DEPTH, OUTPUT_SCORES = "rgb", "depth", "scores"
 
@@ -52,14 +52,15 @@ class OnnxSegmenter:
                  providers: tuple[str, ...] = ("CPUExecutionProvider",)) -> None:
         import onnxruntime as ort
 
-        meta = read_pipeline_metadata(path)
         self.path = Path(path)
-        self.profile = meta.profile
-        self.class_names = meta.class_names
         options = ort.SessionOptions()
         if threads is not None:
             options.intra_op_num_threads = threads
-        self.session = ort.InferenceSession(str(path), options, providers=list(providers))
+        # One session serves both the metadata and inference: the file is loaded once.
+        self.session = open_session(path, options, providers)
+        meta = pipeline_metadata_of(self.session, path)
+        self.profile = meta.profile
+        self.class_names = meta.class_names
         self.input_names = tuple(i.name for i in self.session.get_inputs())
         if INPUT_RGB not in self.input_names:
             raise InputError(f"{path}: expected an input named {INPUT_RGB!r}, got "
