@@ -27,7 +27,11 @@ demo: $(STAMP)
 	$(BIN)/edgeseg encode tests/data/esanet/sample_depth.png --rgb tests/data/esanet/sample_rgb.png \
 		--intrinsics 365.5,365.5,255.5,211.5 --depth-scale 0.0001 --max-valid-raw 65534 \
 		--profile esanet --out demo_out/esanet
-	@echo "demo: previews in demo_out/*/*_preview.png, timings in demo_out/*/encode.md"
+	@# The bundled default model (edgeseg/pretrained/MODEL_CARD.md) on six synthetic frames.
+	$(BIN)/edgeseg eval --model edgeseg/pretrained/edge_rgbh_crf.onnx --data tests/data/warehouse \
+		--split test --out demo_out/segment --overlays 6 --no-progress
+	@echo "demo: encodings in demo_out/{mosd,esanet}/ (previews, encode.md timings);" \
+		"segmentation overlays and report in demo_out/segment/ (metrics.md, overlays/)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -1,21 +1,35 @@
 # An edge profile that trains on 2 CPU cores: the thesis's graph (VGG16 FCN-8s, L2-normalised
-# score fusion, RGB-H early fusion, CRF-RNN) at 1/8 width with the reduced 3x3 x 1024 fc6, on
-# 320x180 frames. See docs/training.md.
+# score fusion, RGB-H early fusion, CRF-RNN) at 1/4 width with the reduced 3x3 x 1024 fc6, on
+# 320x180 frames, trained from scratch. Two departures from the thesis, both because there
+# are no ImageNet weights to fine-tune (measured in docs/training.md): BatchNorm after every
+# convolution and Adam instead of SGD. The default model (edgeseg/models/) is this profile.
 extends: thesis.yaml
 name: edge
-description: Thesis network at 1/8 width, reduced fc6, 320x180 frames; trains on a CPU.
+description: Thesis network at 1/4 width, reduced fc6, BatchNorm, 320x180 frames; trains on a CPU.
 data:
   resolution: [320, 180]
 model:
   fc6: reduced
   fc6_dilation: 3
-  width_multiplier: 0.125
+  width_multiplier: 0.25
+  norm: batch
+  # The thesis's 100/10/10 suit pretrained features; from scratch they give logits of ±40
+  # and losses of 10–26 at the first step.
+  score_scale_init: [10.0, 2.0, 2.0]
+# The thesis's kernels are in pixels of 960x540 frames; these are the same at 320x180.
+crf:
+  theta_alpha_px: 27.0
+  theta_gamma_px: 1.0
+  downsample: 4
 train:
-  rgb: {iterations: 300, learning_rate: 0.01}
-  rgbh: {iterations: 150, learning_rate: 0.005}
-  crf: {iterations: 80, learning_rate: 0.001}
-  accumulate_steps: 2
+  optimizer: adam
+  weight_decay: 0.0001
+  rgb: {iterations: 4000, learning_rate: 0.002}
+  rgbh: {iterations: 2000, learning_rate: 0.001}
+  crf: {iterations: 600, learning_rate: 0.0002}
+  batch_size: 4
+  accumulate_steps: 1
   crop_size: [256, 144]
-  validate_every: 50
-  val_max_frames: 12
+  validate_every: 250
+  val_max_frames: 20
   checkpoint_every: 50

@@ -86,6 +86,8 @@ model:
   width_multiplier: 1.0
   init: msra
   classifier_init_std: 0.01
+  # not in the thesis: "batch" adds BatchNorm for thin nets trained from scratch (edge profiles).
+  norm: none
 # CRF-RNN (thesis § 2.3, § 4.4.2): weights 3 (spatial) and 4 (bilateral), 5 iterations in
 # training, 10 at inference; separable message passing on a 1/8 grid + colour-guided upsampling.
 crf:
@@ -112,6 +114,7 @@ train:
   rgb: {iterations: 4000, learning_rate: 0.0001}
   rgbh: {iterations: 2000, learning_rate: 0.0001}
   crf: {iterations: 1000, learning_rate: 0.00001}
+  optimizer: sgd
   momentum: 0.9
   weight_decay: 0.0005
   batch_size: 1

@@ -28,15 +28,26 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]
                                 "train.validate_every=0")
     model = train_run(RunSpec(profile=profile, data_dir=data, out_dir=root / "run",
                               stages=profile.train.stages, progress=False))
-    from edgeseg.export.onnx_graph import export_onnx
-    from edgeseg.model import build_model_from_profile
-    from edgeseg.model.weights import load_weights
-
-    payload = load_checkpoint(model)
-    net = build_model_from_profile(payload["profile"])
-    load_weights(net, payload["model"])
-    onnx_path = export_onnx(net, payload["profile"], root / "model.onnx", example_size=(64, 96))
+    onnx_path = root / "model.onnx"
+    assert main(["export", "--model", str(model), "--out", str(onnx_path)]) == 0
     return data, model, onnx_path
+
+
+def test_export_writes_a_self_describing_graph_and_never_overwrites(
+        trained: tuple[Path, Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    _, model, onnx_path = trained
+    from edgeseg.runtime.model_file import read_pipeline_metadata
+
+    metadata = read_pipeline_metadata(onnx_path)
+    assert metadata.profile == load_checkpoint(model)["profile"]
+    before = onnx_path.read_bytes()
+    assert main(["export", "--model", str(model), "--out", str(onnx_path)]) == 2
+    assert "existing" in capsys.readouterr().err and onnx_path.read_bytes() == before
+    assert main(["export", "--model", str(model), "--out", str(tmp_path / "model.bin")]) == 2
+    assert ".onnx" in capsys.readouterr().err
+    assert main(["export", "--model", str(tmp_path / "none.pt"), "--out",
+                 str(tmp_path / "m.onnx")]) == 2
+    assert not (tmp_path / "m.onnx").exists()
 
 
 def _eval(model: Path, data: Path, out: Path) -> dict:
@@ -91,3 +102,26 @@ def test_runtime_segmenter_and_eval_stay_free_of_torch() -> None:
             "print('torch' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_ablation_table_compares_models_on_one_split(trained: tuple[Path, Path, Path],
+                                                     tmp_path: Path) -> None:
+    from edgeseg.benchmarks.ablation import main as ablation_main
+    from edgeseg.benchmarks.ablation import parse_named_models
+    from edgeseg.errors import InputError
+
+    data, model, onnx_path = trained
+    out = tmp_path / "ablation"
+    assert ablation_main([f"torch={model}", f"onnx={onnx_path}", "--data", str(data), "--out",
+                          str(out)]) == 0
+    rows = json.loads((out / "ablation.json").read_text())["rows"]
+    assert [r["name"] for r in rows] == ["torch", "onnx"]
+    reference = _eval(model, data, tmp_path / "eval")
+    assert rows[0]["mIU"] == pytest.approx(reference["mIU"])
+    assert rows[1]["mIU"] == pytest.approx(rows[0]["mIU"], abs=0.01)
+    table = (out / "ablation.md").read_text()
+    assert "| torch |" in table and "IU ground" in table and (out / "ablation.png").stat().st_size
+    with pytest.raises(InputError, match="NAME=PATH"):
+        parse_named_models(["model.pt"])
+    with pytest.raises(InputError, match="unique"):
+        parse_named_models(["a=x.pt", "a=y.pt"])

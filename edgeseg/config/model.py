@@ -39,6 +39,10 @@ class ModelConfig:
         so tests and CPU training use thin versions of the same network.
     init: "msra" or "xavier" for convolutions trained from scratch (biases 0; upsampling
         layers bilinear; classifiers Gaussian with ``classifier_init_std``).
+    norm: "none" (the thesis's VGG16) or "batch": BatchNorm between every VGG16 convolution
+        (fc6 and fc7 included) and its ReLU. Not in the thesis, which fine-tuned ImageNet
+        weights; thin nets trained from scratch on a CPU need it (docs/training.md). Inference
+        folds it into the convolutions; VGG16 streams only.
     """
 
     input: Literal["rgb", "rgb_h", "rgb_hha"] = "rgb_h"
@@ -55,6 +59,7 @@ class ModelConfig:
     width_multiplier: float = 1.0
     init: Literal["msra", "xavier"] = "msra"
     classifier_init_std: float = 0.01
+    norm: Literal["none", "batch"] = "none"
 
     def __post_init__(self) -> None:
         allowed = {"rgb": ("none",), "rgb_h": ("early",), "rgb_hha": ("early", "late")}
@@ -69,6 +74,11 @@ class ModelConfig:
         if self.fc7_l2_norm and not (self.input == "rgb_hha" and self.fusion == "early"):
             raise ConfigError(f"fc7_l2_norm: expects input 'rgb_hha' with fusion 'early', got "
                               f"input {self.input!r} with fusion {self.fusion!r}")
+        if self.norm not in ("none", "batch"):
+            raise ConfigError(f"norm: expected 'none' or 'batch', got {self.norm!r}")
+        if self.norm == "batch" and self.depth_backbone == "alexnet":
+            raise ConfigError("norm: 'batch' expects VGG16 streams, got depth_backbone 'alexnet' "
+                              "(use norm: none)")
         check_range("fc6_dilation", self.fc6_dilation, 1, 16)
         if self.fc6 == "original" and self.fc6_dilation != 1:
             raise ConfigError(f"fc6_dilation: the original 7x7 fc6 expects dilation 1, got "

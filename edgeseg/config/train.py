@@ -36,6 +36,10 @@ class TrainConfig:
     """How to train (thesis § 4.3, § 4.5); see docs/training.md.
 
     stages: what ``edgeseg train --stage all`` runs, a chain out of rgb → rgbh → crf.
+    optimizer: "sgd" (the thesis: SGD with ``momentum``, L2 ``weight_decay`` on kernels) or
+        "adam" (``momentum`` is β₁, decoupled weight decay as in AdamW): not in the thesis;
+        thin nets trained from scratch without ImageNet weights converge far faster with it
+        (docs/training.md has the comparison).
     lr_schedule: "poly" (lr · (1 − step/iterations)^lr_power), "step" (× lr_gamma every
         lr_step_every steps) or "constant".
     crop_size: (width, height) random training crop in pixels; None = whole frames.
@@ -49,6 +53,7 @@ class TrainConfig:
     rgb: StageConfig = field(default_factory=lambda: StageConfig(4000, 1e-4))
     rgbh: StageConfig = field(default_factory=lambda: StageConfig(2000, 1e-4))
     crf: StageConfig = field(default_factory=lambda: StageConfig(1000, 1e-5))
+    optimizer: Literal["sgd", "adam"] = "sgd"
     momentum: float = 0.9
     weight_decay: float = 5e-4
     batch_size: int = 1
@@ -75,6 +80,8 @@ class TrainConfig:
         unknown = [s for s in self.stages if s not in STAGE_ORDER]
         if unknown:
             raise ConfigError(f"stages: expected names from {list(STAGE_ORDER)}, got {unknown}")
+        if self.optimizer not in ("sgd", "adam"):
+            raise ConfigError(f"optimizer: expected 'sgd' or 'adam', got {self.optimizer!r}")
         check_range("momentum", self.momentum, 0.0, 0.999)
         check_range("weight_decay", self.weight_decay, 0.0, 1.0)
         check_range("batch_size", self.batch_size, 1, 1024)

@@ -50,14 +50,9 @@ class CheckpointPredictor:
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
         import torch
 
-        from edgeseg.model import build_model_from_profile
-        from edgeseg.model.weights import load_weights
-        from edgeseg.train.checkpoint import load_checkpoint
+        from edgeseg.train.checkpoint import load_trained_net
 
-        payload = load_checkpoint(path)
-        self.profile = payload["profile"]
-        self.net = build_model_from_profile(self.profile, seed=0)
-        load_weights(self.net, payload["model"], what=f"checkpoint {path}")
+        self.net, self.profile, _ = load_trained_net(path)
         self.device = torch.device(device)
         self.net.to(self.device).eval()
         self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)

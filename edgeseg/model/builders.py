@@ -32,7 +32,8 @@ def build_fcn8s(*, config: ModelConfig, num_classes: int, in_channels: int = 3,
                  fc6_kernel=config.fc6_kernel, fc6_dilation=config.fc6_dilation,
                  dropout=config.dropout, height_channels=height_channels,
                  score_l2_norm=config.score_l2_norm, score_scale_init=config.score_scale_init,
-                 learn_final_upsample=config.learn_final_upsample)
+                 learn_final_upsample=config.learn_final_upsample,
+                 batch_norm=config.norm == "batch")
 
 
 def build_fcn(*, config: ModelConfig, num_classes: int) -> nn.Module:
@@ -48,7 +49,8 @@ def build_fcn(*, config: ModelConfig, num_classes: int) -> nn.Module:
                               score_l2_norm=config.score_l2_norm,
                               score_scale_init=config.score_scale_init,
                               fc7_l2_norm=config.fc7_l2_norm, fc7_scale_init=config.fc7_scale_init,
-                              learn_final_upsample=config.learn_final_upsample)
+                              learn_final_upsample=config.learn_final_upsample,
+                              batch_norm=config.norm == "batch")
     rgb_net = build_fcn8s(config=config, num_classes=num_classes)
     if config.depth_backbone == "alexnet":
         depth_net: nn.Module = AlexNetFCN32s(in_channels=3, num_classes=num_classes,

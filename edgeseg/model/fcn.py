@@ -76,11 +76,12 @@ class FCN8s(nn.Module):
     def __init__(self, *, in_channels: int, num_classes: int, width_multiplier: float,
                  fc_channels: int, fc6_kernel: int, fc6_dilation: int, dropout: float,
                  height_channels: int, score_l2_norm: bool,
-                 score_scale_init: tuple[float, float, float], learn_final_upsample: bool) -> None:
+                 score_scale_init: tuple[float, float, float], learn_final_upsample: bool,
+                 batch_norm: bool = False) -> None:
         super().__init__()
-        self.features = VGG16Features(in_channels, width_multiplier)
+        self.features = VGG16Features(in_channels, width_multiplier, batch_norm)
         self.head = FullyConvHead(self.features.channels["pool5"], fc_channels, fc6_kernel,
-                                  fc6_dilation, dropout)
+                                  fc6_dilation, dropout, batch_norm)
         self.decoder = _decoder(self.features, self.head, fc7_channels=fc_channels,
                                 num_classes=num_classes, height_channels=height_channels,
                                 score_l2_norm=score_l2_norm, score_scale_init=score_scale_init,
@@ -101,13 +102,16 @@ class EarlyFusionFCN(nn.Module):
     def __init__(self, *, num_classes: int, width_multiplier: float, fc_channels: int,
                  fc6_kernel: int, fc6_dilation: int, dropout: float, score_l2_norm: bool,
                  score_scale_init: tuple[float, float, float], fc7_l2_norm: bool,
-                 fc7_scale_init: float, learn_final_upsample: bool) -> None:
+                 fc7_scale_init: float, learn_final_upsample: bool,
+                 batch_norm: bool = False) -> None:
         super().__init__()
-        self.rgb_features = VGG16Features(3, width_multiplier)
-        self.depth_features = VGG16Features(3, width_multiplier)
+        self.rgb_features = VGG16Features(3, width_multiplier, batch_norm)
+        self.depth_features = VGG16Features(3, width_multiplier, batch_norm)
         pool5 = self.rgb_features.channels["pool5"]
-        self.rgb_head = FullyConvHead(pool5, fc_channels, fc6_kernel, fc6_dilation, dropout)
-        self.depth_head = FullyConvHead(pool5, fc_channels, fc6_kernel, fc6_dilation, dropout)
+        self.rgb_head = FullyConvHead(pool5, fc_channels, fc6_kernel, fc6_dilation, dropout,
+                                      batch_norm)
+        self.depth_head = FullyConvHead(pool5, fc_channels, fc6_kernel, fc6_dilation, dropout,
+                                        batch_norm)
         self.fc7_norms = None
         if fc7_l2_norm:
             self.fc7_norms = nn.ModuleList(L2NormScale(fc_channels, fc7_scale_init) for _ in range(2))

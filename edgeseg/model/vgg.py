@@ -25,17 +25,25 @@ def scaled(channels: int, width_multiplier: float) -> int:
 class VGG16Features(nn.Module):
     """conv1_1 … pool5 with ReLUs; 2x2 max-pools in ceil mode so any input size works.
 
+    ``batch_norm`` puts a BatchNorm (``bn1_1`` …) between each convolution and its ReLU: not
+    in the thesis (it fine-tuned ImageNet weights); it lets thin nets train from scratch, and
+    inference folds it into the convolution (ONNX Runtime's Conv+BatchNormalization fusion).
+
     forward(x (N, in_channels, H, W)) → (pool3, pool4, pool5) at strides 8, 16, 32.
     """
 
-    def __init__(self, in_channels: int = 3, width_multiplier: float = 1.0) -> None:
+    def __init__(self, in_channels: int = 3, width_multiplier: float = 1.0,
+                 batch_norm: bool = False) -> None:
         super().__init__()
         self.channels: dict[str, int] = {}
+        self.batch_norm = batch_norm
         previous = in_channels
         for stage, count, width in VGG16_STAGES:
             for i in range(count):
                 out = scaled(width, width_multiplier)
                 self.add_module(f"conv{stage}_{i + 1}", nn.Conv2d(previous, out, 3, padding=1))
+                if batch_norm:
+                    self.add_module(f"bn{stage}_{i + 1}", nn.BatchNorm2d(out))
                 previous = out
             self.channels[f"pool{stage}"] = previous
         self.relu = nn.ReLU(inplace=True)
@@ -45,7 +53,10 @@ class VGG16Features(nn.Module):
         pools = []
         for stage, count, _ in VGG16_STAGES:
             for i in range(count):
-                x = self.relu(getattr(self, f"conv{stage}_{i + 1}")(x))
+                x = getattr(self, f"conv{stage}_{i + 1}")(x)
+                if self.batch_norm:
+                    x = getattr(self, f"bn{stage}_{i + 1}")(x)
+                x = self.relu(x)
             x = self.pool(x)
             pools.append(x)
         return pools[2], pools[3], pools[4]
@@ -53,22 +64,25 @@ class VGG16Features(nn.Module):
 
 class FullyConvHead(nn.Module):
     """fc6 (k x k conv, "same" padding, optional dilation) → ReLU → dropout → fc7 (1x1) → ReLU →
-    dropout: the fully connected layers of VGG16 as convolutions (thesis fig. 2.7).
+    dropout: the fully connected layers of VGG16 as convolutions (thesis fig. 2.7);
+    ``batch_norm`` adds ``bn6`` / ``bn7`` before the ReLUs (see ``VGG16Features``).
 
     forward(pool5 (N, C5, h, w)) → fc7 (N, fc_channels, h, w).
     """
 
     def __init__(self, in_channels: int, fc_channels: int, kernel_size: int, dilation: int,
-                 dropout: float) -> None:
+                 dropout: float, batch_norm: bool = False) -> None:
         super().__init__()
         self.fc6 = nn.Conv2d(in_channels, fc_channels, kernel_size,
                              padding=dilation * (kernel_size // 2), dilation=dilation)
         self.fc7 = nn.Conv2d(fc_channels, fc_channels, 1)
+        self.bn6 = nn.BatchNorm2d(fc_channels) if batch_norm else nn.Identity()
+        self.bn7 = nn.BatchNorm2d(fc_channels) if batch_norm else nn.Identity()
         self.relu = nn.ReLU(inplace=True)
         self.drop6 = nn.Dropout(dropout)
         self.drop7 = nn.Dropout(dropout)
         self.out_channels = fc_channels
 
     def forward(self, pool5: torch.Tensor) -> torch.Tensor:
-        x = self.drop6(self.relu(self.fc6(pool5)))
-        return self.drop7(self.relu(self.fc7(x)))
+        x = self.drop6(self.relu(self.bn6(self.fc6(pool5))))
+        return self.drop7(self.relu(self.bn7(self.fc7(x))))

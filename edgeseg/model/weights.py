@@ -189,9 +189,13 @@ def load_vgg16_weights(net: SegmentationNet, path: str | Path) -> list[str]:
     conv1_1 of a stream whose input has other than 3 channels is left as initialised. Returns
     the names of the parameters that were set.
     """
+    streams = _vgg_streams(net)
+    if any(features.batch_norm for features, _ in streams):
+        raise InputError(f"VGG16 weights {path}: expected a net with model.norm 'none' (the "
+                         f"torchvision VGG16 has no BatchNorm), got model.norm 'batch'")
     vgg = load_state_dict_file(path)
     loaded = []
-    for features, head in _vgg_streams(net):
+    for features, head in streams:
         tensors = vgg16_to_fcn_tensors(vgg, fc_channels=head.out_channels,
                                        fc6_kernel=head.fc6.kernel_size[0])
         targets = {**{f"{n}.{p}": getattr(features, n) for n in CONV_NAMES for p in ("weight", "bias")},

@@ -93,3 +93,19 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
                          f"{payload['format']}")
     payload["profile"] = profile_from_dict(payload["profile"])
     return payload
+
+
+def load_trained_net(path: str | Path) -> tuple[Any, Profile, dict[str, Any]]:
+    """The ``SegmentationNet`` of a checkpoint in eval mode, its profile and the payload.
+
+    Any edgeseg checkpoint works (``RUN/model.pt``, ``RUN/<stage>/last.pt``): the network is
+    rebuilt from the profile it carries and its weights are loaded strictly.
+    """
+    from edgeseg.model import build_model_from_profile
+    from edgeseg.model.weights import load_weights
+
+    payload = load_checkpoint(path)
+    profile = payload["profile"]
+    net = build_model_from_profile(profile, seed=0)
+    load_weights(net, payload["model"], what=f"checkpoint {path}")
+    return net.eval(), profile, payload

@@ -1,4 +1,4 @@
-"""SGD with momentum and L2 weight decay (thesis § 4.3), and the learning-rate schedule.
+"""SGD with momentum and L2 weight decay (thesis § 4.3) or Adam(W), and the learning-rate schedule.
 
 Weight decay applies to convolution kernels only: biases, L2-normalisation scales and CRF
 weights are not pulled towards zero (Caffe's FCN recipe sets ``decay_mult: 0`` on biases).
@@ -13,8 +13,10 @@ from torch import nn
 from edgeseg.config.train import StageConfig, TrainConfig
 
 
-def build_optimizer(net: nn.Module, *, train: TrainConfig, stage: StageConfig) -> torch.optim.SGD:
-    """SGD over ``net``'s trainable parameters: two groups, with and without weight decay."""
+def build_optimizer(net: nn.Module, *, train: TrainConfig,
+                    stage: StageConfig) -> torch.optim.Optimizer:
+    """``train.optimizer`` over ``net``'s trainable parameters: two groups, with and without
+    weight decay (SGD: L2 added to the gradient; Adam: decoupled, as AdamW)."""
     decay, no_decay = [], []
     for name, param in net.named_parameters():
         if not param.requires_grad:
@@ -23,6 +25,8 @@ def build_optimizer(net: nn.Module, *, train: TrainConfig, stage: StageConfig) -
         (decay if is_kernel else no_decay).append(param)
     groups = [{"params": decay, "weight_decay": train.weight_decay},
               {"params": no_decay, "weight_decay": 0.0}]
+    if train.optimizer == "adam":
+        return torch.optim.AdamW(groups, lr=stage.learning_rate, betas=(train.momentum, 0.999))
     return torch.optim.SGD(groups, lr=stage.learning_rate, momentum=train.momentum)
 
 
