@@ -26,7 +26,10 @@ train:
   weight_decay: 0.0001
   rgb: {iterations: 4000, learning_rate: 0.002}
   rgbh: {iterations: 2000, learning_rate: 0.001}
-  crf: {iterations: 600, learning_rate: 0.0002}
+  # The last stage sees the natural class frequencies: ignore-label subsampling (keeping 20 %
+  # of ground and 15 % of void) teaches the net to over-predict the rare classes (high PA, low
+  # IU); 600 unbalanced steps with the CRF recalibrate it (docs/training.md, docs/results.md).
+  crf: {iterations: 600, learning_rate: 0.0002, balance: false}
   batch_size: 4
   accumulate_steps: 1
   crop_size: [256, 144]

@@ -43,6 +43,21 @@ def test_loss_decreases(data_dir: Path, tmp_path: Path) -> None:
     assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
 
 
+def test_a_stage_without_balancing_trains_on_natural_frequencies(data_dir: Path,
+                                                                   tmp_path: Path) -> None:
+    common = ("train.stages=[rgbh]", "train.accumulate_steps=1", "train.rgbh.iterations=3",
+              "train.rgbh.learning_rate=0.01")
+    weights = {}
+    for name, extra in (("none", ["balance.method=none"]),
+                        ("off", ["balance.method=ignore_subsample", "train.rgbh.balance=false"]),
+                        ("on", ["balance.method=ignore_subsample"])):
+        train_run(_spec(tiny_rgbh_profile(*common, *extra), data_dir, tmp_path / name))
+        weights[name] = load_checkpoint(tmp_path / name / "rgbh/last.pt")["model"]
+    for key, value in weights["none"].items():
+        assert torch.equal(value, weights["off"][key]), key
+    assert any(not torch.equal(v, weights["on"][k]) for k, v in weights["none"].items())
+
+
 STAGED = ("train.rgb.iterations=3", "train.rgbh.iterations=3", "train.crf.iterations=2",
           "train.validate_every=2", "train.checkpoint_every=1", "balance.method=inverse_frequency")
 

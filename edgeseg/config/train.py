@@ -21,10 +21,16 @@ STAGE_ORDER = ("rgb", "rgbh", "crf")
 
 @dataclass(frozen=True)
 class StageConfig:
-    """One stage: optimiser steps and base learning rate (of a per-pixel mean loss)."""
+    """One stage: optimiser steps and base learning rate (of a per-pixel mean loss).
+
+    balance: apply the profile's ``balance`` section in this stage (the thesis: every stage).
+        False trains on the natural class frequencies: a last stage run that way undoes the
+        over-prediction of rare classes that ignore-label subsampling teaches (docs/training.md).
+    """
 
     iterations: int = 1000
     learning_rate: float = 1e-4
+    balance: bool = True
 
     def __post_init__(self) -> None:
         check_range("iterations", self.iterations, 1, 100_000_000)

@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -210,10 +210,12 @@ def train_stage(spec: RunSpec, ctx: DistContext, data: TrainingData, *, stage: s
         log = TrainLog(names, rows.get("train"), rows.get("val"))
         restore_rng_state(resume["rng"])
 
-    frames = SegmentationDataset(data.train, profile, augment=cfg.augment, balance_labels=True,
-                                 seed=cfg.seed)
+    # A stage with ``balance: false`` sees the natural class frequencies (loss and labels).
+    balance = profile.balance if stage_cfg.balance else replace(profile.balance, method="none")
+    frames = SegmentationDataset(data.train, profile, augment=cfg.augment,
+                                 balance_labels=stage_cfg.balance, seed=cfg.seed)
     val_frames = None if data.val is None else SegmentationDataset(data.val, profile, seed=cfg.seed)
-    class_pixels = data.train.class_pixels() if profile.balance.method == "median_frequency" else None
+    class_pixels = data.train.class_pixels() if balance.method == "median_frequency" else None
     stream = SampleStream(frames, seed=cfg.seed, stage_index=stage_index, crop_size=cfg.crop_size,
                           ignore_index=profile.classes.ignore_index)
     sampler = PositionSampler(start_step=step, end_step=stage_cfg.iterations,
@@ -277,7 +279,7 @@ def train_stage(spec: RunSpec, ctx: DistContext, data: TrainingData, *, stage: s
                 sync = micro == micro_steps - 1 or not ctx.distributed
                 with nullcontext() if sync else model.no_sync():
                     scores = model(rgb, depth)
-                    loss = segmentation_loss(scores, labels, balance=profile.balance,
+                    loss = segmentation_loss(scores, labels, balance=balance,
                                              ignore_index=profile.classes.ignore_index,
                                              dataset_class_pixels=class_pixels)
                     (loss * loss_scale).backward()
