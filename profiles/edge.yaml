@@ -25,7 +25,7 @@ train:
   optimizer: adam
   weight_decay: 0.0001
   rgb: {iterations: 4000, learning_rate: 0.002}
-  rgbh: {iterations: 2000, learning_rate: 0.001}
+  rgbh: {iterations: 4000, learning_rate: 0.001}
   # The last stage sees the natural class frequencies: ignore-label subsampling (keeping 20 %
   # of ground and 15 % of void) teaches the net to over-predict the rare classes (high PA, low
   # IU); 600 unbalanced steps with the CRF recalibrate it (docs/training.md, docs/results.md).

@@ -52,7 +52,7 @@ def test_default_model_runs_without_torch_and_segments_the_bundled_frames() -> N
     scores = json.loads(result.stdout.strip().splitlines()[-1])
     # Six frames only (the card's numbers are on 200): a broken model or preprocessing scores
     # far below these; the trained one is well above.
-    assert scores["PA"] > 0.85 and scores["mIU"] > 0.6, scores
+    assert scores["PA"] > 0.88 and scores["mIU"] > 0.6, scores
 
 
 def test_checkpoint_and_onnx_default_models_agree() -> None:
