@@ -1,8 +1,9 @@
 # An edge profile that trains on 2 CPU cores: the thesis's graph (VGG16 FCN-8s, L2-normalised
 # score fusion, RGB-H early fusion, CRF-RNN) at 1/4 width with the reduced 3x3 x 1024 fc6, on
-# 320x180 frames, trained from scratch. Two departures from the thesis, both because there
-# are no ImageNet weights to fine-tune (measured in docs/training.md): BatchNorm after every
-# convolution and Adam instead of SGD. The default model (edgeseg/models/) is this profile.
+# 320x180 frames, trained from scratch. Departures from the thesis, because there are no
+# ImageNet weights to fine-tune (measured in docs/training.md): BatchNorm after every
+# convolution, Adam instead of SGD, smaller score scales, an unbalanced last stage. The
+# default model (edgeseg/pretrained/, 81 minutes on one core) was trained with this profile.
 extends: thesis.yaml
 name: edge
 description: Thesis network at 1/4 width, reduced fc6, BatchNorm, 320x180 frames; trains on a CPU.

@@ -41,7 +41,7 @@ class ModelConfig:
         layers bilinear; classifiers Gaussian with ``classifier_init_std``).
     norm: "none" (the thesis's VGG16) or "batch": BatchNorm between every VGG16 convolution
         (fc6 and fc7 included) and its ReLU. Not in the thesis, which fine-tuned ImageNet
-        weights; thin nets trained from scratch on a CPU need it (docs/training.md). Inference
+        weights; it helps thin nets trained from scratch (docs/training.md). Inference
         folds it into the convolutions; VGG16 streams only.
     """
 

@@ -27,7 +27,7 @@ class VGG16Features(nn.Module):
 
     ``batch_norm`` puts a BatchNorm (``bn1_1`` …) between each convolution and its ReLU: not
     in the thesis (it fine-tuned ImageNet weights); it lets thin nets train from scratch, and
-    inference folds it into the convolution (ONNX Runtime's Conv+BatchNormalization fusion).
+    the ONNX export (eval mode) folds it into the convolution.
 
     forward(x (N, in_channels, H, W)) → (pool3, pool4, pool5) at strides 8, 16, 32.
     """
