@@ -41,6 +41,7 @@ def compare_models(models: Sequence[tuple[str, Path]], data: Path, split: str, *
                    max_frames: int = 0, progress: bool = True) -> list[dict[str, Any]]:
     """One row per model: its name, path, the summary metrics and per-class IU."""
     from edgeseg.data.reader import DatasetReader
+    from edgeseg.evaluation.outputs import eval_report
     from edgeseg.evaluation.predictors import open_model
     from edgeseg.evaluation.runner import evaluate_split
 
@@ -50,13 +51,11 @@ def compare_models(models: Sequence[tuple[str, Path]], data: Path, split: str, *
         predictor = open_model(path)
         result = evaluate_split(predictor, reader, overlay_frames=0, max_frames=max_frames,
                                 progress=progress)
-        s = result.scores
-        width = f"{s['trimap_width_px']:g}"
-        row: dict[str, Any] = {"name": name, "model": str(path), "frames": result.frames,
-                               "PA": s["PA"], "mPA": s["mPA"], "mIU": s["mIU"], "fwIU": s["fwIU"],
-                               "mFP": s["mFP"], "trimap_mIU": s["trimap"][width]["mIU"]}
-        row["IU"] = {c: v["IU"] for c, v in s["per_class"].items()}
-        rows.append(row)
+        report = eval_report(result, model=str(path), model_kind=predictor.kind, data=str(data),
+                             split=split)
+        rows.append({"name": name, "model": str(path), "frames": result.frames,
+                     **{key: report[key] for key in SUMMARY},
+                     "IU": {c: v["IU"] for c, v in report["per_class"].items()}})
     return rows
 
 

@@ -17,8 +17,6 @@ import argparse
 import time
 from collections.abc import Sequence
 
-import numpy as np
-
 
 def main(argv: Sequence[str] | None = None) -> int:
     import torch
@@ -27,10 +25,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from edgeseg.config.loader import load_profile
     from edgeseg.data.reader import DatasetReader
     from edgeseg.data.torch_dataset import SegmentationDataset
-    from edgeseg.metrics import ConfusionAccumulator
     from edgeseg.model import build_model_from_profile
     from edgeseg.train.optim import build_optimizer
     from edgeseg.train.stages import stage_profile
+    from edgeseg.train.validation import validate
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--profile", default="edge")
@@ -52,7 +50,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     net = build_model_from_profile(profile, seed=profile.train.seed).train()
     optimizer = build_optimizer(net, train=profile.train, stage=profile.train.stage(args.stage))
     generator = torch.Generator().manual_seed(0)
-    names = profile.classes.names
     started = time.perf_counter()
     for step in range(1, args.steps + 1):
         pick = torch.randint(0, len(samples), (args.batch,), generator=generator)
@@ -62,14 +59,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         loss.backward()
         optimizer.step()
         if step % max(1, args.steps // 6) == 0 or step == args.steps:
-            net.eval()
-            accumulator = ConfusionAccumulator(names, profile.classes.ignore_index, ())
-            with torch.no_grad():
-                for i in range(len(samples)):
-                    predicted = net(rgb[i:i + 1], depth[i:i + 1] if net.depth_channels else None)
-                    accumulator.add(labels[i].numpy(), predicted[0].argmax(0).numpy().astype(np.uint8))
-            net.train()
-            s = accumulator.scores()
+            s = validate(net, dataset, class_names=profile.classes.names,
+                         ignore_index=profile.classes.ignore_index, trimap_widths_px=(),
+                         max_frames=len(samples))
             print(f"fit_check: step {step}: loss {float(loss.detach()):.3f}, train PA {s['PA']:.3f}, "
                   f"mIU {s['mIU']:.3f} ({time.perf_counter() - started:.0f} s)", flush=True)
     return 0
