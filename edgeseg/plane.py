@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeseg.errors import InputError
+from edgeseg.errors import InputError, describe_array
 
 
 @dataclass(frozen=True)
@@ -54,17 +54,35 @@ class GroundPlane:
         cos = float(np.dot(self.normal, e) / np.linalg.norm(e))
         return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
-    def height_of(self, points: np.ndarray) -> np.ndarray:
-        """Signed height over the plane of (..., 3) points, metres, float32; NaN stays NaN."""
+    def height_of(self, points: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Signed height over the plane of (..., 3) points, metres, float32; NaN stays NaN.
+
+        out: optional float32 array of shape points.shape[:-1] to write into (an organized
+            cloud's (H, W) height, e.g. one row band of a larger image); returned.
+        """
         import cv2
 
         pts = np.asarray(points, dtype=np.float32)
+        if out is not None and (out.shape != pts.shape[:-1] or out.dtype != np.float32):
+            raise InputError(f"out: expected float32 {pts.shape[:-1]}, got "
+                             f"{describe_array(out)}")
         if pts.ndim == 3 and pts.shape[2] == 3:
             # cv2.transform is one multithreaded pass: faster than numpy's 3 multiply-adds.
             m = np.array([[*self.normal, self.offset_m]], dtype=np.float32)
             if not pts.size:
-                return pts[..., 0].copy()
+                return pts[..., 0].copy() if out is None else out
+            if out is not None and out.flags.c_contiguous:
+                cv2.transform(pts, m, dst=out)
+                return out
             height = cv2.transform(pts, m)
-            return height[..., 0] if height.ndim == 3 else height  # cv2 drops a single channel
+            height = height[..., 0] if height.ndim == 3 else height  # cv2 drops a single channel
+            if out is None:
+                return height
+            out[...] = height
+            return out
         n = np.asarray(self.normal, np.float32)
-        return pts @ n + np.float32(self.offset_m)
+        height = pts @ n + np.float32(self.offset_m)
+        if out is None:
+            return height
+        out[...] = height
+        return out

@@ -9,6 +9,7 @@ from edgeseg.frame import Frame
 from edgeseg.preprocess import (
     FramePreprocessor,
     encode_depth,
+    inpaint_holes,
     points_to_disparity,
     points_to_height,
     prepare_network_input,
@@ -82,9 +83,33 @@ def test_hha_encoding_channels(scene):
     np.testing.assert_allclose(h, h_only, atol=1e-5)
 
 
+def test_h_only_equals_the_height_with_its_holes_inpainted(scene):
+    # The fused H path (height computed band by band into the filler) against its parts.
+    encoded = encode_depth(scene.points, scene.plane, THESIS.encoding)
+    height = points_to_height(scene.points, scene.plane)
+    filled = inpaint_holes(height, THESIS.encoding.inpaint_scale,
+                           THESIS.encoding.inpaint_radius_px)
+    assert np.array_equal(encoded.values[..., 0], filled)
+    assert np.array_equal(encoded.valid[..., 0], ~np.isnan(height))
+    assert np.array_equal(encoded.image_u8[..., 0],
+                          scale_to_uint8(filled, THESIS.encoding.height_range_m))
+
+
+def test_height_written_into_a_band_of_a_larger_image(scene):
+    full = points_to_height(scene.points, scene.plane)
+    out = np.full((540, 960), -1.0, np.float32)
+    returned = scene.plane.height_of(scene.points[100:200], out=out[100:200])
+    assert np.shares_memory(returned, out)
+    assert np.array_equal(out[100:200], full[100:200], equal_nan=True)
+    assert (out[:100] == -1).all() and (out[200:] == -1).all()
+    with pytest.raises(InputError, match=r"out: expected float32 \(100, 960\)"):
+        scene.plane.height_of(scene.points[100:200], out=out[:50])
+
+
 def test_bad_inputs_are_input_errors(scene):
-    with pytest.raises(InputError, match="got all NaN"):
-        encode_depth(np.full((30, 40, 3), np.nan, np.float32), scene.plane, HHA)
+    for encoding in (HHA, THESIS.encoding):
+        with pytest.raises(InputError, match="got all NaN"):
+            encode_depth(np.full((30, 40, 3), np.nan, np.float32), scene.plane, encoding)
     with pytest.raises(InputError, match=r"expected an organized cloud of shape \(H, W, 3\)"):
         encode_depth(scene.points[..., :2], scene.plane, HHA)
     with pytest.raises(InputError, match="expected dtype float32"):

@@ -3,6 +3,8 @@ import pytest
 
 from edgeseg.errors import InputError
 from edgeseg.preprocess import inpaint_holes
+from edgeseg.preprocess.inpaint import HoleFiller
+from edgeseg.preprocess.row_bands import run_in_row_bands, split_rows
 
 
 def _holey(shape, seed=0):
@@ -48,3 +50,70 @@ def test_input_is_not_modified():
 def test_bad_inputs(image, message):
     with pytest.raises(InputError, match=message):
         inpaint_holes(image)
+
+
+@pytest.mark.parametrize("shape", [(120, 160), (120, 160, 2), (424, 512), (180, 320, 3)])
+def test_result_does_not_depend_on_the_number_of_row_bands(shape):
+    image = _holey(shape, seed=3)
+    one = inpaint_holes(image, bands=1)
+    for bands in (2, 3, 5):
+        assert np.array_equal(inpaint_holes(image, bands=bands).view(np.uint32),
+                              one.view(np.uint32))
+
+
+def test_a_block_is_the_mean_of_its_complete_cells():
+    # 0.25x of 8x8: two 4x4 blocks per axis. Top-left block: one complete 2x2 cell of 1.0,
+    # a cell of 5.0 with one hole (dropped), two cells without values -> small value 1.0.
+    image = np.full((8, 8), 7.0, np.float32)
+    image[:4, :4] = np.nan
+    image[0:2, 0:2] = 1.0
+    image[0:2, 2:4] = 5.0
+    image[0, 3] = np.nan
+    filler = HoleFiller(image.shape, scale=0.25, bands=1)
+    filler.values[...] = image
+    filler.measure(0, 8)
+    assert filler.inpaint()
+    filler.fill(0, 8)
+    assert np.array_equal(filler.holes > 0, np.isnan(image))
+    # Bilinear upsampling of [[1, 7], [7, 7]] at row 2, column 1: 1/8 of the way to row 1.
+    assert filler.values[2, 1] == pytest.approx(1.0 + 6.0 * 0.125, abs=1e-6)
+    assert np.array_equal(filler.values[~np.isnan(image)], image[~np.isnan(image)])
+
+
+def test_extra_holes_are_replaced_and_the_rest_kept():
+    ramp = np.tile(np.linspace(0, 10, 160, dtype=np.float32), (120, 1))
+    marked = np.zeros(ramp.shape, bool)
+    marked[50:70, 60:100] = True
+    ramp_with_spike = ramp.copy()
+    ramp_with_spike[marked] = 1e6  # a bad measurement the caller knows about
+    filled = inpaint_holes(ramp_with_spike, holes=marked)
+    assert np.array_equal(filled[~marked], ramp[~marked])
+    assert np.abs(filled[marked] - ramp[marked]).max() < 0.5
+    with pytest.raises(InputError, match="holes: expected a bool mask"):
+        inpaint_holes(ramp, holes=marked[:10])
+
+
+def test_row_bands_cover_the_rows_on_block_edges():
+    assert split_rows(540, 2, 4) == [(0, 272), (272, 540)]
+    assert split_rows(10, 4, 4) == [(0, 4), (4, 8), (8, 10)]
+    assert split_rows(7, 1) == [(0, 7)]
+    for n, count, align in [(540, 3, 4), (1, 2, 4), (135, 2, 1)]:
+        bands = split_rows(n, count, align)
+        assert bands[0][0] == 0 and bands[-1][1] == n
+        assert all(b0[1] == b1[0] for b0, b1 in zip(bands, bands[1:]))
+        assert all(a % align == 0 for a, _ in bands)
+    with pytest.raises(ValueError, match="count >= 1"):
+        split_rows(10, 0)
+
+
+def test_a_failing_band_fails_the_run_after_all_bands_finished():
+    done = []
+
+    def task(r0, r1):
+        if r0 == 0:
+            raise RuntimeError("band 0 failed")
+        done.append(r0)
+
+    with pytest.raises(RuntimeError, match="band 0 failed"):
+        run_in_row_bands(task, [(0, 5), (5, 10)])
+    assert done == [5]

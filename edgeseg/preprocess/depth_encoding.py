@@ -17,8 +17,9 @@ from edgeseg.camera import check_points
 from edgeseg.config.schema import EncodingConfig
 from edgeseg.errors import InputError
 from edgeseg.plane import GroundPlane
-from edgeseg.preprocess.inpaint import inpaint_holes
+from edgeseg.preprocess.inpaint import HoleFiller, NoValidValuesError, inpaint_holes
 from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
+from edgeseg.preprocess.row_bands import run_in_row_bands
 
 
 @dataclass(frozen=True)
@@ -76,12 +77,13 @@ def scale_to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.n
     return _to_uint8(values, value_range)
 
 
-def _to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.ndarray:
+def _to_uint8(values: np.ndarray, value_range: tuple[float, float],
+              out: np.ndarray | None = None) -> np.ndarray:
     """``scale_to_uint8`` for NaN-free float32 input (the encoder's inpainted channels)."""
     lo, hi = value_range
     alpha = 255.0 / (hi - lo)
     # One saturating pass (round, clip to [0, 255]) instead of numpy's four.
-    return cv2.addWeighted(values, alpha, values, 0.0, -lo * alpha, dtype=cv2.CV_8U)
+    return cv2.addWeighted(values, alpha, values, 0.0, -lo * alpha, dst=out, dtype=cv2.CV_8U)
 
 
 def _angle_pool() -> ThreadPoolExecutor:
@@ -104,21 +106,20 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
         are inpainted (numpy and OpenCV release the GIL; about 1.6x faster on 2 cores).
     """
     check_points(points)
+    if config.channels == "h":
+        return _encode_height(points, plane, config)
     height = points_to_height(points, plane)
     no_return = np.isnan(height)
     if no_return.all():  # short-circuits at the first valid pixel
         raise InputError("expected a cloud with at least one valid point, got all NaN")
-    if config.channels == "h":
-        values = inpaint_holes(height, config.inpaint_scale, config.inpaint_radius_px,
-                               holes=no_return)[..., None]
-        image_u8 = _to_uint8(values[..., 0], config.height_range_m)[..., None]
-        return EncodedDepth(values, image_u8, np.logical_not(no_return)[..., None])
-    angle_args = (points, plane.normal, no_return, config)
+    # With the angle on its own thread both cores are busy: the hole filling takes one band.
+    bands = 1 if parallel else None
+    angle_args = (points, plane.normal, no_return, config, bands)
     future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
     # H and disparity share their holes (no return), so they are inpainted together.
     height_disparity = cv2.merge([height, points_to_disparity(points, config.disparity_bf)])
     filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px,
-                              holes=no_return)
+                              bands=bands)
     h_plane, d_plane = cv2.split(filled_hd)
     h_u8 = _to_uint8(h_plane, config.height_range_m)
     d_u8 = _to_uint8(d_plane, config.disparity_range)
@@ -130,8 +131,39 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     return EncodedDepth(values, image_u8, valid)
 
 
+def _encode_height(points: np.ndarray, plane: GroundPlane, config: EncodingConfig
+                   ) -> EncodedDepth:
+    """The H-only encoding, every full-resolution pass in row bands on two cores.
+
+    Each band's height is computed straight into the hole filler and measured while in cache;
+    after the inpainting, each band is filled and converted to 8 bit the same way.
+    """
+    filler = HoleFiller(points.shape[:2], config.inpaint_scale, config.inpaint_radius_px)
+    image_u8 = np.empty(points.shape[:2], np.uint8)
+    valid = np.empty(points.shape[:2], np.bool_)
+
+    def measure(r0: int, r1: int) -> None:
+        plane.height_of(points[r0:r1], out=filler.values[r0:r1])
+        filler.measure(r0, r1)
+
+    def finish(r0: int, r1: int, fill: bool) -> None:
+        if fill:
+            filler.fill(r0, r1)
+        _to_uint8(filler.values[r0:r1], config.height_range_m, out=image_u8[r0:r1])
+        np.equal(filler.holes[r0:r1], 0, out=valid[r0:r1])
+
+    run_in_row_bands(measure, filler.bands)
+    try:
+        fill = filler.inpaint()
+    except NoValidValuesError:
+        raise InputError("expected a cloud with at least one valid point, got all NaN") from None
+    run_in_row_bands(lambda r0, r1: finish(r0, r1, fill), filler.bands)
+    return EncodedDepth(filler.values[..., None], image_u8[..., None], valid[..., None])
+
+
 def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return: np.ndarray,
-                   config: EncodingConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                   config: EncodingConfig, bands: int | None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The A channel: (inpainted angle °, its 8-bit image, its holes) — one worker's task.
 
     With ``normal_step_px`` > 1 the angle lives on a coarser grid anyway, so its holes are
@@ -145,11 +177,12 @@ def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return
     if step == 1:
         holes = np.isnan(coarse)
         holes |= no_return
-        filled = inpaint_holes(coarse, config.inpaint_scale, config.inpaint_radius_px, holes=holes)
+        filled = inpaint_holes(coarse, config.inpaint_scale, config.inpaint_radius_px, holes=holes,
+                               bands=bands)
     else:
         coarse_holes = np.isnan(coarse)
         filled_coarse = inpaint_holes(coarse, min(1.0, config.inpaint_scale * step),
-                                      config.inpaint_radius_px, holes=coarse_holes)
+                                      config.inpaint_radius_px, bands=bands)
         filled = upsample_grid(filled_coarse, no_return.shape, step)
         holes = upsample_grid(coarse_holes.view(np.uint8), no_return.shape, step,
                               cv2.INTER_NEAREST).view(np.bool_)

@@ -1,0 +1,73 @@
+"""Row-band parallelism for full-frame passes of the preprocessing.
+
+A frame is cut into horizontal bands; band 0 runs on the calling thread, the others on a
+small shared worker pool. OpenCV and numpy release the GIL, so the bands really run at the
+same time on separate cores; a pass that is bound by one core's memory bandwidth (the masked
+copies and resizes of the hole filling) gets close to 2x on our 2-core machines.
+
+Callers make each band's work depend only on its own rows (plus read-only inputs), so the
+result is bit-identical for any number of bands — the tests check that.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def default_band_count() -> int:
+    """Bands to use by default: one per core this process may run on, at most 2.
+
+    More than 2 gains nothing on the frame sizes we encode (the per-band work is then below
+    the cost of waking a thread).
+    """
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
+def split_rows(n_rows: int, count: int, align: int = 1) -> list[tuple[int, int]]:
+    """Cut rows [0, n_rows) into at most ``count`` contiguous bands of near-equal height.
+
+    Every inner band edge is a multiple of ``align`` (a block-averaging step needs whole
+    blocks per band); bands never come out empty. Returns [(first row, end row), ...].
+    """
+    if n_rows < 0 or count < 1 or align < 1:
+        raise ValueError(f"expected n_rows >= 0, count >= 1, align >= 1, got {n_rows}, {count}, "
+                         f"{align}")
+    blocks = -(-n_rows // align)
+    count = max(1, min(count, blocks))
+    edges = [min(n_rows, round(blocks * i / count) * align) for i in range(count + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a] or [(0, n_rows)]
+
+
+def run_in_row_bands(task: Callable[[int, int], None], bands: list[tuple[int, int]]) -> None:
+    """Run ``task(first_row, end_row)`` for every band, the first on the calling thread.
+
+    Exceptions from any band propagate after all bands have finished (none is left running
+    on a buffer the caller is about to reuse).
+    """
+    if len(bands) == 1:
+        task(*bands[0])
+        return
+    futures = [_pool().submit(task, a, b) for a, b in bands[1:]]
+    try:
+        task(*bands[0])
+    finally:
+        for future in futures:
+            future.exception()  # waits; the first raised exception is re-raised below
+    for future in futures:
+        future.result()
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=max(1, default_band_count() - 1),
+                                   thread_name_prefix="edgeseg-bands")
+    return _POOL
