@@ -1,4 +1,5 @@
 import dataclasses
+import multiprocessing
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from edgeseg.preprocess import (
     prepare_network_input,
     scale_to_uint8,
 )
+from edgeseg.preprocess.row_bands import run_in_row_bands
 from edgeseg.synthetic_cloud import Box, render_box_scene
 
 from .conftest import KINECT_960
@@ -150,3 +152,31 @@ def test_frame_preprocessor_fits_once_and_uses_known_planes(scene):
     known = pre.process(Frame(points=scene.points, ground_plane=scene.plane))
     assert known.plane == scene.plane and not known.plane_fitted
     assert set(first.timings_ms) == {"plane_ms", "encode_ms"}
+
+
+def _encode_in_child(points, plane, encoding):
+    return encode_depth(points, plane, encoding).image_u8
+
+
+def test_encoding_works_in_a_forked_child_after_the_parent_used_the_worker_threads(scene):
+    # DataLoader workers are forked: pools created in the parent have no threads there.
+    small = np.ascontiguousarray(scene.points[::4, ::4])
+    expected = {name: encode_depth(small, scene.plane, enc).image_u8
+                for name, enc in (("h", THESIS.encoding), ("hha", HHA))}
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        for name, enc in (("h", THESIS.encoding), ("hha", HHA)):
+            got = pool.apply_async(_encode_in_child, (small, scene.plane, enc)).get(timeout=60)
+            assert np.array_equal(got, expected[name])
+
+
+def test_bands_run_inline_when_called_from_a_band(scene):
+    # A band task that itself encodes (nested use) must not wait on its own pool.
+    small = np.ascontiguousarray(scene.points[::4, ::4])
+    expected = encode_depth(small, scene.plane, THESIS.encoding).image_u8
+    results = {}
+
+    def task(r0, r1):
+        results[r0] = encode_depth(small, scene.plane, THESIS.encoding).image_u8
+
+    run_in_row_bands(task, [(0, 1), (1, 2)])
+    assert all(np.array_equal(r, expected) for r in results.values()) and len(results) == 2

@@ -7,6 +7,7 @@ B·f = 120, angle: [0, 180]°).
 
 from __future__ import annotations
 
+import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -94,6 +95,15 @@ def _angle_pool() -> ThreadPoolExecutor:
 
 
 _POOL: ThreadPoolExecutor | None = None
+
+
+def _forget_pool() -> None:
+    # A forked child (DataLoader workers) inherits the pool object but not its thread.
+    global _POOL
+    _POOL = None
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 
 
 def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,

@@ -12,10 +12,12 @@ result is bit-identical for any number of bands — the tests check that.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 
 _POOL: ThreadPoolExecutor | None = None
+_WORKER = threading.local()  # marks the pool's own threads
 
 
 def default_band_count() -> int:
@@ -50,12 +52,14 @@ def run_in_row_bands(task: Callable[[int, int], None], bands: list[tuple[int, in
     """Run ``task(first_row, end_row)`` for every band, the first on the calling thread.
 
     Exceptions from any band propagate after all bands have finished (none is left running
-    on a buffer the caller is about to reuse).
+    on a buffer the caller is about to reuse). Called from a band itself, it runs every band
+    inline: waiting on the pool from inside the pool could deadlock.
     """
-    if len(bands) == 1:
-        task(*bands[0])
+    if len(bands) == 1 or getattr(_WORKER, "active", False):
+        for a, b in bands:
+            task(a, b)
         return
-    futures = [_pool().submit(task, a, b) for a, b in bands[1:]]
+    futures = [_pool().submit(_in_worker, task, a, b) for a, b in bands[1:]]
     try:
         task(*bands[0])
     finally:
@@ -63,6 +67,24 @@ def run_in_row_bands(task: Callable[[int, int], None], bands: list[tuple[int, in
             future.exception()  # waits; the first raised exception is re-raised below
     for future in futures:
         future.result()
+
+
+def _in_worker(task: Callable[[int, int], None], first_row: int, end_row: int) -> None:
+    _WORKER.active = True
+    try:
+        task(first_row, end_row)
+    finally:
+        _WORKER.active = False
+
+
+def _forget_pool() -> None:
+    # A forked child (DataLoader workers) inherits the pool object but not its threads: work
+    # submitted to it would never run. The child starts a pool of its own on first use.
+    global _POOL
+    _POOL = None
+
+
+os.register_at_fork(after_in_child=_forget_pool)
 
 
 def _pool() -> ThreadPoolExecutor:
