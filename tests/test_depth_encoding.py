@@ -180,3 +180,19 @@ def test_bands_run_inline_when_called_from_a_band(scene):
 
     run_in_row_bands(task, [(0, 1), (1, 2)])
     assert all(np.array_equal(r, expected) for r in results.values()) and len(results) == 2
+
+
+def test_interlaced_returns_are_encoded_or_rejected_clearly(scene):
+    # Every other column missing: no complete 2x2 cell, yet H has values everywhere to fill from.
+    striped = scene.points.copy()
+    striped[:, 1::2] = np.nan
+    encoded = encode_depth(striped, scene.plane, THESIS.encoding)
+    assert not np.isnan(encoded.values).any()
+    measured = ~np.isnan(striped[..., 2])
+    assert np.array_equal(encoded.values[..., 0][measured],
+                          points_to_height(striped, scene.plane)[measured])
+    # ...but no normal window has the neighbours it needs: the angle channel cannot exist.
+    with pytest.raises(InputError, match="surface normals"):
+        encode_depth(striped, scene.plane, HHA)
+    with pytest.raises(InputError, match="got an empty cloud"):
+        encode_depth(np.zeros((0, 4, 3), np.float32), scene.plane, THESIS.encoding)

@@ -117,3 +117,32 @@ def test_a_failing_band_fails_the_run_after_all_bands_finished():
     with pytest.raises(RuntimeError, match="band 0 failed"):
         run_in_row_bands(task, [(0, 5), (5, 10)])
     assert done == [5]
+
+
+def test_sparse_returns_without_complete_cells_are_still_filled():
+    # One value per 2x2 cell: the fast block means see only holes and fall back per pixel.
+    image = np.full((64, 96), np.nan, np.float32)
+    image[::2, ::2] = np.linspace(0, 1, 32 * 48, dtype=np.float32).reshape(32, 48)
+    filled = inpaint_holes(image)
+    assert not np.isnan(filled).any()
+    assert np.array_equal(filled[::2, ::2], image[::2, ::2])
+    lone = np.full((8, 8), np.nan, np.float32)
+    lone[3, 5] = 2.0
+    assert np.array_equal(inpaint_holes(lone), np.full((8, 8), 2.0, np.float32))
+
+
+@pytest.mark.parametrize("shape", [(1, 19), (19, 1), (2, 13), (1, 1), (5, 7)])
+def test_thin_images_fill_deterministically(shape):
+    # cv2.inpaint reads out of bounds on 1-pixel-thin images unless padded.
+    image = np.arange(1, 1 + np.prod(shape), dtype=np.float32).reshape(shape)
+    flat = image.reshape(-1)
+    flat[[i for i in (3, 10) if i < flat.size - 1]] = np.nan
+    results = [inpaint_holes(image, scale=1.0, bands=b) for b in (1, 2, 1, 2)]
+    assert not np.isnan(results[0]).any()
+    assert all(np.array_equal(r, results[0]) for r in results)
+
+
+def test_empty_images_and_bad_band_counts():
+    assert inpaint_holes(np.zeros((0, 5), np.float32)).shape == (0, 5)
+    with pytest.raises(InputError, match="bands: expected None or an integer >= 1, got 0"):
+        inpaint_holes(_holey((16, 16)), bands=0)

@@ -8,6 +8,7 @@ B·f = 120, angle: [0, 180]°).
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -89,12 +90,14 @@ def _to_uint8(values: np.ndarray, value_range: tuple[float, float],
 
 def _angle_pool() -> ThreadPoolExecutor:
     global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="edgeseg-normals")
-    return _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="edgeseg-normals")
+        return _POOL
 
 
 _POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
 
 
 def _forget_pool() -> None:
@@ -103,7 +106,8 @@ def _forget_pool() -> None:
     _POOL = None
 
 
-os.register_at_fork(after_in_child=_forget_pool)
+if hasattr(os, "register_at_fork"):  # POSIX; elsewhere there is no fork to survive
+    os.register_at_fork(after_in_child=_forget_pool)
 
 
 def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
@@ -112,18 +116,20 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
 
     points: float32 (H, W, 3), camera frame, metres, NaN = no return.
     plane: the ground plane in the same camera frame.
-    parallel: for HHA, compute the angle channel on a second thread while H and disparity
-        are inpainted (numpy and OpenCV release the GIL; about 1.6x faster on 2 cores).
+    parallel: use a second core (numpy and OpenCV release the GIL). H: the full-frame passes
+        run in two row bands; HHA: the angle channel runs on a second thread while H and
+        disparity are inpainted (about 1.6x faster on 2 cores). False: everything on the
+        calling thread. The result is the same either way.
     """
     check_points(points)
     if config.channels == "h":
-        return _encode_height(points, plane, config)
+        return _encode_height(points, plane, config, bands=None if parallel else 1)
     height = points_to_height(points, plane)
     no_return = np.isnan(height)
     if no_return.all():  # short-circuits at the first valid pixel
         raise InputError("expected a cloud with at least one valid point, got all NaN")
     # With the angle on its own thread both cores are busy: the hole filling takes one band.
-    bands = 1 if parallel else None
+    bands = 1
     angle_args = (points, plane.normal, no_return, config, bands)
     future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
     # H and disparity share their holes (no return), so they are inpainted together.
@@ -141,14 +147,18 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     return EncodedDepth(values, image_u8, valid)
 
 
-def _encode_height(points: np.ndarray, plane: GroundPlane, config: EncodingConfig
-                   ) -> EncodedDepth:
-    """The H-only encoding, every full-resolution pass in row bands on two cores.
+def _encode_height(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
+                   bands: int | None) -> EncodedDepth:
+    """The H-only encoding, every full-resolution pass in row bands (default: two cores).
 
     Each band's height is computed straight into the hole filler and measured while in cache;
     after the inpainting, each band is filled and converted to 8 bit the same way.
     """
-    filler = HoleFiller(points.shape[:2], config.inpaint_scale, config.inpaint_radius_px)
+    if points.shape[0] * points.shape[1] == 0:
+        raise InputError(f"expected a cloud with at least one valid point, got an empty cloud "
+                         f"of shape {points.shape}")
+    filler = HoleFiller(points.shape[:2], config.inpaint_scale, config.inpaint_radius_px,
+                        bands)
     image_u8 = np.empty(points.shape[:2], np.uint8)
     valid = np.empty(points.shape[:2], np.bool_)
 
@@ -184,6 +194,10 @@ def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return
     step = config.normal_step_px
     coarse = coarse_surface_angle_deg(points, np.asarray(up), config.normal_window_px,
                                       config.normal_max_depth_change, step)
+    if np.isnan(coarse).all():
+        raise InputError("expected a cloud where some surface normals can be estimated, got none "
+                         f"(no {config.normal_window_px}-pixel window has enough neighbouring "
+                         "returns); encode with channels: h, or fill the depth first")
     if step == 1:
         holes = np.isnan(coarse)
         holes |= no_return

@@ -17,10 +17,11 @@ import numpy as np
 from edgeseg.errors import InputError, describe_array
 from edgeseg.preprocess.row_bands import default_band_count, run_in_row_bands, split_rows
 
-# Thresholding at -FLT_MAX with "value > threshold" is false exactly for NaN (and -inf): one
-# pass that turns holes into masks. An all-ones float32 (a NaN bit pattern) as the "true"
-# value gives a 32-bit AND mask that zeroes the holes and keeps every other bit as it was.
-_LOWEST = float(np.finfo(np.float32).min)
+# Thresholding at -inf with "value > threshold" is false for NaN (and -inf, which is not a
+# measurement either): one pass that turns holes into weights. An all-ones float32 (a NaN bit
+# pattern) as the "true" value gives a 32-bit AND mask that zeroes the holes and keeps every
+# other bit as it was.
+_BELOW_ALL = float("-inf")
 _ALL_BITS = float(np.frombuffer(np.uint32(0xFFFFFFFF).tobytes(), np.float32)[0])
 
 
@@ -38,7 +39,9 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
         depend on it.
     Each channel is inpainted on its own (thesis: "processes each color channel
     separately"); resampling runs on all channels at once. Returns a new array without NaN.
-    Raises ``InputError`` (``NoValidValuesError``) when a channel has no valid value at all.
+    Values must be finite or NaN (an infinity is no measurement: it is kept, but a +inf
+    spreads into nearby holes). Raises ``InputError`` (``NoValidValuesError``) when a channel
+    has no valid value at all.
     """
     if not isinstance(image, np.ndarray) or image.ndim not in (2, 3) or image.dtype != np.float32:
         raise InputError(f"expected a float32 image (H, W) or (H, W, C) with NaN holes, got "
@@ -47,6 +50,8 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
                               or holes.dtype != np.bool_):
         raise InputError(f"holes: expected a bool mask of shape {image.shape} or "
                          f"{image.shape[:2]}, got {describe_array(holes)}")
+    if image.size == 0:
+        return image.copy()
     filler = HoleFiller(image.shape, scale, radius_px, bands)
     if holes is None:
         def measure(r0: int, r1: int) -> None:
@@ -84,14 +89,20 @@ class HoleFiller:
     Block means: with a tiling power-of-two factor k (scale 0.25 on 960x540, 512x424,
     320x180, ...) the image is first halved by a plain 2x2 area average, in which a cell with a
     hole becomes a hole, and each small pixel is the mean of the measured cells of its k x k
-    block: one pass at full resolution instead of four, and OpenCV's fastest resize. Other
-    scales: the mean of the block's measured pixels (area weights), on one band.
+    block: one pass at full resolution instead of four, and OpenCV's fastest resize. A channel
+    without any complete cell (interlaced rows, very sparse returns) falls back to the mean
+    of each block's measured pixels, computed in step 2 on one thread. Other scales: that
+    per-pixel mean (area weights), on one band.
     """
 
     def __init__(self, shape: tuple[int, ...], scale: float = 0.25, radius_px: float = 3.0,
                  bands: int | None = None) -> None:
         if not 0 < scale <= 1:
             raise InputError(f"scale: expected a value in (0, 1], got {scale}")
+        if len(shape) not in (2, 3) or min(shape) < 1:
+            raise InputError(f"expected a non-empty image shape (H, W) or (H, W, C), got {shape}")
+        if bands is not None and (not isinstance(bands, int) or bands < 1):
+            raise InputError(f"bands: expected None or an integer >= 1, got {bands!r}")
         h, w = shape[:2]
         self.shape = tuple(shape)
         self.radius_px = float(radius_px)
@@ -116,13 +127,17 @@ class HoleFiller:
         if k >= 2:
             band = _halve(band)
             k //= 2
+        self._block_means(band, k, s0, s1)
+
+    def _block_means(self, band: np.ndarray, factor: int, s0: int, s1: int) -> None:
+        """NaN-aware means of ``band`` into small rows [s0, s1): measured values / their count."""
         flat = _flat(band)
-        keep = cv2.threshold(flat, _LOWEST, _ALL_BITS, cv2.THRESH_BINARY)[1]
+        keep = cv2.threshold(flat, _BELOW_ALL, _ALL_BITS, cv2.THRESH_BINARY)[1]
         zero_filled = cv2.bitwise_and(flat, keep).reshape(band.shape)
-        measured = cv2.threshold(flat, _LOWEST, 1.0, cv2.THRESH_BINARY)[1].reshape(band.shape)
+        measured = cv2.threshold(flat, _BELOW_ALL, 1.0, cv2.THRESH_BINARY)[1].reshape(band.shape)
         size = (self.size[0], s1 - s0)
-        _block_mean(zero_filled, k, size, self._total[s0:s1])
-        _block_mean(measured, k, size, self._weight[s0:s1])
+        _block_mean(zero_filled, factor, size, self._total[s0:s1])
+        _block_mean(measured, factor, size, self._weight[s0:s1])
 
     def inpaint(self) -> bool:
         """Step 2. Returns False when the image has no hole (step 3 is then not needed).
@@ -132,6 +147,11 @@ class HoleFiller:
         # Block means of exact 0/1 weights are all 1.0 exactly when there is no hole.
         if self._weight.min() == 1.0:
             return False
+        per_channel = self._weight.reshape(self.size[0] * self.size[1], -1)
+        if self.factor >= 2 and (per_channel.max(axis=0) == 0).any():
+            # No complete 2x2 cell in some channel: use every measured pixel instead (values
+            # still hold the NaN-marked image; holes are not filled before step 3).
+            self._block_means(self.values, self.factor, 0, self.size[1])
         self._small = _inpaint_small(self._total, self._weight, self.radius_px)
         return True
 
@@ -181,9 +201,24 @@ def _inpaint_small(total: np.ndarray, weight: np.ndarray, radius_px: float) -> n
                                      "inpaint from, got only holes")
         small = total[..., c] / np.maximum(weight[..., c], np.float32(1e-6))
         if empty.any():
-            small = cv2.inpaint(small, empty.view(np.uint8), float(radius_px), cv2.INPAINT_NS)
+            small = _inpaint_ns(small, empty.view(np.uint8), radius_px)
         filled.append(small)
     return filled[0] if len(filled) == 1 else cv2.merge(filled)
+
+
+def _inpaint_ns(image: np.ndarray, mask: np.ndarray, radius_px: float) -> np.ndarray:
+    """OpenCV's Navier–Stokes inpainting, also for images 1 or 2 pixels thin.
+
+    ``cv2.inpaint`` reads out of bounds on a single row or column (holes left as NaN, results
+    that change from call to call), so thin images are edge-padded to 3 first and cropped.
+    """
+    h, w = image.shape
+    if h >= 3 and w >= 3:
+        return cv2.inpaint(image, mask, float(radius_px), cv2.INPAINT_NS)
+    pad_y, pad_x = max(0, 3 - h), max(0, 3 - w)
+    padded = cv2.copyMakeBorder(image, 0, pad_y, 0, pad_x, cv2.BORDER_REPLICATE)
+    padded_mask = cv2.copyMakeBorder(mask, 0, pad_y, 0, pad_x, cv2.BORDER_REPLICATE)
+    return cv2.inpaint(padded, padded_mask, float(radius_px), cv2.INPAINT_NS)[:h, :w].copy()
 
 
 def _upsample_rows(small: np.ndarray, shape: tuple[int, int], factor: int, r0: int, r1: int
