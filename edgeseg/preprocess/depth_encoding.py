@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
@@ -118,58 +119,67 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     plane: the ground plane in the same camera frame.
     parallel: use a second core (numpy and OpenCV release the GIL). H: the full-frame passes
         run in two row bands; HHA: the angle channel runs on a second thread while H and
-        disparity are inpainted (about 1.6x faster on 2 cores). False: everything on the
+        disparity are encoded (about 1.6x faster on 2 cores). False: everything on the
         calling thread. The result is the same either way.
     """
     check_points(points)
+    if points.shape[0] * points.shape[1] == 0:
+        raise InputError(f"expected a cloud with at least one valid point, got an empty cloud "
+                         f"of shape {points.shape}")
+
+    def height(band: np.ndarray, out: np.ndarray) -> None:
+        plane.height_of(band, out=out)
+
     if config.channels == "h":
-        return _encode_height(points, plane, config, bands=None if parallel else 1)
-    height = points_to_height(points, plane)
-    no_return = np.isnan(height)
-    if no_return.all():  # short-circuits at the first valid pixel
-        raise InputError("expected a cloud with at least one valid point, got all NaN")
-    # With the angle on its own thread both cores are busy: the hole filling takes one band.
-    bands = 1
-    angle_args = (points, plane.normal, no_return, config, bands)
+        return _encode_channel(points, height, config.height_range_m, config,
+                               bands=None if parallel else 1)
+    angle_args = (points, plane.normal, config)
     future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
-    # H and disparity share their holes (no return), so they are inpainted together.
-    height_disparity = cv2.merge([height, points_to_disparity(points, config.disparity_bf)])
-    filled_hd = inpaint_holes(height_disparity, config.inpaint_scale, config.inpaint_radius_px,
-                              bands=bands)
-    h_plane, d_plane = cv2.split(filled_hd)
-    h_u8 = _to_uint8(h_plane, config.height_range_m)
-    d_u8 = _to_uint8(d_plane, config.disparity_range)
-    filled_a, a_u8, holes_a = future.result() if future is not None else _angle_channel(*angle_args)
-    values = cv2.merge([h_plane, d_plane, filled_a])
-    image_u8 = cv2.merge([h_u8, d_u8, a_u8])
-    measured = np.logical_not(no_return).view(np.uint8)
+    try:
+        # With the angle on its own thread both cores are busy: H and D take one band each.
+        h = _encode_channel(points, height, config.height_range_m, config, bands=1)
+        bf = np.float32(config.disparity_bf)
+
+        def disparity(band: np.ndarray, out: np.ndarray) -> None:
+            np.divide(bf, band[..., 2], out=out)  # thesis eq. 4.2; NaN (no return) stays NaN
+
+        d = _encode_channel(points, disparity, config.disparity_range, config, bands=1)
+    except BaseException:
+        if future is not None:
+            future.exception()  # let the angle finish; this error (e.g. all NaN) is the cause
+        raise
+    angle = future.result() if future is not None else _angle_channel(*angle_args)
+    filled_a, a_u8, holes_a = angle
+    values = cv2.merge([h.values, d.values, filled_a])
+    image_u8 = cv2.merge([h.image_u8, d.image_u8, a_u8])
+    measured = h.valid.view(np.uint8)  # H and D: valid exactly where there is a return
     valid = cv2.merge([measured, measured, np.logical_not(holes_a).view(np.uint8)]).view(np.bool_)
     return EncodedDepth(values, image_u8, valid)
 
 
-def _encode_height(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
-                   bands: int | None) -> EncodedDepth:
-    """The H-only encoding, every full-resolution pass in row bands (default: two cores).
+def _encode_channel(points: np.ndarray, write_band: Callable[[np.ndarray, np.ndarray], None],
+                    value_range: tuple[float, float], config: EncodingConfig,
+                    bands: int | None) -> EncodedDepth:
+    """One channel computed from the cloud band by band, holes filled, 8 bit (C = 1).
 
-    Each band's height is computed straight into the hole filler and measured while in cache;
-    after the inpainting, each band is filled and converted to 8 bit the same way.
+    write_band(points[r0:r1], out) writes the channel's float32 values of those rows into
+    ``out`` (NaN = no value). Each band's values go straight into the hole filler and are
+    measured while in cache; after the inpainting, each band is filled and converted to 8 bit
+    the same way. Bands run on both cores unless ``bands`` = 1.
     """
-    if points.shape[0] * points.shape[1] == 0:
-        raise InputError(f"expected a cloud with at least one valid point, got an empty cloud "
-                         f"of shape {points.shape}")
     filler = HoleFiller(points.shape[:2], config.inpaint_scale, config.inpaint_radius_px,
                         bands)
     image_u8 = np.empty(points.shape[:2], np.uint8)
     valid = np.empty(points.shape[:2], np.bool_)
 
     def measure(r0: int, r1: int) -> None:
-        plane.height_of(points[r0:r1], out=filler.values[r0:r1])
+        write_band(points[r0:r1], filler.values[r0:r1])
         filler.measure(r0, r1)
 
     def finish(r0: int, r1: int, fill: bool) -> None:
         if fill:
             filler.fill(r0, r1)
-        _to_uint8(filler.values[r0:r1], config.height_range_m, out=image_u8[r0:r1])
+        _to_uint8(filler.values[r0:r1], value_range, out=image_u8[r0:r1])
         np.equal(filler.holes[r0:r1], 0, out=valid[r0:r1])
 
     run_in_row_bands(measure, filler.bands)
@@ -181,8 +191,7 @@ def _encode_height(points: np.ndarray, plane: GroundPlane, config: EncodingConfi
     return EncodedDepth(filler.values[..., None], image_u8[..., None], valid[..., None])
 
 
-def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return: np.ndarray,
-                   config: EncodingConfig, bands: int | None
+def _angle_channel(points: np.ndarray, up: tuple[float, float, float], config: EncodingConfig
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The A channel: (inpainted angle °, its 8-bit image, its holes) — one worker's task.
 
@@ -192,6 +201,8 @@ def _angle_channel(points: np.ndarray, up: tuple[float, float, float], no_return
     Full-resolution holes are the upsampled coarse holes plus the pixels without a return.
     """
     step = config.normal_step_px
+    bands = 1  # runs beside the H and D encoding: one core each
+    no_return = np.isnan(points[..., 2])
     coarse = coarse_surface_angle_deg(points, np.asarray(up), config.normal_window_px,
                                       config.normal_max_depth_change, step)
     if np.isnan(coarse).all():

@@ -86,7 +86,7 @@ class HoleFiller:
     holes: uint8 like values, 255 where the image had a hole (filled in step 3), 0 where its
         value is kept bit for bit. Complete after step 1.
 
-    Block means: with a tiling power-of-two factor k (scale 0.25 on 960x540, 512x424,
+    Block means: with a tiling power-of-two factor k ≥ 4 (scale 0.25 on 960x540, 512x424,
     320x180, ...) the image is first halved by a plain 2x2 area average, in which a cell with a
     hole becomes a hole, and each small pixel is the mean of the measured cells of its k x k
     block: one pass at full resolution instead of four, and OpenCV's fastest resize. A channel
@@ -124,8 +124,8 @@ class HoleFiller:
         cv2.compare(_flat(band), _flat(band), cv2.CMP_NE, dst=_flat(self.holes[r0:r1]))
         k = self.factor
         s0, s1 = (r0 // k, r1 // k) if k else (0, self.size[1])
-        if k >= 2:
-            band = _halve(band)
+        if k >= 4:  # at 2x the halving would save nothing and turn every cell with a hole
+            band = _halve(band)  # into a small hole
             k //= 2
         self._block_means(band, k, s0, s1)
 
@@ -148,7 +148,7 @@ class HoleFiller:
         if self._weight.min() == 1.0:
             return False
         per_channel = self._weight.reshape(self.size[0] * self.size[1], -1)
-        if self.factor >= 2 and (per_channel.max(axis=0) == 0).any():
+        if self.factor >= 4 and (per_channel.max(axis=0) == 0).any():
             # No complete 2x2 cell in some channel: use every measured pixel instead (values
             # still hold the NaN-marked image; holes are not filled before step 3).
             self._block_means(self.values, self.factor, 0, self.size[1])
