@@ -7,10 +7,7 @@ B·f = 120, angle: [0, 180]°).
 
 from __future__ import annotations
 
-import os
-import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import cv2
@@ -22,7 +19,7 @@ from edgeseg.errors import InputError
 from edgeseg.plane import GroundPlane
 from edgeseg.preprocess.inpaint import HoleFiller, NoValidValuesError, inpaint_holes
 from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
-from edgeseg.preprocess.row_bands import run_in_row_bands
+from edgeseg.preprocess.row_bands import run_in_row_bands, submit
 
 
 @dataclass(frozen=True)
@@ -46,11 +43,15 @@ def points_to_height(points: np.ndarray, plane: GroundPlane) -> np.ndarray:
     return plane.height_of(points)
 
 
-def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0) -> np.ndarray:
-    """Horizontal disparity B·f / z of an emulated stereo rig (thesis eq. 4.2), float32 (H, W)."""
+def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0,
+                        out: np.ndarray | None = None) -> np.ndarray:
+    """Horizontal disparity B·f / z of an emulated stereo rig (thesis eq. 4.2), float32 (H, W).
+
+    out: optional float32 (H, W) array to write into (e.g. a row band of a larger image).
+    """
     check_points(points)
     # z > 0 wherever there is a return; NaN (no return) stays NaN.
-    return np.float32(disparity_bf) / points[..., 2]
+    return np.divide(np.float32(disparity_bf), points[..., 2], out=out)
 
 
 def normals_to_angle(normals: np.ndarray, up: tuple[float, float, float] | np.ndarray
@@ -89,28 +90,6 @@ def _to_uint8(values: np.ndarray, value_range: tuple[float, float],
     return cv2.addWeighted(values, alpha, values, 0.0, -lo * alpha, dst=out, dtype=cv2.CV_8U)
 
 
-def _angle_pool() -> ThreadPoolExecutor:
-    global _POOL
-    with _POOL_LOCK:
-        if _POOL is None:
-            _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="edgeseg-normals")
-        return _POOL
-
-
-_POOL: ThreadPoolExecutor | None = None
-_POOL_LOCK = threading.Lock()
-
-
-def _forget_pool() -> None:
-    # A forked child (DataLoader workers) inherits the pool object but not its thread.
-    global _POOL
-    _POOL = None
-
-
-if hasattr(os, "register_at_fork"):  # POSIX; elsewhere there is no fork to survive
-    os.register_at_fork(after_in_child=_forget_pool)
-
-
 def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
                  parallel: bool = True) -> EncodedDepth:
     """Encode an organized cloud as H (``channels: h``) or HHA, inpainted, float and 8 bit.
@@ -134,14 +113,12 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
         return _encode_channel(points, height, config.height_range_m, config,
                                bands=None if parallel else 1)
     angle_args = (points, plane.normal, config)
-    future = _angle_pool().submit(_angle_channel, *angle_args) if parallel else None
+    future = submit(_angle_channel, *angle_args) if parallel else None
     try:
         # With the angle on its own thread both cores are busy: H and D take one band each.
         h = _encode_channel(points, height, config.height_range_m, config, bands=1)
-        bf = np.float32(config.disparity_bf)
-
         def disparity(band: np.ndarray, out: np.ndarray) -> None:
-            np.divide(bf, band[..., 2], out=out)  # thesis eq. 4.2; NaN (no return) stays NaN
+            points_to_disparity(band, config.disparity_bf, out=out)
 
         d = _encode_channel(points, disparity, config.disparity_range, config, bands=1)
     except BaseException:

@@ -14,7 +14,10 @@ from __future__ import annotations
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TypeVar
+
+T = TypeVar("T")
 
 _POOL: ThreadPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
@@ -70,10 +73,19 @@ def run_in_row_bands(task: Callable[[int, int], None], bands: list[tuple[int, in
         future.result()
 
 
-def _in_worker(task: Callable[[int, int], None], first_row: int, end_row: int) -> None:
+def submit(task: Callable[..., T], *args: object) -> Future[T]:
+    """Run ``task(*args)`` on the shared worker pool (the threads the bands run on).
+
+    For work beside the caller's own, such as the HHA angle channel; row bands it starts run
+    inline, as in any band.
+    """
+    return _pool().submit(_in_worker, task, *args)
+
+
+def _in_worker(task: Callable[..., T], *args: object) -> T:
     _WORKER.active = True
     try:
-        task(first_row, end_row)
+        return task(*args)
     finally:
         _WORKER.active = False
 
