@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeseg.camera import Intrinsics, check_points
 from edgeseg.errors import InputError, describe_array
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import Intrinsics, check_points
+from edgeseg.geometry.plane import GroundPlane
 
 
 @dataclass(frozen=True)

@@ -1,34 +1,15 @@
-"""What an exported ONNX graph carries so nothing depends on a second config file.
+"""Attach the model-file contract's pipeline metadata to an ``onnx.ModelProto``.
 
-One ``metadata_props`` entry, ``edgeseg.pipeline``, holds JSON: the resolved profile (with
-its preprocessing spec, the ``encoding`` section) and the class names. The runtime reads it
-with ONNX Runtime alone (``edgeseg.runtime.read_pipeline_metadata``).
+The payload and its key are the runtime's (``edgeseg.runtime.model_file``): the writer here
+and the reader there cannot drift apart.
 """
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
-from edgeseg import __version__
-from edgeseg.config.loader import profile_to_dict
 from edgeseg.config.schema import Profile
-
-METADATA_KEY = "edgeseg.pipeline"
-METADATA_VERSION = 1
-
-
-def pipeline_metadata(profile: Profile) -> dict[str, str]:
-    """The ``{key: json}`` metadata of a pipeline built from ``profile``."""
-    payload = {
-        "metadata_version": METADATA_VERSION,
-        "edgeseg_version": __version__,
-        "class_names": list(profile.classes.names),
-        "ignore_index": profile.classes.ignore_index,
-        "preprocessing": profile_to_dict(profile)["encoding"],
-        "profile": profile_to_dict(profile),
-    }
-    return {METADATA_KEY: json.dumps(payload, sort_keys=True)}
+from edgeseg.runtime.model_file import pipeline_metadata
 
 
 def attach_pipeline_metadata(model: Any, profile: Profile) -> Any:

@@ -21,8 +21,7 @@ from edgeseg.atomic import atomic_write_bytes
 from edgeseg.config.schema import Profile
 from edgeseg.errors import InputError
 from edgeseg.export.metadata import attach_pipeline_metadata
-
-INPUT_RGB, INPUT_DEPTH, OUTPUT_SCORES = "rgb", "depth", "scores"
+from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, OUTPUT_SCORES
 
 
 def _example_inputs(net: Any, height: int, width: int) -> tuple[Any, ...]:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edgeseg.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.io.pcd import PointCloudFile, read_pcd
 
 DATA = Path(__file__).parent / "data"

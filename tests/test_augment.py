@@ -11,7 +11,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from edgeseg.camera import depth_to_points
 from edgeseg.config.data import AugmentConfig
 from edgeseg.data.augment import (
     DonorPool,
@@ -26,6 +25,7 @@ from edgeseg.data.augment import (
 )
 from edgeseg.data.statistics import class_pixel_counts
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import depth_to_points
 from edgeseg.synth.dataset_writer import render_indexed_frame
 from edgeseg.synth.objects import CLASS_NAMES, GROUND, MARKER, PALLET, PERSON, VOID
 from edgeseg.synth.scene_config import load_scene

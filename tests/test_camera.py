@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from edgeseg.camera import Intrinsics, depth_to_points, fit_intrinsics, points_to_depth
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics, depth_to_points, fit_intrinsics, points_to_depth
 
 
 def test_depth_points_round_trip(small_intrinsics):

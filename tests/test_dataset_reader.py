@@ -11,11 +11,11 @@ import pytest
 import yaml
 
 from edgeseg.atomic import atomic_write_png
-from edgeseg.camera import Intrinsics
 from edgeseg.data.format import read_dataset_info
 from edgeseg.data.reader import DatasetReader, read_image_header, validate_dataset
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.io.depth_png import write_depth_png
 from edgeseg.synth.dataset_writer import SynthJob, generate_dataset
 from edgeseg.synth.scene_config import load_scene

@@ -65,7 +65,7 @@ def test_augmented_and_balanced_samples(data_dir: Path) -> None:
 
 def test_class_list_must_match_the_profile(data_dir: Path) -> None:
     profile = load_profile("thesis", ["classes.names=[floor, box]"])
-    with pytest.raises(InputError, match="expected the profile's classes"):
+    with pytest.raises(InputError, match="expected the classes"):
         SegmentationDataset(DatasetReader(data_dir), profile)
 
 

@@ -17,7 +17,7 @@ from edgeseg.preprocess import (
     scale_to_uint8,
 )
 from edgeseg.preprocess.row_bands import run_in_row_bands
-from edgeseg.synthetic_cloud import Box, render_box_scene
+from edgeseg.scenes.cloud import Box, render_box_scene
 
 from .conftest import KINECT_960
 
@@ -147,7 +147,7 @@ def test_frame_preprocessor_fits_once_and_uses_known_planes(scene):
     pre = FramePreprocessor(THESIS.ground, THESIS.encoding)
     first = pre.process(Frame(points=scene.points))
     second = pre.process(Frame(points=scene.points))
-    assert first.plane_fitted and not second.plane_fitted and pre.tracker.fit_count == 1
+    assert first.plane_fitted and not second.plane_fitted and pre.fit_count == 1
     assert first.plane.tilt_deg(scene.plane.normal) < 0.1
     known = pre.process(Frame(points=scene.points, ground_plane=scene.plane))
     assert known.plane == scene.plane and not known.plane_fitted

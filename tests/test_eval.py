@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from edgeseg.cli.main import main
-from edgeseg.metrics import scores_from_confusion
+from edgeseg.evaluation.metrics import scores_from_confusion
 from edgeseg.train.checkpoint import load_checkpoint
 from edgeseg.train.loop import RunSpec, train_run
 from tests.train_data import make_dataset, tiny_rgbh_profile

@@ -6,9 +6,9 @@ import pytest
 from edgeseg.config import load_profile
 from edgeseg.config.schema import GroundConfig
 from edgeseg.errors import InputError, PlaneNotFoundError
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess import GroundPlaneTracker, fit_ground_plane, points_to_height
-from edgeseg.synthetic_cloud import Box, render_box_scene, warehouse_boxes
+from edgeseg.scenes.cloud import Box, render_box_scene, warehouse_boxes
 
 from .conftest import KINECT_960, angle_deg
 

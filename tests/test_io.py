@@ -90,6 +90,6 @@ def test_load_frame_needs_intrinsics_for_depth_images(tmp_path):
 
 
 def frame_intrinsics():
-    from edgeseg.camera import Intrinsics
+    from edgeseg.geometry.camera import Intrinsics
 
     return Intrinsics(365.5, 365.5, 255.5, 211.5, 512, 424)

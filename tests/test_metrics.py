@@ -2,7 +2,12 @@ import numpy as np
 import pytest
 
 from edgeseg.errors import InputError
-from edgeseg.metrics import ConfusionAccumulator, confusion_matrix, scores_from_confusion, trimap_band
+from edgeseg.evaluation.metrics import (
+    ConfusionAccumulator,
+    confusion_matrix,
+    scores_from_confusion,
+    trimap_band,
+)
 
 sklearn_metrics = pytest.importorskip("sklearn.metrics")
 NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")

@@ -12,7 +12,7 @@ import torch
 from edgeseg.config.model import CRFConfig
 from edgeseg.errors import InputError
 from edgeseg.model.crf import CRFRNN
-from edgeseg.synthetic_frames import fcn_like_unaries, render_frame
+from edgeseg.scenes.frames import draw_aisle_frame, fcn_like_unaries
 
 
 def brute_force_mean_field(unary: np.ndarray, image: np.ndarray, cfg: CRFConfig,
@@ -80,7 +80,7 @@ def test_exact_kernels_equal_brute_force_dense_mean_field(use_height: bool) -> N
 
 def test_separable_bilateral_deviation_from_exact_is_small() -> None:
     # A 48x27 warehouse frame (θ scaled with it): measured mean |ΔQ| 0.0085, labels 97.5% equal.
-    rgb, labels = render_frame(width=48, height=27, seed=3)
+    rgb, labels = draw_aisle_frame(width=48, height=27, seed=3)
     unary = torch.from_numpy(fcn_like_unaries(labels, seed=3, stride=2))[None]
     image = torch.from_numpy(rgb).permute(2, 0, 1)[None].float()
     base = CRFConfig(theta_alpha_px=4.0, theta_gamma_px=0.15, downsample=1)

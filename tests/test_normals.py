@@ -5,7 +5,7 @@ import pytest
 from edgeseg.config import load_profile
 from edgeseg.preprocess import estimate_normals, normals_to_angle
 from edgeseg.preprocess.normals import surface_angle_deg
-from edgeseg.synthetic_cloud import Box, render_box_scene
+from edgeseg.scenes.cloud import Box, render_box_scene
 
 from .conftest import KINECT_960
 

@@ -15,7 +15,7 @@ from edgeseg.config.model import CRFConfig
 from edgeseg.errors import ConfigError, InputError
 from edgeseg.model.crf import CRFRNN
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF
-from edgeseg.synthetic_frames import synthetic_frames
+from edgeseg.scenes.frames import synthetic_frames
 
 
 def _relative(x: np.ndarray) -> np.ndarray:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from edgeseg.camera import depth_to_points
+from edgeseg.geometry.camera import depth_to_points
 from edgeseg.synth.dataset_writer import render_indexed_frame
 from edgeseg.synth.objects import CLASS_NAMES, FORKLIFT, GROUND, PALLET, PERSON
 from edgeseg.synth.scene_config import DepthSensorConfig, load_scene

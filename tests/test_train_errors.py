@@ -56,7 +56,7 @@ def test_empty_split_and_foreign_classes(data_dir: Path, tmp_path: Path) -> None
     text = str(info.value)
     assert "training split 'nope', got none" in text
     assert "validation split 'missing'" in text
-    assert "expected the profile's classes ['a', 'b']" in text
+    assert "expected the classes ['a', 'b']" in text
 
 
 def test_init_of_another_architecture(data_dir: Path, tmp_path: Path) -> None:

@@ -18,7 +18,7 @@ from typing import Any
 
 from edgeseg.atomic import atomic_write, atomic_write_text
 from edgeseg.errors import InputError
-from edgeseg.report import markdown_table, write_json
+from edgeseg.reports.report import markdown_table, write_json
 
 SUMMARY = ("PA", "mPA", "mIU", "fwIU", "mFP", "trimap_mIU")
 

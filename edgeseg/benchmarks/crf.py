@@ -1,7 +1,7 @@
 """Benchmark of our CRF against pydensecrf (Krähenbühl & Koltun's permutohedral dense CRF).
 
 Both run in the same process on the same fixed, seeded set of synthetic warehouse frames with
-FCN-like unaries (``edgeseg.synthetic_frames``), with the same unaries, θ and weights
+FCN-like unaries (``edgeseg.scenes.frames``), with the same unaries, θ and weights
 (pydensecrf's kernels are normalised, ours are normalised averages, so weights 3 and 4 mean
 the same) and the same number of iterations. Times: pydensecrf ``inference`` (single thread,
 as shipped), ours = ``edgeseg.runtime.crf.SeparableCRF.refine_labels`` (numpy/OpenCV, the
@@ -29,9 +29,9 @@ from edgeseg.benchmarks.crf_agreement import AgreementAccumulator
 from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.config.model import CRFConfig
 from edgeseg.config.schema import Profile
-from edgeseg.report import environment_info, markdown_table, write_json
+from edgeseg.reports.report import environment_info, markdown_table, write_json
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF
-from edgeseg.synthetic_frames import NUM_CLASSES, synthetic_frames
+from edgeseg.scenes.frames import NUM_CLASSES, synthetic_frames
 
 # One colour per class (ground, pallet, person, forklift, marker, void) for the PNG.
 PALETTE = np.array([[128, 128, 128], [160, 100, 40], [220, 40, 200], [250, 160, 0],
@@ -150,7 +150,7 @@ def run_crf_benchmark(*, out_dir: Path, config: CRFConfig, frames: int = 8, widt
             f"{report['environment']['cpu_count']} cores.\n\n{figures}\n{table}")
     atomic_write_text(out_dir / "crf_benchmark.md", text)
     if preview is not None:
-        from edgeseg.visualize import side_by_side
+        from edgeseg.reports.visualize import side_by_side
 
         atomic_write_png(out_dir / "crf_benchmark.png", side_by_side(
             preview, ["image", "truth", "unary", "pydensecrf", "ours"]))

@@ -4,7 +4,7 @@ Used by the CRF benchmark (full size) and the tests (small images). For frames w
 truth, unary labels, reference-CRF labels and our labels it accumulates:
 - agreement on the pixels where the reference changes the unary's label (overall pixel
   agreement is no bar: the unaries alone agree with the reference on ~96% of pixels);
-- dataset mIU (confusions summed over frames; ``edgeseg.metrics``) of unary, reference and
+- dataset mIU (confusions summed over frames; ``edgeseg.evaluation.metrics``) of unary, reference and
   ours, and the fraction of the reference's gain over the unary that ours recovers; the same
   inside the trimap band (``band_px`` wide around ground-truth boundaries, thesis "trimap 20px").
 """
@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from edgeseg.metrics import confusion_matrix, scores_from_confusion, trimap_band
+from edgeseg.evaluation.metrics import confusion_matrix, scores_from_confusion, trimap_band
 
 
 def mean_iou(matrix: np.ndarray) -> float:

@@ -18,13 +18,13 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write_text
 from edgeseg.benchmarks.timing import median_seconds
-from edgeseg.camera import Intrinsics
 from edgeseg.config.schema import Profile
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.preprocess.depth_encoding import encode_depth
 from edgeseg.preprocess.ground_plane import fit_ground_plane
 from edgeseg.preprocess.normals import estimate_normals
-from edgeseg.report import environment_info, markdown_table, write_json
-from edgeseg.synthetic_cloud import render_box_scene, warehouse_boxes
+from edgeseg.reports.report import environment_info, markdown_table, write_json
+from edgeseg.scenes.cloud import render_box_scene, warehouse_boxes
 
 # Kinect v2: colour 1920x1080 (fx ≈ 1081.4) and depth 512x424 (fx ≈ 365.5) cameras.
 KINECT_COLOR = Intrinsics(1081.37, 1081.37, 959.5, 539.5, 1920, 1080)

@@ -3,21 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import io
 from pathlib import Path
 
-import numpy as np
-
-from edgeseg.atomic import atomic_write, atomic_write_png, atomic_write_text
-from edgeseg.camera import Intrinsics
 from edgeseg.cli.common import add_profile_arguments, parse_floats, prepare_out_dir
 from edgeseg.config import load_profile, write_resolved_profile
 from edgeseg.errors import InputError
-from edgeseg.io.frames import load_frame
-from edgeseg.plane import GroundPlane
-from edgeseg.preprocess.pipeline import FramePreprocessor, PreprocessedFrame
-from edgeseg.report import environment_info, markdown_table, write_json
-from edgeseg.visualize import colorize, side_by_side
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
+from edgeseg.preprocess.encode_files import FrameSource, check_inputs, encode_files
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -51,34 +44,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def _save_npy(path: Path, array: np.ndarray) -> None:
-    buffer = io.BytesIO()
-    np.save(buffer, array)
-    atomic_write(path, lambda tmp: tmp.write_bytes(buffer.getvalue()))
-
-
-def _write_outputs(out: Path, name: str, rgb: np.ndarray | None, result: PreprocessedFrame,
-                   channels: str) -> list[str]:
-    enc = result.encoded
-    written = [f"{name}_h.png"]
-    atomic_write_png(out / written[0], enc.image_u8[..., 0])
-    if channels == "hha":
-        written.append(f"{name}_hha.png")
-        atomic_write_png(out / written[-1], enc.image_u8)
-    written.append(f"{name}_values.npy")
-    _save_npy(out / written[-1], enc.values)
-    missing = ~enc.valid[..., 0]
-    tiles = [] if rgb is None else [rgb]
-    tiles += [colorize(enc.image_u8[..., 0], missing), colorize(enc.image_u8[..., 0])]
-    labels = ([] if rgb is None else ["RGB"]) + ["H (black = no return)", "H inpainted"]
-    if channels == "hha":
-        tiles.append(enc.image_u8)
-        labels.append("HHA")
-    written.append(f"{name}_preview.png")
-    atomic_write_png(out / written[-1], side_by_side(tiles, labels))
-    return written
-
-
 def run(args: argparse.Namespace) -> int:
     """Encode the inputs (or run the benchmark)."""
     overrides = list(args.overrides) + ([f"encoding.channels={args.channels}"] if args.channels
@@ -93,47 +58,16 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if not args.inputs:
         raise InputError("expected at least one input file (or --benchmark), got none")
-    missing = [str(p) for p in args.inputs if not p.is_file()]
-    if missing:
-        raise InputError(f"expected existing input files, got missing {missing}")
-    if args.rgb is not None and len(args.inputs) != 1:
-        raise InputError(f"--rgb: expected exactly one depth input, got {len(args.inputs)}")
     intrinsics = None
     if args.intrinsics:
         fx, fy, cx, cy = parse_floats(args.intrinsics, 4, "--intrinsics")
         intrinsics = Intrinsics(fx, fy, cx, cy, 1, 1)  # size taken from each depth image
     plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane")) \
         if args.plane else None
+    source = FrameSource(intrinsics, args.depth_scale, args.max_valid_raw, args.rgb)
+    check_inputs(args.inputs, source)  # before anything is written
     prepare_out_dir(args.out, args.overwrite)
     write_resolved_profile(profile, args.out)
-    pre = FramePreprocessor(profile.ground, profile.encoding, plane)
-    report = {"command": "encode", "profile": profile.name, "channels": profile.encoding.channels,
-              "environment": environment_info(), "frames": []}
-    rows = []
-    for path in args.inputs:
-        frame = load_frame(path, intrinsics=intrinsics, depth_scale_m=args.depth_scale,
-                           max_valid_raw=args.max_valid_raw, rgb_path=args.rgb)
-        result = pre.process(frame)
-        files = _write_outputs(args.out, frame.name, frame.rgb, result, profile.encoding.channels)
-        fit = pre.tracker.last_fit if result.plane_fitted else None
-        entry = {
-            "input": str(path), "size": list(frame.size), "plane": result.plane.coefficients,
-            "plane_fitted": result.plane_fitted,
-            "inlier_fraction": None if fit is None else fit.inlier_fraction,
-            "valid_fraction": float(result.encoded.valid[..., 0].mean()),
-            "timings_ms": result.timings_ms, "outputs": files,
-        }
-        report["frames"].append(entry)
-        write_json(args.out / "encode.json", report)  # after every frame: Ctrl-C loses nothing
-        fit_text = (f"fitted, {fit.inlier_fraction:.0%} inliers, " if fit is not None
-                    else "cached, ")
-        print(f"{path.name}: {frame.size[1]}x{frame.size[0]}, plane "
-              f"{result.timings_ms['plane_ms']:.1f} ms ({fit_text}camera "
-              f"{result.plane.camera_height_m:.2f} m), {profile.encoding.channels.upper()} "
-              f"{result.timings_ms['encode_ms']:.1f} ms")
-        rows.append([path.name, f"{frame.size[1]}x{frame.size[0]}", result.plane_fitted,
-                     result.timings_ms["plane_ms"], result.timings_ms["encode_ms"]])
-    table = markdown_table(["input", "size", "plane fitted", "plane ms", "encode ms"], rows)
-    atomic_write_text(args.out / "encode.md", f"# edgeseg encode ({profile.name})\n\n{table}")
+    encode_files(args.inputs, profile, args.out, source=source, plane=plane, on_frame=print)
     print(f"wrote {len(args.inputs)} frame(s) to {args.out}")
     return 0

@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.data.format import default_colours
     from edgeseg.data.preview import frame_preview
     from edgeseg.data.reader import DatasetReader
-    from edgeseg.report import environment_info, write_json
+    from edgeseg.reports.report import environment_info, write_json
     from edgeseg.synth.dataset_writer import (
         SynthJob,
         default_workers,

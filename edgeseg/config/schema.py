@@ -1,7 +1,7 @@
 """The profile's sections as frozen dataclasses, with their range checks.
 
 Every field has the thesis's value as default (thesis § 4.1), so ``Profile()`` is the thesis
-recipe for what has landed so far. ``__post_init__`` checks ranges and combinations and raises
+recipe. ``__post_init__`` checks ranges and combinations and raises
 ``ConfigError`` naming the field; the loader prefixes the section, so a user reads
 ``encoding.height_range_m: expected lo < hi, got (5.0, 0.0)``.
 """
@@ -9,6 +9,7 @@ recipe for what has landed so far. ``__post_init__`` checks ranges and combinati
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -16,7 +17,7 @@ from edgeseg.config.checks import check_interval, check_range
 from edgeseg.config.data import AugmentConfig, BalanceConfig, DataConfig
 from edgeseg.config.model import CRFConfig, ModelConfig
 from edgeseg.config.train import TrainConfig
-from edgeseg.errors import ConfigError
+from edgeseg.errors import ConfigError, InputError
 
 DEFAULT_CLASS_NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
 
@@ -34,6 +35,19 @@ class ClassesConfig:
         if len(set(self.names)) != len(self.names):
             raise ConfigError(f"names: expected unique class names, got {list(self.names)}")
         check_range("ignore_index", self.ignore_index, len(self.names), 255)
+
+    def mismatch(self, names: Sequence[str], source: object) -> str | None:
+        """None when ``names`` are these classes in this order, else the "expected …, got …"
+        message naming ``source`` (a dataset folder, a model file)."""
+        if tuple(names) == tuple(self.names):
+            return None
+        return f"{source}: expected the classes {list(self.names)}, got {list(names)}"
+
+    def require(self, names: Sequence[str], source: object) -> None:
+        """Raise ``InputError`` unless ``names`` are these classes in this order."""
+        problem = self.mismatch(names, source)
+        if problem is not None:
+            raise InputError(problem)
 
 
 @dataclass(frozen=True)

@@ -34,12 +34,12 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
-from edgeseg.camera import Intrinsics
 from edgeseg.config.data import AugmentConfig
 from edgeseg.data.markers import draw_marker_paint, random_marker_code
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
 
 
 def _require(frame: Frame, what: str) -> tuple[Intrinsics, GroundPlane]:

@@ -29,8 +29,8 @@ from typing import Any
 import yaml
 
 from edgeseg.atomic import atomic_write_text
-from edgeseg.camera import Intrinsics
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
 
 FORMAT_NAME = "edgeseg-rgbd"
 FORMAT_VERSION = 1

@@ -7,16 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from edgeseg.frame import Frame
-from edgeseg.visualize import colorize, side_by_side
-
-
-def colorize_labels(labels: np.ndarray, colours: Sequence[Sequence[int]],
-                    ignore_index: int = 255) -> np.ndarray:
-    """uint8 (H, W) class ids → uint8 RGB (H, W, 3); ignore is white."""
-    palette = np.full((256, 3), 255, np.uint8)
-    palette[: len(colours)] = np.asarray(colours, np.uint8)
-    palette[ignore_index] = 255
-    return palette[labels]
+from edgeseg.reports.visualize import colorize, colorize_labels, side_by_side
 
 
 def frame_preview(frame: Frame, colours: Sequence[Sequence[int]], *, max_depth_m: float = 5.0,

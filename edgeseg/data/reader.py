@@ -17,13 +17,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edgeseg.camera import depth_to_points
 from edgeseg.data.format import DatasetInfo, FrameRecord, read_dataset_info, resolve_intrinsics
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import depth_to_points
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.io.depth_png import read_depth_png
 from edgeseg.io.frames import read_rgb
-from edgeseg.plane import GroundPlane
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # PNG colour types: 0 gray, 2 RGB, 3 palette, 4 gray+alpha, 6 RGBA.

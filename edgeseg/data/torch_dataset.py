@@ -1,16 +1,12 @@
 """The torch ``Dataset`` for training: reader → (augmentation) → the shared preprocessing.
 
 Imported by training code only: it imports torch, so ``edgeseg``, ``edgeseg.data`` and
-``edgeseg.runtime`` never import it. It does not reimplement preprocessing: depth is encoded
-by ``edgeseg.preprocess.encode_depth`` with the frame's recorded ground plane (fitted with
-``fit_ground_plane`` when the folder has none) and the network input is built by
-``prepare_network_input``, exactly what ``edgeseg.runtime.FramePreprocessor`` +
-``prepare_network_input`` do at run time (a parity test checks it).
+``edgeseg.runtime`` never import it. It does not reimplement preprocessing: the frame gets its
+ground plane and its network input from ``FramePreprocessor`` (plane policy ``per_frame``), the
+one frame → network-input path the runtime uses too (a parity test checks it).
 """
 
 from __future__ import annotations
-
-from dataclasses import replace
 
 import numpy as np
 import torch
@@ -19,11 +15,8 @@ from edgeseg.config.schema import Profile
 from edgeseg.data.augment import DonorPool, FrameAugmenter
 from edgeseg.data.balance import check_balance_config, subsample_ignore
 from edgeseg.data.reader import DatasetReader
-from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.preprocess.depth_encoding import encode_depth
-from edgeseg.preprocess.ground_plane import fit_ground_plane
-from edgeseg.preprocess.network_input import prepare_network_input
+from edgeseg.preprocess.pipeline import FramePreprocessor
 
 # contract: keys of every sample; training code and collate functions rely on them.
 SAMPLE_KEYS = ("rgb", "depth", "labels", "index")
@@ -41,14 +34,14 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __init__(self, reader: DatasetReader, profile: Profile, *, augment: bool = False,
                  balance_labels: bool = False, seed: int = 0) -> None:
         names = tuple(profile.classes.names)
-        if tuple(reader.info.class_names) != names:
-            raise InputError(f"{reader.info.root}: expected the profile's classes {list(names)}, "
-                             f"got {list(reader.info.class_names)}")
+        profile.classes.require(reader.info.class_names, reader.info.root)
         check_balance_config(profile.balance, len(names))
         self.reader = reader
         self.profile = profile
         self.seed = seed
         self.epoch = 0
+        self.preprocessor = FramePreprocessor(profile.ground, profile.encoding,
+                                              plane_policy="per_frame")
         self.balance_labels = balance_labels and profile.balance.method == "ignore_subsample"
         self.augmenter = None
         if augment and profile.augment.enabled:
@@ -66,11 +59,7 @@ class SegmentationDataset(torch.utils.data.Dataset):
 
     def load_frame(self, index: int) -> Frame:
         """Frame ``index`` as read, with a ground plane (fitted if the folder has none)."""
-        frame = self.reader[index]
-        if frame.ground_plane is None:
-            fit = fit_ground_plane(frame.points, self.profile.ground)
-            frame = replace(frame, ground_plane=fit.plane)
-        return frame
+        return self.preprocessor.with_ground_plane(self.reader[index])
 
     def frame(self, index: int) -> Frame:
         """The (augmented) frame behind sample ``index``."""
@@ -85,11 +74,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
         frame = self.frame(index)
         assert frame.rgb is not None and frame.labels is not None and frame.ground_plane
-        encoded = encode_depth(frame.points, frame.ground_plane, self.profile.encoding)
-        rgb, depth = prepare_network_input(frame.rgb, encoded.image_u8, self.profile.encoding)
+        net_input = self.preprocessor.network_input(frame)
         labels = frame.labels
         if self.balance_labels:
             labels = subsample_ignore(labels, self.profile.balance.keep_fractions,
                                       self._rng(index, 2), self.profile.classes.ignore_index)
-        return {"rgb": torch.from_numpy(rgb), "depth": torch.from_numpy(depth),
+        return {"rgb": torch.from_numpy(net_input.rgb), "depth": torch.from_numpy(net_input.depth),
                 "labels": torch.from_numpy(labels.astype(np.int64)), "index": index}

@@ -10,7 +10,7 @@ from typing import Any
 
 from edgeseg.atomic import atomic_write, atomic_write_png, atomic_write_text
 from edgeseg.evaluation.runner import EvalResult
-from edgeseg.report import environment_info, markdown_table, write_json
+from edgeseg.reports.report import environment_info, markdown_table, write_json
 
 SCHEMA = "edgeseg-eval/1"
 SUMMARY_KEYS = ("PA", "mPA", "mIU", "fwIU", "mFP")

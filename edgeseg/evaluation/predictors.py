@@ -1,6 +1,7 @@
 """The two model kinds ``edgeseg eval`` runs: an edgeseg checkpoint (torch) or an ONNX file.
 
-Both take the same frames through the same preprocessing (``frame_network_input``) and give
+Both take the same frames through the same preprocessing (``FramePreprocessor.network_input``,
+one plane fit per frame as in training) and give
 uint8 (H, W) labels, so their metrics on one split can be compared number for number.
 """
 
@@ -15,7 +16,7 @@ from edgeseg.config.schema import Profile
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.segmenter import OnnxSegmenter, frame_network_input
+from edgeseg.runtime.segmenter import OnnxSegmenter
 
 
 class Predictor(Protocol):
@@ -35,7 +36,7 @@ class OnnxPredictor:
     kind = "onnx"
 
     def __init__(self, path: str | Path, threads: int | None = None) -> None:
-        self.segmenter = OnnxSegmenter(path, threads=threads)
+        self.segmenter = OnnxSegmenter(path, threads=threads, plane_policy="per_frame")
         self.profile = self.segmenter.profile
 
     def predict(self, frame: Frame) -> np.ndarray:
@@ -55,15 +56,16 @@ class CheckpointPredictor:
         self.net, self.profile, _ = load_trained_net(path)
         self.device = torch.device(device)
         self.net.to(self.device).eval()
-        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)
+        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding,
+                                              plane_policy="per_frame")
 
     def predict(self, frame: Frame) -> np.ndarray:
         import torch
 
-        rgb, depth = frame_network_input(self.preprocessor, frame)
+        net_input = self.preprocessor.network_input(frame)
         with torch.no_grad():
-            scores = self.net(torch.from_numpy(rgb)[None].to(self.device),
-                              torch.from_numpy(depth)[None].to(self.device)
+            scores = self.net(torch.from_numpy(net_input.rgb)[None].to(self.device),
+                              torch.from_numpy(net_input.depth)[None].to(self.device)
                               if self.net.depth_channels else None)
         return scores[0].argmax(0).to(torch.uint8).cpu().numpy()
 

@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from edgeseg.data.reader import DatasetReader
-from edgeseg.errors import InputError
+from edgeseg.evaluation.metrics import ConfusionAccumulator, scores_from_confusion
 from edgeseg.evaluation.predictors import Predictor
-from edgeseg.metrics import ConfusionAccumulator, scores_from_confusion
-from edgeseg.preprocess.ground_plane import fit_ground_plane
-from edgeseg.visualize import side_by_side
+from edgeseg.reports.visualize import colorize_labels, side_by_side
 
 DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
 
@@ -31,20 +29,11 @@ class EvalResult:
     overlays: list[tuple[str, np.ndarray]] = field(default_factory=list)
 
 
-def colour_labels(labels: np.ndarray, colours: Sequence[Sequence[int]], ignore_index: int = 255
-                  ) -> np.ndarray:
-    """uint8 RGB (H, W, 3) of a label map (H, W); ignored and unknown labels white."""
-    lut = np.full((256, 3), 255, np.uint8)
-    lut[: len(colours)] = np.asarray(colours, np.uint8)
-    lut[ignore_index] = 255
-    return lut[labels.astype(np.uint8)]
-
-
 def overlay_image(rgb: np.ndarray, labels: np.ndarray, predicted: np.ndarray,
                   colours: Sequence[Sequence[int]], ignore_index: int = 255) -> np.ndarray:
     """[image | ground truth | prediction over the image | errors in red], uint8 RGB."""
-    truth = colour_labels(labels, colours, ignore_index)
-    guess = colour_labels(predicted, colours, ignore_index)
+    truth = colorize_labels(labels, colours, ignore_index)
+    guess = colorize_labels(predicted, colours, ignore_index)
     blended = (0.45 * rgb.astype(np.float32) + 0.55 * guess.astype(np.float32)).astype(np.uint8)
     wrong = (labels != predicted) & (labels != ignore_index)
     errors = (rgb.astype(np.float32) * 0.35).astype(np.uint8)
@@ -59,13 +48,12 @@ def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
                    max_frames: int = 0, progress: bool = False) -> EvalResult:
     """Evaluate ``predictor`` on every frame of ``reader`` (the first ``max_frames`` if > 0).
 
-    Frames without a recorded ground plane get one fitted per frame (as in training).
+    Frames without a recorded ground plane get one fitted per frame by the predictor's
+    preprocessing (as in training).
     """
     profile = predictor.profile
     names = tuple(profile.classes.names)
-    if tuple(reader.info.class_names) != names:
-        raise InputError(f"{reader.info.root}: expected the model's classes {list(names)}, got "
-                         f"{list(reader.info.class_names)}")
+    profile.classes.require(reader.info.class_names, reader.info.root)
     widths = tuple(sorted({float(w) for w in trimap_widths_px} | {float(trimap_width_px)}))
     accumulator = ConfusionAccumulator(names, profile.classes.ignore_index, widths)
     count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))
@@ -78,8 +66,6 @@ def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
     started = time.perf_counter()
     for index in indices:
         frame = reader[index]
-        if frame.ground_plane is None:
-            frame = replace(frame, ground_plane=fit_ground_plane(frame.points, profile.ground).plane)
         predicted = predictor.predict(frame)
         accumulator.add(frame.labels, predicted)
         if index < overlay_frames:

@@ -7,9 +7,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from edgeseg.camera import Intrinsics, depth_to_points
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import Intrinsics, depth_to_points
 from edgeseg.io.depth_png import read_depth_png
 from edgeseg.io.pcd import read_pcd
 

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edgeseg.camera import check_points
 from edgeseg.config.schema import EncodingConfig
 from edgeseg.errors import InputError
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import check_points
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.inpaint import HoleFiller, NoValidValuesError, inpaint_holes
 from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
 from edgeseg.preprocess.row_bands import run_in_row_bands, submit

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeseg.camera import check_points
 from edgeseg.config.schema import GroundConfig
 from edgeseg.errors import InputError, PlaneNotFoundError
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import check_points
+from edgeseg.geometry.plane import GroundPlane
 
 REFINE_POINTS = 65536  # grid points the fit works on (RANSAC sample and refinement)
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from edgeseg.camera import check_points
+from edgeseg.geometry.camera import check_points
 
 
 def _gradients(points: np.ndarray, window_px: int, max_depth_change: float, step_px: int = 1

@@ -1,4 +1,12 @@
-"""Read the pipeline description an exported ONNX file carries, with ONNX Runtime only."""
+"""The edgeseg ONNX model-file contract, read with ONNX Runtime only.
+
+An exported graph has inputs ``rgb`` (N, 3, H, W) float32 and, for RGB-H / RGB-HHA nets,
+``depth`` (N, 1|3, H, W) float32, and one output ``scores`` (N, C, H, W) float32 logits. One
+``metadata_props`` entry, ``edgeseg.pipeline``, holds JSON: the metadata version, the resolved
+profile (with its preprocessing spec, the ``encoding`` section) and the class names, so the
+runtime rebuilds the whole pipeline from the file alone. ``edgeseg.export`` writes this
+contract (importing it from here); the runtime reads it.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +14,28 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from edgeseg.config.loader import profile_from_dict
+from edgeseg import __version__
+from edgeseg.config.loader import profile_from_dict, profile_to_dict
 from edgeseg.config.schema import Profile
 from edgeseg.errors import InputError
-from edgeseg.export.metadata import METADATA_KEY, METADATA_VERSION
 
+INPUT_RGB, INPUT_DEPTH, OUTPUT_SCORES = "rgb", "depth", "scores"
+METADATA_KEY = "edgeseg.pipeline"
+METADATA_VERSION = 1
 SUPPORTED_METADATA_VERSIONS = (METADATA_VERSION,)
+
+
+def pipeline_metadata(profile: Profile) -> dict[str, str]:
+    """The ``{key: json}`` metadata of a pipeline built from ``profile`` (the model-file payload)."""
+    payload = {
+        "metadata_version": METADATA_VERSION,
+        "edgeseg_version": __version__,
+        "class_names": list(profile.classes.names),
+        "ignore_index": profile.classes.ignore_index,
+        "preprocessing": profile_to_dict(profile)["encoding"],
+        "profile": profile_to_dict(profile),
+    }
+    return {METADATA_KEY: json.dumps(payload, sort_keys=True)}
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """``OnnxSegmenter``: frame → shared preprocessing → ONNX Runtime → class labels (no torch).
 
 The ONNX file carries the resolved profile (``read_pipeline_metadata``), so the segmenter
-rebuilds exactly the training preprocessing: ground plane (``FramePreprocessor``), H/HHA
-encoding, ``prepare_network_input``. The CRF, when the model has one, is inside the graph.
+rebuilds exactly the training preprocessing (``FramePreprocessor.network_input``). The CRF,
+when the model has one, is inside the graph.
 """
 
 from __future__ import annotations
@@ -15,21 +15,14 @@ import numpy as np
 
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.preprocess.network_input import prepare_network_input
-from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.model_file import open_session, pipeline_metadata_of
-
-INPUT_RGB, INPUT_DEPTH, OUTPUT_SCORES = "rgb", "depth", "scores"
-
-
-def frame_network_input(preprocessor: FramePreprocessor, frame: Frame
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb float32 (3, H, W), depth float32 (C, H, W)) of ``frame`` minus the profile's means:
-    the input every model path (torch, ONNX) feeds its network."""
-    if frame.rgb is None:
-        raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
-    encoded = preprocessor.process(frame).encoded
-    return prepare_network_input(frame.rgb, encoded.image_u8, preprocessor.encoding)
+from edgeseg.preprocess.pipeline import FramePreprocessor, PlanePolicy
+from edgeseg.runtime.model_file import (
+    INPUT_DEPTH,
+    INPUT_RGB,
+    OUTPUT_SCORES,
+    open_session,
+    pipeline_metadata_of,
+)
 
 
 @dataclass(frozen=True)
@@ -44,12 +37,14 @@ class Segmentation:
 class OnnxSegmenter:
     """Segment frames with an exported edgeseg ONNX model on ONNX Runtime (CPU by default).
 
-    threads: intra-op threads (None: ONNX Runtime's default). plane: a known ground plane for
-    the sequence (else taken from each frame or fitted as the profile's ``ground`` says).
+    threads: intra-op threads (None: ONNX Runtime's default). plane_policy: how a frame
+    without a recorded ground plane gets one (``FramePreprocessor``): ``per_sequence`` for a
+    robot's stream, ``per_frame`` for independent dataset frames.
     """
 
     def __init__(self, path: str | Path, *, threads: int | None = None,
-                 providers: tuple[str, ...] = ("CPUExecutionProvider",)) -> None:
+                 providers: tuple[str, ...] = ("CPUExecutionProvider",),
+                 plane_policy: PlanePolicy = "per_sequence") -> None:
         import onnxruntime as ort
 
         self.path = Path(path)
@@ -65,7 +60,8 @@ class OnnxSegmenter:
         if INPUT_RGB not in self.input_names:
             raise InputError(f"{path}: expected an input named {INPUT_RGB!r}, got "
                              f"{list(self.input_names)}")
-        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)
+        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding,
+                                              plane_policy=plane_policy)
 
     def run_network(self, rgb: np.ndarray, depth: np.ndarray | None) -> np.ndarray:
         """Scores float32 (C, H, W) for one prepared input (rgb (3, H, W), depth (C, H, W))."""
@@ -79,9 +75,9 @@ class OnnxSegmenter:
     def segment(self, frame: Frame) -> Segmentation:
         """Labels and scores for one frame (points + RGB)."""
         t0 = time.perf_counter()
-        rgb, depth = frame_network_input(self.preprocessor, frame)
+        net_input = self.preprocessor.network_input(frame)
         t1 = time.perf_counter()
-        scores = self.run_network(rgb, depth)
+        scores = self.run_network(net_input.rgb, net_input.depth)
         t2 = time.perf_counter()
         labels = scores.argmax(0).astype(np.uint8)
         return Segmentation(labels, scores, {"preprocess_ms": (t1 - t0) * 1e3,

@@ -25,7 +25,6 @@ import numpy as np
 
 from edgeseg import __version__
 from edgeseg.atomic import atomic_write, atomic_write_text
-from edgeseg.camera import Intrinsics
 from edgeseg.data.format import (
     DEPTH_DIR,
     FORMAT_NAME,
@@ -37,6 +36,7 @@ from edgeseg.data.format import (
 )
 from edgeseg.data.statistics import class_frequencies, class_pixel_counts, frequency_table
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.io.depth_png import write_depth_png
 from edgeseg.synth.objects import CLASS_NAMES
 from edgeseg.synth.scene_config import SceneConfig, scene_to_dict

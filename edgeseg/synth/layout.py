@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from edgeseg.data.markers import draw_marker_paint, random_marker_code
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.synth.geometry import (
     BOX,
     CYLINDER,

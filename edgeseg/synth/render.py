@@ -8,7 +8,7 @@ through the colour-camera model (``sensor``).
 
 Ray directions are ``R · ((u - cx) / fx, (v - cy) / fy, 1)``, unnormalised, so the caster's
 hit distance *is* the depth along the optical axis, registered to the colour image exactly,
-and back-projecting it with the same intrinsics (``edgeseg.camera.depth_to_points``) gives
+and back-projecting it with the same intrinsics (``edgeseg.geometry.camera.depth_to_points``) gives
 the hit points in the camera frame.
 """
 
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edgeseg.camera import Intrinsics
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.synth.geometry import (
     TEX_EMISSIVE,
     TEX_FLOOR,

@@ -45,10 +45,9 @@ def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Seq
         info = read_dataset_info(data_dir)
     except InputError as err:
         raise InputError("training cannot start:\n  " + "\n  ".join(problems + [str(err)])) from None
-    names = tuple(profile.classes.names)
-    if tuple(info.class_names) != names:
-        problems.append(f"{info.root}: expected the profile's classes {list(names)}, got "
-                        f"{list(info.class_names)}")
+    class_problem = profile.classes.mismatch(info.class_names, info.root)
+    if class_problem is not None:
+        problems.append(class_problem)
     if info.ignore_index != profile.classes.ignore_index:
         problems.append(f"{info.root}: expected ignore_index {profile.classes.ignore_index}, got "
                         f"{info.ignore_index}")

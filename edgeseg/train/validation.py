@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from edgeseg.data.torch_dataset import SegmentationDataset
-from edgeseg.metrics import ConfusionAccumulator
+from edgeseg.evaluation.metrics import ConfusionAccumulator
 from edgeseg.model.net import SegmentationNet
 
 

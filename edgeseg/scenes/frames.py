@@ -185,7 +185,7 @@ def _draw_forklift(rgb: np.ndarray, labels: np.ndarray, x: float, y_base: float,
 DESIGN_SIZE = (960, 540)  # the scene is laid out at this size, then resized
 
 
-def render_frame(*, width: int = 960, height: int = 540, seed: int = 0,
+def draw_aisle_frame(*, width: int = 960, height: int = 540, seed: int = 0,
                  noise_sigma: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
     """Draw one warehouse-like frame: (rgb uint8 (H, W, 3), labels uint8 (H, W)).
 
@@ -268,7 +268,7 @@ def synthetic_frames(*, count: int = 8, width: int = 960, height: int = 540,
     """A fixed, seeded set of ``count`` frames with FCN-like unaries."""
     frames = []
     for k in range(count):
-        rgb, labels = render_frame(width=width, height=height, seed=seed + k)
+        rgb, labels = draw_aisle_frame(width=width, height=height, seed=seed + k)
         unary = fcn_like_unaries(labels, seed=seed + k, stride=max(2, round(8 * width / 960)))
         frames.append(SyntheticFrame(rgb, labels, unary, f"synthetic_{seed + k:03d}"))
     return frames

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 
@@ -12,6 +14,15 @@ def colorize(values_u8: np.ndarray, missing: np.ndarray | None = None) -> np.nda
     if missing is not None:
         rgb[missing] = 0
     return rgb
+
+
+def colorize_labels(labels: np.ndarray, colours: Sequence[Sequence[int]],
+                    ignore_index: int = 255) -> np.ndarray:
+    """uint8 RGB (H, W, 3) of a label map (H, W) of class ids; ignored and unknown ids white."""
+    palette = np.full((256, 3), 255, np.uint8)
+    palette[: len(colours)] = np.asarray(colours, np.uint8)
+    palette[ignore_index] = 255
+    return palette[labels.astype(np.uint8, copy=False)]
 
 
 def side_by_side(images: list[np.ndarray], labels: list[str] | None = None,

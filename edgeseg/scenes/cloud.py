@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeseg.camera import Intrinsics
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
 
 FLOOR, WALL = 0, 1  # labels; boxes get 2, 3, …
 

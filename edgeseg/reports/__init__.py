@@ -1,0 +1,1 @@
+"""What measuring commands write: JSON with the environment, Markdown tables, PNG images."""
