@@ -106,14 +106,14 @@ def test_runtime_segmenter_and_eval_stay_free_of_torch() -> None:
 
 def test_ablation_table_compares_models_on_one_split(trained: tuple[Path, Path, Path],
                                                      tmp_path: Path) -> None:
-    from edgeseg.benchmarks.ablation import main as ablation_main
     from edgeseg.benchmarks.ablation import parse_named_models
+    from edgeseg.cli.main import main as cli_main
     from edgeseg.errors import InputError
 
     data, model, onnx_path = trained
     out = tmp_path / "ablation"
-    assert ablation_main([f"torch={model}", f"onnx={onnx_path}", "--data", str(data), "--out",
-                          str(out)]) == 0
+    assert cli_main(["bench", "ablation", f"torch={model}", f"onnx={onnx_path}", "--data",
+                     str(data), "--out", str(out)]) == 0
     rows = json.loads((out / "ablation.json").read_text())["rows"]
     assert [r["name"] for r in rows] == ["torch", "onnx"]
     reference = _eval(model, data, tmp_path / "eval")

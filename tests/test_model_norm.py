@@ -102,13 +102,14 @@ def test_adam_option_builds_adamw_with_decay_on_kernels_only() -> None:
 
 
 def test_fit_check_fits_two_frames(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from edgeseg.benchmarks.fit_check import main as fit_check
+    from edgeseg.cli.main import main as cli_main
     from tests.train_data import make_dataset
 
     data = make_dataset(tmp_path / "ds", frames=6)
-    assert fit_check(["--profile", "edge", "--data", str(data), "--frames", "2", "--steps", "30",
-                      "--set", "model.width_multiplier=0.0625", "--set", "data.resolution=[96, 64]",
-                      "--set", "train.rgb.learning_rate=0.01"]) == 0
+    assert cli_main(["bench", "fit-check", "--profile", "edge", "--data", str(data), "--frames", "2",
+                     "--steps", "30", "--set", "model.width_multiplier=0.0625",
+                     "--set", "data.resolution=[96, 64]",
+                     "--set", "train.rgb.learning_rate=0.01"]) == 0
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("fit_check")]
     pa = [float(line.split("train PA ")[1].split(",")[0]) for line in lines]
     assert len(pa) == 6 and pa[-1] > pa[0] and pa[-1] > 0.6

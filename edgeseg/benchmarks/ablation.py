@@ -5,13 +5,12 @@ Every model (checkpoint or ONNX) runs through ``edgeseg eval``'s code path
 (``evaluate_split``) on the same frames; the table has the thesis's metrics (PA, mPA, mIU,
 fwIU, mFP, trimap mIU at 20 px) and per-class IU, and a PNG compares mIU and trimap mIU.
 
-Run: ``python -m edgeseg.benchmarks.ablation --data DIR --split test --out DIR
-NAME=PATH [NAME=PATH ...]`` → ``ablation.json``, ``ablation.md``, ``ablation.png``.
+Run: ``edgeseg bench ablation --data DIR --split test --out DIR NAME=PATH [NAME=PATH ...]``
+→ ``ablation.json``, ``ablation.md``, ``ablation.png``.
 """
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -95,25 +94,14 @@ def plot_ablation(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     return path
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("models", nargs="+", metavar="NAME=PATH", help="checkpoint or .onnx")
-    parser.add_argument("--data", type=Path, required=True, help="dataset folder")
-    parser.add_argument("--split", default="test", help="split (default test)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--max-frames", type=int, default=0, help="first N frames (0 = all)")
-    args = parser.parse_args(argv)
-    models = parse_named_models(args.models)
-    rows = compare_models(models, args.data, args.split, max_frames=args.max_frames)
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_json(args.out / "ablation.json", {"data": str(args.data), "split": args.split,
-                                            "rows": rows})
+def run_ablation(models: Sequence[tuple[str, Path]], data: Path, split: str, out_dir: Path, *,
+                 max_frames: int = 0) -> str:
+    """Evaluate ``models`` on one split; write ``ablation.json``/``.md``/``.png`` into
+    ``out_dir``; return the Markdown table."""
+    rows = compare_models(models, data, split, max_frames=max_frames)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "ablation.json", {"data": str(data), "split": split, "rows": rows})
     table = ablation_markdown(rows)
-    atomic_write_text(args.out / "ablation.md", table + "\n")
-    plot_ablation(rows, args.out / "ablation.png")
-    print(table)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
+    atomic_write_text(out_dir / "ablation.md", table + "\n")
+    plot_ablation(rows, out_dir / "ablation.png")
+    return table

@@ -10,12 +10,11 @@ for reference. Figures: see ``edgeseg.benchmarks.crf_agreement``. Writes ``crf_b
 ``crf_benchmark.md`` and ``crf_benchmark.png`` (one frame: image, truth, unary, pydensecrf,
 ours).
 
-Run: ``python -m edgeseg.benchmarks.crf --out DIR`` (needs the ``dev`` extra: pydensecrf2).
+Run: ``edgeseg bench crf --out DIR`` (needs the ``dev`` extra: pydensecrf2).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import statistics
 import time
@@ -28,7 +27,6 @@ from edgeseg.atomic import atomic_write_png, atomic_write_text
 from edgeseg.benchmarks.crf_agreement import AgreementAccumulator
 from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.config.model import CRFConfig
-from edgeseg.config.schema import Profile
 from edgeseg.reports.report import environment_info, markdown_table, write_json
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF
 from edgeseg.scenes.frames import NUM_CLASSES, synthetic_frames
@@ -156,24 +154,3 @@ def run_crf_benchmark(*, out_dir: Path, config: CRFConfig, frames: int = 8, widt
             preview, ["image", "truth", "unary", "pydensecrf", "ours"]))
     print(figures + "\n" + table, end="")
     return report
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Command line: ``python -m edgeseg.benchmarks.crf --out DIR``."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, required=True, help="folder for JSON, Markdown, PNG")
-    parser.add_argument("--frames", type=int, default=8)
-    parser.add_argument("--width", type=int, default=960)
-    parser.add_argument("--height", type=int, default=540)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-torch", action="store_true", help="skip timing the torch layer")
-    args = parser.parse_args(argv)
-    run_crf_benchmark(out_dir=args.out, config=Profile().crf, frames=args.frames, width=args.width,
-                      height=args.height, repeats=args.repeats, seed=args.seed,
-                      with_torch=not args.no_torch)
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

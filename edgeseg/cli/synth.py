@@ -47,17 +47,8 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Generate the dataset, print class frequencies and the throughput."""
-    from edgeseg.atomic import atomic_write_png
-    from edgeseg.data.format import default_colours
-    from edgeseg.data.preview import frame_preview
-    from edgeseg.data.reader import DatasetReader
-    from edgeseg.reports.report import environment_info, write_json
-    from edgeseg.synth.dataset_writer import (
-        SynthJob,
-        default_workers,
-        generate_dataset,
-        parse_splits,
-    )
+    from edgeseg.synth.dataset_writer import SynthJob, default_workers, parse_splits
+    from edgeseg.synth.job import synthesize
     from edgeseg.synth.scene_config import load_scene, resolve_scene_path
 
     width, height = parse_resolution(args.resolution)
@@ -75,17 +66,9 @@ def run(args: argparse.Namespace) -> int:
     job = SynthJob(out_dir=args.out, frames=args.frames, seed=args.seed, scene=scene,
                    width=width, height=height, splits=splits, sequence=args.sequence,
                    workers=workers)
-    result = generate_dataset(job, progress=not args.no_progress and sys.stderr.isatty())
-    reader = DatasetReader(args.out, validate=False)
-    atomic_write_png(args.out / "preview.png",
-                     frame_preview(reader[0], default_colours(reader.info.class_names)))
+    result = synthesize(job, progress=not args.no_progress and sys.stderr.isatty())
     print("class pixel frequencies [%] (cf. thesis table 4.2):")
     print(result.table, end="")
-    write_json(args.out / "synth.json", {
-        "command": "synth", "scene": scene.name, "frames": result.frames, "seed": args.seed,
-        "resolution": [width, height], "sequence": args.sequence, "workers": workers,
-        "seconds": result.seconds, "frames_per_s": result.frames_per_s,
-        "environment": environment_info()})
     print(f"synth: {result.frames} frames at {width}x{height} in {result.seconds:.1f} s = "
           f"{result.frames_per_s:.2f} frames/s ({workers} worker(s)); wrote {args.out}")
     return 0

@@ -168,160 +168,240 @@ def train_stage(spec: RunSpec, ctx: DistContext, data: TrainingData, *, stage: s
                 previous: StageResult | None, init_state: dict[str, torch.Tensor] | None,
                 flag: threading.Event, should_stop: StopHook | None) -> StageResult:
     """Train one stage to its iteration count (resuming ``RUN/<stage>/last.pt`` if present)."""
-    from tqdm import tqdm
+    run = StageRun(spec, ctx, data, stage=stage, previous=previous, init_state=init_state)
+    batches = run.batches()
+    run.announce()
+    with run.progress_bar() as bar:
+        while run.step < run.iterations:
+            losses = run.accumulate(batches, lambda: flag.is_set() or (
+                should_stop is not None and should_stop(stage, run.step)))
+            if losses is None:
+                run.save_interrupted()
+                raise TrainingInterrupted
+            run.optimizer_step(losses, bar)
+            run.validate_and_save(bar)
+    return run.result()
 
-    profile = stage_profile(spec.profile, stage)
-    cfg = profile.train
-    stage_cfg = cfg.stage(stage)
-    stage_index = STAGE_ORDER.index(stage)
-    folder = spec.out_dir / stage
-    checkpoint_path = folder / CHECKPOINT_NAME
-    names = tuple(profile.classes.names)
 
-    net = build_model_from_profile(profile, seed=cfg.seed + stage_index)
-    resume = load_checkpoint(checkpoint_path) if checkpoint_path.is_file() else None
-    how = "initialised per model.init"
-    if resume is not None:
-        load_weights(net, resume["model"], what=f"{checkpoint_path}")
-        how = resume["extra"].get("init", how)
-    elif previous is not None:
-        how = initialize_from(net, previous.state, stage=stage, height_init_std=cfg.height_init_std,
-                              seed=cfg.seed, what=f"stage {previous.stage} → {stage}")
-    elif init_state is not None:
-        how = initialize_from_file(net, init_state, str(spec.init_path), stage=stage,
-                                   height_init_std=cfg.height_init_std, seed=cfg.seed)
-    net.to(ctx.device).train()
-    model: torch.nn.Module = net
-    if ctx.distributed:
+class StageRun:
+    """One stage's training state: the net (resumed or initialised), its optimiser, scheduler,
+    log and data, and the three things a step does (accumulate, step, validate and save)."""
+
+    def __init__(self, spec: RunSpec, ctx: DistContext, data: TrainingData, *, stage: str,
+                 previous: StageResult | None,
+                 init_state: dict[str, torch.Tensor] | None) -> None:
+        self.spec, self.ctx, self.stage = spec, ctx, stage
+        self.profile = stage_profile(spec.profile, stage)
+        self.cfg = self.profile.train
+        self.stage_cfg = self.cfg.stage(stage)
+        self.iterations = self.stage_cfg.iterations
+        self.stage_index = STAGE_ORDER.index(stage)
+        self.folder = spec.out_dir / stage
+        self.checkpoint_path = self.folder / CHECKPOINT_NAME
+        self.names = tuple(self.profile.classes.names)
+        resume = load_checkpoint(self.checkpoint_path) if self.checkpoint_path.is_file() else None
+        self.net, self.how = self._build_net(resume, previous, init_state)
+        self.model = self._wrap(self.net)
+        self.optimizer = build_optimizer(self.net, train=self.cfg, stage=self.stage_cfg)
+        self.scheduler = build_scheduler(self.optimizer, train=self.cfg, iterations=self.iterations)
+        self.step, self.seconds_before = 0, 0.0
+        self.log = TrainLog(self.names)
+        if resume is not None:
+            self._restore(resume)
+        self.last_validation: dict[str, Any] | None = (self.log.val_rows[-1] if self.log.val_rows
+                                                       else None)
+        self._data(data)
+        self.started = time.perf_counter()
+
+    # --- setup -------------------------------------------------------------------------------
+    def _build_net(self, resume: dict[str, Any] | None, previous: StageResult | None,
+                   init_state: dict[str, torch.Tensor] | None) -> tuple[Any, str]:
+        cfg, stage = self.cfg, self.stage
+        net = build_model_from_profile(self.profile, seed=cfg.seed + self.stage_index)
+        how = "initialised per model.init"
+        if resume is not None:
+            load_weights(net, resume["model"], what=f"{self.checkpoint_path}")
+            how = resume["extra"].get("init", how)
+        elif previous is not None:
+            how = initialize_from(net, previous.state, stage=stage,
+                                  height_init_std=cfg.height_init_std, seed=cfg.seed,
+                                  what=f"stage {previous.stage} → {stage}")
+        elif init_state is not None:
+            how = initialize_from_file(net, init_state, str(self.spec.init_path), stage=stage,
+                                       height_init_std=cfg.height_init_std, seed=cfg.seed)
+        net.to(self.ctx.device).train()
+        return net, how
+
+    def _wrap(self, net: Any) -> torch.nn.Module:
+        if not self.ctx.distributed:
+            return net
         from torch.nn.parallel import DistributedDataParallel
 
-        model = DistributedDataParallel(
-            net, device_ids=[ctx.local_rank] if ctx.device.type == "cuda" else None)
-    optimizer = build_optimizer(net, train=cfg, stage=stage_cfg)
-    scheduler = build_scheduler(optimizer, train=cfg, iterations=stage_cfg.iterations)
-    step, seconds_before = 0, 0.0
-    log = TrainLog(names)
-    if resume is not None:
-        optimizer.load_state_dict(resume["optimizer"])
-        scheduler.load_state_dict(resume["scheduler"])
-        step = int(resume["step"])
-        seconds_before = float(resume["extra"].get("seconds", 0.0))
+        return DistributedDataParallel(
+            net, device_ids=[self.ctx.local_rank] if self.ctx.device.type == "cuda" else None)
+
+    def _restore(self, resume: dict[str, Any]) -> None:
+        self.optimizer.load_state_dict(resume["optimizer"])
+        self.scheduler.load_state_dict(resume["scheduler"])
+        self.step = int(resume["step"])
+        self.seconds_before = float(resume["extra"].get("seconds", 0.0))
         rows = resume["extra"].get("log", {})
-        log = TrainLog(names, rows.get("train"), rows.get("val"))
+        self.log = TrainLog(self.names, rows.get("train"), rows.get("val"))
         restore_rng_state(resume["rng"])
 
-    # A stage with ``balance: false`` sees the natural class frequencies (loss and labels).
-    balance = profile.balance if stage_cfg.balance else replace(profile.balance, method="none")
-    frames = SegmentationDataset(data.train, profile, augment=cfg.augment,
-                                 balance_labels=stage_cfg.balance, seed=cfg.seed)
-    val_frames = None if data.val is None else SegmentationDataset(data.val, profile, seed=cfg.seed)
-    class_pixels = data.train.class_pixels() if balance.method == "median_frequency" else None
-    stream = SampleStream(frames, seed=cfg.seed, stage_index=stage_index, crop_size=cfg.crop_size,
-                          ignore_index=profile.classes.ignore_index)
-    sampler = PositionSampler(start_step=step, end_step=stage_cfg.iterations,
-                              batch_size=cfg.batch_size, accumulate_steps=cfg.accumulate_steps,
-                              rank=ctx.rank, world_size=ctx.world_size)
-    loader = torch.utils.data.DataLoader(stream, batch_size=cfg.batch_size, sampler=sampler,
-                                         num_workers=cfg.num_workers)
-    micro_steps = cfg.accumulate_steps // ctx.world_size
-    loss_scale = ctx.world_size / cfg.accumulate_steps
-    last_validation: dict[str, Any] | None = log.val_rows[-1] if log.val_rows else None
+    def _data(self, data: TrainingData) -> None:
+        profile, cfg, stage_cfg = self.profile, self.cfg, self.stage_cfg
+        # A stage with ``balance: false`` sees the natural class frequencies (loss and labels).
+        self.balance = (profile.balance if stage_cfg.balance
+                        else replace(profile.balance, method="none"))
+        frames = SegmentationDataset(data.train, profile, augment=cfg.augment,
+                                     balance_labels=stage_cfg.balance, seed=cfg.seed)
+        self.val_frames = (None if data.val is None
+                           else SegmentationDataset(data.val, profile, seed=cfg.seed))
+        self.class_pixels = (data.train.class_pixels()
+                             if self.balance.method == "median_frequency" else None)
+        stream = SampleStream(frames, seed=cfg.seed, stage_index=self.stage_index,
+                              crop_size=cfg.crop_size, ignore_index=profile.classes.ignore_index)
+        sampler = PositionSampler(start_step=self.step, end_step=self.iterations,
+                                  batch_size=cfg.batch_size, accumulate_steps=cfg.accumulate_steps,
+                                  rank=self.ctx.rank, world_size=self.ctx.world_size)
+        self.loader = torch.utils.data.DataLoader(stream, batch_size=cfg.batch_size,
+                                                  sampler=sampler, num_workers=cfg.num_workers)
+        self.micro_steps = cfg.accumulate_steps // self.ctx.world_size
+        self.loss_scale = self.ctx.world_size / cfg.accumulate_steps
 
-    def save(complete: bool, plot: bool = True) -> None:
-        if not ctx.is_main:
+    def batches(self) -> Iterator[dict[str, Any]]:
+        """The stage's remaining batches, in stream order."""
+        return iter(self.loader)
+
+    def announce(self) -> None:
+        """Create the stage folder and print what is about to train."""
+        if not self.ctx.is_main:
             return
-        save_checkpoint(checkpoint_path, profile=profile, model=net.state_dict(), step=step,
-                        optimizer=optimizer.state_dict(), scheduler=scheduler.state_dict(),
-                        extra={"stage": stage, "complete": complete, "init": how,
-                               "seconds": seconds_before + time.perf_counter() - started,
-                               "log": log.state(), "world_size": ctx.world_size,
-                               "iterations": stage_cfg.iterations})
-        log.write(folder)
-        if plot:  # matplotlib costs a fraction of a second: at validations and at the end
-            log.plot(folder / "curves.png", f"{profile.name}: stage {stage}")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        cfg, net = self.cfg, self.net
+        print(f"train: stage {self.stage}: {type(net.fcn).__name__}"
+              f"{' + CRF' if net.crf is not None else ''}, {self.how}; steps {self.step}/"
+              f"{self.iterations}, {cfg.batch_size}x{cfg.accumulate_steps} crops per step, "
+              f"{self.ctx.world_size} process(es) on {self.ctx.device}", flush=True)
 
-    def run_validation() -> None:
-        nonlocal last_validation
-        if ctx.is_main and val_frames is not None:
-            scores = validate(net, val_frames, class_names=names,
-                              ignore_index=profile.classes.ignore_index,
-                              trimap_widths_px=(cfg.trimap_width_px,),
-                              max_frames=cfg.val_max_frames, device=ctx.device)
-            last_validation = validation_row(step, scores, names, cfg.trimap_width_px)
-            log.val_rows.append(last_validation)
+    @contextmanager
+    def progress_bar(self) -> Iterator[Any]:
+        """A tqdm bar over the stage's steps (silent on other ranks or without progress)."""
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.iterations, initial=self.step, desc=f"train {self.stage}",
+                   unit="step", disable=not (self.ctx.is_main and self.spec.progress),
+                   dynamic_ncols=True)
+        try:
+            yield bar
+        finally:
+            bar.close()
+
+    # --- steps -------------------------------------------------------------------------------
+    def accumulate(self, batches: Iterator[dict[str, Any]],
+                   stop_requested: Callable[[], bool]) -> list[float] | None:
+        """Forward and backward ``micro_steps`` batches into the gradients; their losses, or
+        None when a stop was requested (on any rank) before a micro-step."""
+        ctx, net, cfg = self.ctx, self.net, self.cfg
+        self.optimizer.zero_grad(set_to_none=True)
+        losses = []
+        for micro in range(self.micro_steps):
+            if ctx.any_true(stop_requested()):
+                self.optimizer.zero_grad(set_to_none=True)  # a partial accumulation is dropped
+                return None
+            batch = next(batches)
+            torch.manual_seed(dropout_seed(cfg.seed, self.stage_index, int(batch["position"][0])))
+            rgb = batch["rgb"].to(ctx.device)
+            depth = batch["depth"].to(ctx.device) if net.depth_channels else None
+            labels = batch["labels"].to(ctx.device)
+            sync = micro == self.micro_steps - 1 or not ctx.distributed
+            with nullcontext() if sync else self.model.no_sync():
+                scores = self.model(rgb, depth)
+                loss = segmentation_loss(scores, labels, balance=self.balance,
+                                         ignore_index=self.profile.classes.ignore_index,
+                                         dataset_class_pixels=self.class_pixels)
+                (loss * self.loss_scale).backward()
+            losses.append(float(loss.detach()))
+        return losses
+
+    def optimizer_step(self, losses: list[float], bar: Any) -> None:
+        """Apply the accumulated gradients; log the step; a non-finite loss stops the run."""
+        self.optimizer.step()
+        lr = self.optimizer.param_groups[0]["lr"]
+        self.scheduler.step()
+        self.step += 1
+        loss_value = self.ctx.mean(float(np.mean(losses)))
+        self.log.train_rows.append({"step": self.step, "lr": lr, "loss": loss_value,
+                                    "seconds": round(self._seconds(), 3)})
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss_value:.4f}", lr=f"{lr:.2e}")
+        if not np.isfinite(loss_value):
+            self.save(complete=False)
+            raise InputError(f"stage {self.stage}: expected a finite loss, got {loss_value} at "
+                             f"step {self.step} (lower train.{self.stage}.learning_rate); "
+                             "checkpoint kept")
+
+    def validate_and_save(self, bar: Any) -> None:
+        """Validate every ``validate_every`` steps and at the end; checkpoint as configured."""
+        cfg, ctx = self.cfg, self.ctx
+        done = self.step == self.iterations
+        validated = bool(cfg.validate_every and self.step % cfg.validate_every == 0) or done
+        if validated:
+            self._validate()
+            if self.last_validation is not None and ctx.is_main:
+                v = self.last_validation
+                bar.write(f"train: {self.stage} step {self.step}: val mIU {_fmt(v['mIU'])}, "
+                          f"mPA {_fmt(v['mPA'])}, trimap mIU {_fmt(v['trimap_mIU'])}")
+        if done or (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0):
+            self.save(complete=done, plot=validated)
+        elif ctx.is_main:
+            self.log.write(self.folder)
         ctx.barrier()
 
-    started = time.perf_counter()
-    if ctx.is_main:
-        folder.mkdir(parents=True, exist_ok=True)
-        print(f"train: stage {stage}: {type(net.fcn).__name__}"
-              f"{' + CRF' if net.crf is not None else ''}, {how}; steps {step}/"
-              f"{stage_cfg.iterations}, {cfg.batch_size}x{cfg.accumulate_steps} crops per step, "
-              f"{ctx.world_size} process(es) on {ctx.device}", flush=True)
-    bar = tqdm(total=stage_cfg.iterations, initial=step, desc=f"train {stage}", unit="step",
-               disable=not (ctx.is_main and spec.progress), dynamic_ncols=True)
-    batches = iter(loader)
-    try:
-        while step < stage_cfg.iterations:
-            optimizer.zero_grad(set_to_none=True)
-            losses = []
-            stop = False
-            for micro in range(micro_steps):
-                requested = flag.is_set() or (should_stop is not None and should_stop(stage, step))
-                if ctx.any_true(requested):
-                    stop = True
-                    break
-                batch = next(batches)
-                torch.manual_seed(dropout_seed(cfg.seed, stage_index, int(batch["position"][0])))
-                rgb = batch["rgb"].to(ctx.device)
-                depth = batch["depth"].to(ctx.device) if net.depth_channels else None
-                labels = batch["labels"].to(ctx.device)
-                sync = micro == micro_steps - 1 or not ctx.distributed
-                with nullcontext() if sync else model.no_sync():
-                    scores = model(rgb, depth)
-                    loss = segmentation_loss(scores, labels, balance=balance,
-                                             ignore_index=profile.classes.ignore_index,
-                                             dataset_class_pixels=class_pixels)
-                    (loss * loss_scale).backward()
-                losses.append(float(loss.detach()))
-            if stop:
-                optimizer.zero_grad(set_to_none=True)  # a partial accumulation is dropped
-                save(complete=False)
-                ctx.barrier()
-                if ctx.is_main:
-                    print(f"train: stage {stage} interrupted at step {step}; checkpoint "
-                          f"{checkpoint_path} (continue with --resume {spec.out_dir})", flush=True)
-                raise TrainingInterrupted
-            optimizer.step()
-            lr = optimizer.param_groups[0]["lr"]
-            scheduler.step()
-            step += 1
-            loss_value = ctx.mean(float(np.mean(losses)))
-            log.train_rows.append({"step": step, "lr": lr, "loss": loss_value,
-                                   "seconds": round(seconds_before + time.perf_counter() - started, 3)})
-            bar.update(1)
-            bar.set_postfix(loss=f"{loss_value:.4f}", lr=f"{lr:.2e}")
-            if not np.isfinite(loss_value):
-                save(complete=False)
-                raise InputError(f"stage {stage}: expected a finite loss, got {loss_value} at step "
-                                 f"{step} (lower train.{stage}.learning_rate); checkpoint kept")
-            done = step == stage_cfg.iterations
-            validated = bool(cfg.validate_every and step % cfg.validate_every == 0) or done
-            if validated:
-                run_validation()
-                if last_validation is not None and ctx.is_main:
-                    bar.write(f"train: {stage} step {step}: val mIU "
-                              f"{_fmt(last_validation['mIU'])}, mPA {_fmt(last_validation['mPA'])}, "
-                              f"trimap mIU {_fmt(last_validation['trimap_mIU'])}")
-            if done or (cfg.checkpoint_every and step % cfg.checkpoint_every == 0):
-                save(complete=done, plot=validated)
-            elif ctx.is_main:
-                log.write(folder)
-            ctx.barrier()
-    finally:
-        bar.close()
-    state = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-    return StageResult(stage, state, step, last_validation)
+    def _validate(self) -> None:
+        if self.ctx.is_main and self.val_frames is not None:
+            cfg = self.cfg
+            scores = validate(self.net, self.val_frames, class_names=self.names,
+                              ignore_index=self.profile.classes.ignore_index,
+                              trimap_widths_px=(cfg.trimap_width_px,),
+                              max_frames=cfg.val_max_frames, device=self.ctx.device)
+            self.last_validation = validation_row(self.step, scores, self.names,
+                                                  cfg.trimap_width_px)
+            self.log.val_rows.append(self.last_validation)
+        self.ctx.barrier()
+
+    # --- save --------------------------------------------------------------------------------
+    def _seconds(self) -> float:
+        return self.seconds_before + time.perf_counter() - self.started
+
+    def save(self, complete: bool, plot: bool = True) -> None:
+        """Write ``RUN/<stage>/last.pt`` and the logs (main process only)."""
+        if not self.ctx.is_main:
+            return
+        save_checkpoint(self.checkpoint_path, profile=self.profile, model=self.net.state_dict(),
+                        step=self.step, optimizer=self.optimizer.state_dict(),
+                        scheduler=self.scheduler.state_dict(),
+                        extra={"stage": self.stage, "complete": complete, "init": self.how,
+                               "seconds": self._seconds(), "log": self.log.state(),
+                               "world_size": self.ctx.world_size, "iterations": self.iterations})
+        self.log.write(self.folder)
+        if plot:  # matplotlib costs a fraction of a second: at validations and at the end
+            self.log.plot(self.folder / "curves.png", f"{self.profile.name}: stage {self.stage}")
+
+    def save_interrupted(self) -> None:
+        """Checkpoint after a stop request and say how to continue."""
+        self.save(complete=False)
+        self.ctx.barrier()
+        if self.ctx.is_main:
+            print(f"train: stage {self.stage} interrupted at step {self.step}; checkpoint "
+                  f"{self.checkpoint_path} (continue with --resume {self.spec.out_dir})",
+                  flush=True)
+
+    def result(self) -> StageResult:
+        """The stage's trained weights (on the CPU) and its last validation."""
+        state = {k: v.detach().cpu().clone() for k, v in self.net.state_dict().items()}
+        return StageResult(self.stage, state, self.step, self.last_validation)
 
 
 def _fmt(value: float | None) -> str:

@@ -1,0 +1,99 @@
+"""``edgeseg bench encode|crf|ablation|fit-check``: the measuring tools behind docs/results.md.
+
+Each parses its arguments, calls one function of ``edgeseg.benchmarks`` and prints its table;
+the reports (JSON, Markdown, PNG) land in ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from edgeseg.cli.common import add_profile_arguments, prepare_out_dir, profile_from_args
+from edgeseg.config import write_resolved_profile
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``bench`` and its benchmarks."""
+    p = sub.add_parser("bench", help="benchmarks: encoding, CRF, model ablation, overfit check",
+                       description="Measure, side by side in one run, and write JSON/Markdown/PNG.")
+    benches = p.add_subparsers(dest="bench", metavar="BENCHMARK", required=True)
+
+    enc = benches.add_parser("encode", help="our depth encoding vs Open3D at 960x540 and 512x424")
+    enc.add_argument("--out", type=Path, required=True, help="output folder")
+    enc.add_argument("--repeats", type=int, default=20, help="timed repeats per entry")
+    enc.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    add_profile_arguments(enc)
+    enc.set_defaults(run=run_encode)
+
+    crf = benches.add_parser("crf", help="our separable CRF vs pydensecrf on synthetic frames")
+    crf.add_argument("--out", type=Path, required=True, help="output folder")
+    crf.add_argument("--frames", type=int, default=8, help="synthetic frames")
+    crf.add_argument("--width", type=int, default=960, help="frame width, pixels")
+    crf.add_argument("--height", type=int, default=540, help="frame height, pixels")
+    crf.add_argument("--repeats", type=int, default=5, help="timed repeats per frame")
+    crf.add_argument("--seed", type=int, default=0, help="seed of the synthetic frames")
+    crf.add_argument("--no-torch", action="store_true", help="skip timing the torch layer")
+    crf.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    add_profile_arguments(crf)
+    crf.set_defaults(run=run_crf)
+
+    abl = benches.add_parser("ablation", help="several models on one split → one table and PNG")
+    abl.add_argument("models", nargs="+", metavar="NAME=PATH", help="checkpoint or .onnx")
+    abl.add_argument("--data", type=Path, required=True, help="dataset folder")
+    abl.add_argument("--split", default="test", help="split (default test)")
+    abl.add_argument("--out", type=Path, required=True, help="output folder")
+    abl.add_argument("--max-frames", type=int, default=0, help="first N frames (0 = all)")
+    abl.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    abl.set_defaults(run=run_ablation)
+
+    fit = benches.add_parser("fit-check", help="can a profile's network fit a few frames")
+    fit.add_argument("--data", type=Path, required=True, help="dataset folder")
+    fit.add_argument("--split", default="train", help="split (default train)")
+    fit.add_argument("--stage", default="rgb", choices=("rgb", "rgbh", "crf"))
+    fit.add_argument("--frames", type=int, default=16, help="frames to fit")
+    fit.add_argument("--steps", type=int, default=300, help="training steps")
+    fit.add_argument("--batch", type=int, default=4, help="frames per step")
+    add_profile_arguments(fit, default="edge")
+    fit.set_defaults(run=run_fit_check)
+
+
+def run_encode(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.encoding import run_encoding_benchmark
+
+    profile = profile_from_args(args)
+    prepare_out_dir(args.out, args.overwrite)
+    write_resolved_profile(profile, args.out)
+    run_encoding_benchmark(profile, args.out, repeats=args.repeats)
+    return 0
+
+
+def run_crf(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.crf import run_crf_benchmark
+
+    profile = profile_from_args(args)
+    prepare_out_dir(args.out, args.overwrite)
+    write_resolved_profile(profile, args.out)
+    run_crf_benchmark(out_dir=args.out, config=profile.crf, frames=args.frames, width=args.width,
+                      height=args.height, repeats=args.repeats, seed=args.seed,
+                      with_torch=not args.no_torch)
+    return 0
+
+
+def run_ablation(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.ablation import parse_named_models
+    from edgeseg.benchmarks.ablation import run_ablation as ablation
+
+    models = parse_named_models(args.models)
+    prepare_out_dir(args.out, args.overwrite)
+    print(ablation(models, args.data, args.split, args.out, max_frames=args.max_frames))
+    return 0
+
+
+def run_fit_check(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.fit_check import fit_check
+
+    fit_check(profile_from_args(args), args.data, split=args.split, stage=args.stage,
+              frames=args.frames, steps=args.steps, batch=args.batch,
+              on_point=lambda point: print(point.line(), flush=True))
+    return 0
