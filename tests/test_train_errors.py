@@ -86,6 +86,38 @@ def test_init_from_an_rgb_state_dict_is_transplanted(data_dir: Path, tmp_path: P
     assert torch.equal(done["model"][key], rgb.state_dict()[key])  # lr 0: weights as loaded
 
 
+def test_init_with_a_class_map_transfers_the_classifier_rows(data_dir: Path,
+                                                             tmp_path: Path) -> None:
+    # A source model of three other classes; ours: person ← human, void ← background.
+    source_profile = tiny_rgbh_profile("crf.enabled=false", "classes.names=[background, human, car]",
+                                       "balance.keep_fractions=[1.0, 1.0, 1.0]")
+    source = build_model_from_profile(source_profile, seed=7)
+    path = tmp_path / "foreign.pt"
+    torch.save(source.state_dict(), path)
+    class_map = tmp_path / "map.yaml"
+    class_map.write_text("source_classes: [background, human, car]\n"
+                         "map: {person: human, void: background}\n")
+    run = tmp_path / "run"
+    assert main(["train", "--profile", "tiny", *[a for o in TINY_RGBH for a in ("--set", o)],
+                 "--set", "crf.enabled=false", "--set", "train.validate_every=0",
+                 "--stage", "rgbh", "--set", "train.rgbh.iterations=1",
+                 "--set", "train.rgbh.learning_rate=0.0",
+                 "--data", str(data_dir), "--out", str(run), "--init", str(path),
+                 "--class-map", str(class_map), "--no-progress"]) == 0
+    from edgeseg.train.checkpoint import load_checkpoint
+
+    done = load_checkpoint(run / "rgbh" / "last.pt")
+    assert "full weight transfer" in done["extra"]["init"] and "person←human" in done["extra"]["init"]
+    key = next(k for k in done["model"] if k.endswith("score_fr.weight"))
+    ours, theirs = done["model"][key], source.state_dict()[key]
+    assert torch.equal(ours[2], theirs[1]) and torch.equal(ours[5], theirs[0])  # person, void
+    assert not torch.equal(ours[0], theirs[0])  # ground has no source: its own initialisation
+    other = next(k for k in done["model"] if k.endswith("conv1_1.weight"))
+    assert torch.equal(done["model"][other], source.state_dict()[other])
+    assert main(["train", "--data", str(data_dir), "--out", str(tmp_path / "r2"),
+                 "--class-map", "voc"]) == 2  # --class-map without --init
+
+
 def test_cli_reports_one_line_and_exit_2(data_dir: Path, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["train", "--profile", "tiny", "--set", "train.crop_size=[4000, 4000]",

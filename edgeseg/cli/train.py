@@ -33,6 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--init", type=Path, metavar="FILE",
                    help="initial weights of the first stage: an edgeseg checkpoint, a state dict "
                         "of that network or the stage before it, or torchvision VGG16 weights")
+    p.add_argument("--class-map", metavar="MAP",
+                   help="--init is a model trained on other classes: copy its classifier rows "
+                        "through this class map YAML (source_classes + map: {ours: theirs}), or "
+                        "'voc' for the bundled PASCAL VOC map (thesis § 4.4.1, full weight "
+                        "transfer)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="training device (default: CUDA if available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -45,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.resume is not None:
         extra = [flag for flag, value in (("--out", args.out), ("--init", args.init),
+                                          ("--class-map", args.class_map),
                                           ("--data", args.data)) if value is not None]
         extra += ["--set"] if args.overrides else []
         if extra:
@@ -58,10 +64,14 @@ def run(args: argparse.Namespace) -> int:
         if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
             raise InputError(f"--out: expected a new or empty folder, got {args.out} holding files "
                              f"(continue it with --resume {args.out})")
+        if args.class_map is not None and args.init is None:
+            raise InputError("--class-map: expected --init FILE (the model to transfer from), "
+                             "got no --init")
         profile = profile_from_args(args)
         stages = profile.train.stages if args.stage == "all" else (args.stage,)
         spec = RunSpec(profile=profile, data_dir=args.data, out_dir=args.out, stages=tuple(stages),
-                       init_path=args.init, device=args.device, progress=not args.no_progress)
+                       init_path=args.init, class_map=args.class_map, device=args.device,
+                       progress=not args.no_progress)
     model_path = train_run(spec)
     print(f"train: done; model {model_path} (evaluate with: edgeseg eval --model {model_path} "
           f"--data DIR --split test --out DIR)")

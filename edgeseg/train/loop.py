@@ -69,6 +69,7 @@ class RunSpec:
     out_dir: Path
     stages: tuple[str, ...]
     init_path: Path | None = None
+    class_map: str | None = None  # --init is a model of other classes: its class map (or "voc")
     device: str = "auto"
     progress: bool = True
 
@@ -114,7 +115,8 @@ def read_run_spec(run_dir: Path, *, device: str = "auto", progress: bool = True)
     profile = load_profile(run_dir / RESOLVED_PROFILE_NAME)
     init = Path(info["init"]) if info.get("init") else None
     return RunSpec(profile=profile, data_dir=Path(info["data"]), out_dir=run_dir,
-                   stages=tuple(info["stages"]), init_path=init, device=device, progress=progress)
+                   stages=tuple(info["stages"]), init_path=init,
+                   class_map=info.get("class_map"), device=device, progress=progress)
 
 
 def train_run(spec: RunSpec, *, should_stop: StopHook | None = None) -> Path:
@@ -139,6 +141,7 @@ def _train_run(spec: RunSpec, ctx: DistContext, flag: threading.Event,
         write_resolved_profile(spec.profile, out)
         atomic_write_text(out / RUN_FILE, json.dumps({
             "stages": list(spec.stages), "init": str(spec.init_path) if spec.init_path else None,
+            "class_map": spec.class_map,
             "data": str(Path(spec.data_dir).resolve()), "world_size": ctx.world_size}, indent=2))
     ctx.barrier()
     init_state = load_state_dict_file(spec.init_path) if spec.init_path else None
@@ -228,7 +231,8 @@ class StageRun:
                                   what=f"stage {previous.stage} → {stage}")
         elif init_state is not None:
             how = initialize_from_file(net, init_state, str(self.spec.init_path), stage=stage,
-                                       height_init_std=cfg.height_init_std, seed=cfg.seed)
+                                       height_init_std=cfg.height_init_std, seed=cfg.seed,
+                                       class_map=self.spec.class_map, class_names=self.names)
         net.to(self.ctx.device).train()
         return net, how
 

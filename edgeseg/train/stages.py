@@ -21,7 +21,11 @@ from edgeseg.config.schema import Profile
 from edgeseg.config.train import STAGE_ORDER
 from edgeseg.errors import InputError
 from edgeseg.model.net import SegmentationNet
-from edgeseg.model.transfer import transplant_rgb_to_rgbh
+from edgeseg.model.transfer import (
+    read_class_map,
+    transfer_classifier_weights,
+    transplant_rgb_to_rgbh,
+)
 from edgeseg.model.weights import check_state_dict, load_vgg16_weights, load_weights
 
 
@@ -98,9 +102,19 @@ def initialize_from(net: SegmentationNet, state: Mapping[str, torch.Tensor], *, 
 
 
 def initialize_from_file(net: SegmentationNet, state: Mapping[str, torch.Tensor], path: str, *,
-                         stage: str, height_init_std: float, seed: int) -> str:
-    """``--init FILE``: a torchvision VGG16 state dict (ImageNet weights, thesis § 4.4.1) or
-    any state dict ``initialize_from`` accepts; returns how it was loaded."""
+                         stage: str, height_init_std: float, seed: int,
+                         class_map: str | None = None,
+                         class_names: Sequence[str] = ()) -> str:
+    """``--init FILE``: a torchvision VGG16 state dict (ImageNet weights, thesis § 4.4.1), a
+    model trained on other classes (with ``class_map``: "full weight transfer", a class map
+    YAML path or ``voc`` for the bundled PASCAL VOC map; ``class_names`` are the net's
+    classes), or any state dict ``initialize_from`` accepts; returns how it was loaded."""
+    if class_map is not None:
+        mapping = read_class_map(None if class_map == "voc" else class_map)
+        copied = transfer_classifier_weights(net, state, class_map=mapping,
+                                             target_classes=tuple(class_names))
+        pairs = ", ".join(f"{t}←{s}" for t, s in copied.items())
+        return f"full weight transfer through class map {class_map} ({pairs})"
     if "features.0.weight" in state and "classifier.0.weight" in state:
         load_vgg16_weights(net, path)
         return "torchvision VGG16 weights into the VGG16 streams"
