@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from edgeseg.errors import InputError
-from edgeseg.geometry.camera import Intrinsics, depth_to_points, fit_intrinsics, points_to_depth
+from edgeseg.geometry.camera import Intrinsics, check_points, depth_to_points, fit_intrinsics
 
 
 def test_depth_points_round_trip(small_intrinsics):
@@ -13,10 +13,10 @@ def test_depth_points_round_trip(small_intrinsics):
     points = depth_to_points(depth, small_intrinsics)
     assert points.dtype == np.float32 and points.shape == (120, 160, 3)
     assert np.isnan(points[10:20, 30:40]).all() and np.isnan(points[50, 50]).all()
-    back = points_to_depth(points)
+    back = check_points(points)[..., 2]
     valid = depth > 0
     np.testing.assert_array_equal(back[valid], depth[valid])
-    assert (back[~valid] == 0).all()
+    assert np.isnan(back[~valid]).all()
     # pixel (u, v) sees x = (u - cx) z / fx
     u, v = 120, 90
     np.testing.assert_allclose(points[v, u, 0], (u - 79.5) * depth[v, u] / 140.0, rtol=1e-6)
@@ -53,6 +53,6 @@ def test_bad_depth_inputs(small_intrinsics):
     with pytest.raises(InputError, match=r"expected a 2-D depth image"):
         depth_to_points(np.ones((120, 160, 1), np.float32), small_intrinsics)
     with pytest.raises(InputError, match="expected dtype float32"):
-        points_to_depth(np.ones((4, 4, 3), np.float64))
+        check_points(np.ones((4, 4, 3), np.float64))
     with pytest.raises(InputError, match=r"expected an organized cloud of shape \(H, W, 3\)"):
-        points_to_depth(np.ones((16, 3), np.float32))
+        check_points(np.ones((16, 3), np.float32))

@@ -12,7 +12,6 @@ from edgeseg.preprocess import (
     encode_depth,
     inpaint_holes,
     points_to_disparity,
-    points_to_height,
     prepare_network_input,
     scale_to_uint8,
 )
@@ -33,7 +32,7 @@ def scene():
 
 
 def test_height_is_metres_over_the_plane(scene):
-    height = points_to_height(scene.points, scene.plane)
+    height = scene.plane.height_of(scene.points)
     valid = np.isfinite(height)
     assert np.abs(height[(scene.labels == 0) & valid]).max() < 1e-4
     box = height[(scene.labels == 2) & valid]
@@ -60,7 +59,7 @@ def test_h_only_encoding(scene):
     assert encoded.image_u8.shape == (540, 960, 1) and encoded.image_u8.dtype == np.uint8
     assert not np.isnan(encoded.values).any()
     measured = encoded.valid[..., 0]
-    raw = points_to_height(scene.points, scene.plane)
+    raw = scene.plane.height_of(scene.points)
     assert np.array_equal(encoded.values[..., 0][measured], raw[measured])  # untouched
     top = (scene.labels == 2) & measured & (raw > 1.19)
     assert (encoded.image_u8[..., 0][top] == round(1.2 / 5 * 255)).mean() > 0.9
@@ -88,7 +87,7 @@ def test_hha_encoding_channels(scene):
 def test_h_only_equals_the_height_with_its_holes_inpainted(scene):
     # The fused H path (height computed band by band into the filler) against its parts.
     encoded = encode_depth(scene.points, scene.plane, THESIS.encoding)
-    height = points_to_height(scene.points, scene.plane)
+    height = scene.plane.height_of(scene.points)
     filled = inpaint_holes(height, THESIS.encoding.inpaint_scale,
                            THESIS.encoding.inpaint_radius_px)
     assert np.array_equal(encoded.values[..., 0], filled)
@@ -98,7 +97,7 @@ def test_h_only_equals_the_height_with_its_holes_inpainted(scene):
 
 
 def test_height_written_into_a_band_of_a_larger_image(scene):
-    full = points_to_height(scene.points, scene.plane)
+    full = scene.plane.height_of(scene.points)
     out = np.full((540, 960), -1.0, np.float32)
     returned = scene.plane.height_of(scene.points[100:200], out=out[100:200])
     assert np.shares_memory(returned, out)
@@ -190,7 +189,7 @@ def test_interlaced_returns_are_encoded_or_rejected_clearly(scene):
     assert not np.isnan(encoded.values).any()
     measured = ~np.isnan(striped[..., 2])
     assert np.array_equal(encoded.values[..., 0][measured],
-                          points_to_height(striped, scene.plane)[measured])
+                          scene.plane.height_of(striped)[measured])
     # ...but no normal window has the neighbours it needs: the angle channel cannot exist.
     with pytest.raises(InputError, match="surface normals"):
         encode_depth(striped, scene.plane, HHA)

@@ -7,7 +7,7 @@ from edgeseg.config import load_profile
 from edgeseg.config.schema import GroundConfig
 from edgeseg.errors import InputError, PlaneNotFoundError
 from edgeseg.geometry.plane import GroundPlane
-from edgeseg.preprocess import GroundPlaneTracker, fit_ground_plane, points_to_height
+from edgeseg.preprocess import GroundPlaneTracker, fit_ground_plane
 from edgeseg.scenes.cloud import Box, render_box_scene, warehouse_boxes
 
 from .conftest import KINECT_960, angle_deg
@@ -93,7 +93,7 @@ def test_real_mosd_table_is_found(mosd):
         table = (labels >= 1) & (labels <= 9)
         iou = (fit.inlier_mask & table).sum() / (fit.inlier_mask | table).sum()
         assert iou >= 0.9
-        height = points_to_height(points, fit.plane)
+        height = fit.plane.height_of(points)
         assert np.median(height[labels >= 20]) > 0.02
         assert abs(np.median(height[table])) < 0.003
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 
 from edgeseg.config import load_profile
-from edgeseg.preprocess import estimate_normals, normals_to_angle
-from edgeseg.preprocess.normals import surface_angle_deg
+from edgeseg.preprocess import estimate_normals
+from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
 from edgeseg.scenes.cloud import Box, render_box_scene
 
 from .conftest import KINECT_960
@@ -40,14 +40,22 @@ def test_depth_edges_and_holes_get_no_normal():
     assert np.isnan(normals[rim, 0]).mean() > 0.5
 
 
+def _angle_to_up(normals: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The reference: arccos(n · g) of unit normals (thesis eq. 4.3), degrees."""
+    g = (up / np.linalg.norm(up)).astype(np.float32)
+    return np.degrees(np.arccos(np.clip(normals @ g, -1.0, 1.0))).astype(np.float32)
+
+
 @pytest.mark.parametrize("step_px", [1, 2])
 def test_angle_channel_equals_arccos_of_normals(step_px):
     scene = render_box_scene(KINECT_960, camera_height_m=1.4, pitch_deg=12.0,
                              boxes=(Box((-1.0, 3.0, 0.0), (0.0, 4.0, 1.0)),), depth_noise_m=0.002,
                              seed=2)
     up = np.array(scene.plane.normal)
-    angle = surface_angle_deg(scene.points, up, 9, 0.05, step_px)
-    reference = normals_to_angle(estimate_normals(scene.points, 9, 0.05, step_px), up)
+    angle = upsample_grid(coarse_surface_angle_deg(scene.points, up, 9, 0.05, step_px),
+                          scene.points.shape[:2], step_px)
+    angle[np.isnan(scene.points[..., 2])] = np.nan
+    reference = _angle_to_up(estimate_normals(scene.points, 9, 0.05, step_px), up)
     both = np.isfinite(angle) & np.isfinite(reference)
     assert both.mean() > 0.9
     tolerance = 1e-2 if step_px == 1 else 2.0  # step 2 upsamples angles vs. unit vectors

@@ -18,6 +18,16 @@ from edgeseg.synth.sensor import apply_tof_model
 FRAMES, WIDTH, HEIGHT = 50, 240, 135
 
 
+def _instance_height_ranges(geometry) -> dict[int, tuple[float, float]]:
+    """World Z (min, max) of every instance's vertices, metres: what its pixels may span."""
+    part_of_vertex = np.empty(geometry.vertices.shape[0], np.int32)
+    part_of_vertex[geometry.triangles.reshape(-1)] = np.repeat(geometry.triangle_part, 3)
+    instance = geometry.instance[part_of_vertex]
+    z = geometry.vertices[:, 2]
+    return {int(i): (float(z[instance == i].min()), float(z[instance == i].max()))
+            for i in np.unique(instance)}
+
+
 @pytest.fixture(scope="module")
 def rendered() -> list[tuple]:
     """(frame, instance height ranges) of the 50-frame default set, seed 0."""
@@ -26,7 +36,7 @@ def rendered() -> list[tuple]:
     for index in range(FRAMES):
         frame, _, layout = render_indexed_frame(scene, seed=0, index=index, width=WIDTH,
                                                 height=HEIGHT)
-        out.append((frame, layout.geometry_at(0.0).instance_height_ranges()))
+        out.append((frame, _instance_height_ranges(layout.geometry_at(0.0))))
     return out
 
 

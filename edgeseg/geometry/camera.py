@@ -107,14 +107,6 @@ def depth_to_points(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
     return points
 
 
-def points_to_depth(points: np.ndarray) -> np.ndarray:
-    """Depth image of an organized cloud: float32 (H, W) metres, 0 where there is no return."""
-    check_points(points)
-    z = points[..., 2].copy()
-    z[~(z > 0)] = 0.0
-    return z
-
-
 def fit_intrinsics(points: np.ndarray) -> Intrinsics:
     """Recover pinhole intrinsics from an organized cloud by least squares on x/z and y/z.
 

@@ -8,9 +8,7 @@ Stages: ground plane (``ground_plane``) → depth channels H, disparity, angle
 from edgeseg.preprocess.depth_encoding import (
     EncodedDepth,
     encode_depth,
-    normals_to_angle,
     points_to_disparity,
-    points_to_height,
     scale_to_uint8,
 )
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, PlaneFit, fit_ground_plane
@@ -29,9 +27,7 @@ __all__ = [
     "estimate_normals",
     "fit_ground_plane",
     "inpaint_holes",
-    "normals_to_angle",
     "points_to_disparity",
-    "points_to_height",
     "prepare_network_input",
     "scale_to_uint8",
 ]

@@ -37,12 +37,6 @@ class EncodedDepth:
     valid: np.ndarray
 
 
-def points_to_height(points: np.ndarray, plane: GroundPlane) -> np.ndarray:
-    """Signed height over the ground plane, float32 (H, W) metres, NaN = no return."""
-    check_points(points)
-    return plane.height_of(points)
-
-
 def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0,
                         out: np.ndarray | None = None) -> np.ndarray:
     """Horizontal disparity B·f / z of an emulated stereo rig (thesis eq. 4.2), float32 (H, W).
@@ -52,18 +46,6 @@ def points_to_disparity(points: np.ndarray, disparity_bf: float = 120.0,
     check_points(points)
     # z > 0 wherever there is a return; NaN (no return) stays NaN.
     return np.divide(np.float32(disparity_bf), points[..., 2], out=out)
-
-
-def normals_to_angle(normals: np.ndarray, up: tuple[float, float, float] | np.ndarray
-                     ) -> np.ndarray:
-    """Angle between unit normals (H, W, 3) and the up/gravity axis, float32 degrees.
-
-    0° for floor-like surfaces, 90° for walls (thesis eq. 4.3); NaN where normals are NaN.
-    """
-    g = np.asarray(up, np.float64)
-    g = (g / np.linalg.norm(g)).astype(np.float32)
-    cos = np.clip(normals @ g, np.float32(-1), np.float32(1))
-    return np.degrees(np.arccos(cos)).astype(np.float32)
 
 
 def scale_to_uint8(values: np.ndarray, value_range: tuple[float, float]) -> np.ndarray:

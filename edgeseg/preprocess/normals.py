@@ -140,15 +140,3 @@ def coarse_surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int 
     angle = cv2.phase(along, across, angleInDegrees=True)
     angle[undefined] = np.nan
     return angle
-
-
-def surface_angle_deg(points: np.ndarray, up: np.ndarray, window_px: int = 9,
-                      max_depth_change: float = 0.05, step_px: int = 1) -> np.ndarray:
-    """Angle between the camera-facing surface normal and ``up``, float32 (H, W) degrees.
-
-    Equals ``arccos(estimate_normals(points) · up)``; NaN where there is no normal.
-    """
-    angle = coarse_surface_angle_deg(points, up, window_px, max_depth_change, step_px)
-    angle = upsample_grid(angle, points.shape[:2], step_px)
-    angle[np.isnan(points[..., 2])] = np.nan  # no return, no normal
-    return angle

@@ -114,18 +114,6 @@ class SceneGeometry:
         """Number of parts."""
         return int(self.class_id.shape[0])
 
-    def instance_height_ranges(self) -> dict[int, tuple[float, float]]:
-        """World Z (min, max) of every instance's vertices, metres: what its pixels may span."""
-        part_of_vertex = np.empty(self.vertices.shape[0], np.int32)
-        part_of_vertex[self.triangles.reshape(-1)] = np.repeat(self.triangle_part, 3)
-        inst = self.instance[part_of_vertex]
-        z = self.vertices[:, 2]
-        ranges = {}
-        for i in np.unique(inst):
-            zi = z[inst == i]
-            ranges[int(i)] = (float(zi.min()), float(zi.max()))
-        return ranges
-
 
 _PART_FIELDS = ("class_id", "instance", "albedo", "texture", "tex_scale_m", "contrast",
                 "nir_gain", "specular", "marker", "rotation", "centre")
