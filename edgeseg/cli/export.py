@@ -3,8 +3,7 @@
 The graph has dynamic batch, height and width and carries the pipeline metadata (profile,
 preprocessing spec, class names), so ``edgeseg eval`` and ``edgeseg.runtime`` need the file
 alone. The file is checked against torch on a frame-sized random input before the command
-reports success. The compressed variants (reduced fc6, pruned, hashed, INT8) belong to the
-export issue and will be options of this command.
+reports success.
 """
 
 from __future__ import annotations

@@ -11,13 +11,13 @@ import dataclasses
 import difflib
 import types
 import typing
-from importlib import resources
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
 
 from edgeseg.atomic import atomic_write_text
+from edgeseg.config.bundled import bundled_names, resolve_bundled
 from edgeseg.config.schema import Profile
 from edgeseg.errors import ConfigError
 
@@ -178,18 +178,15 @@ def _deep_merge(base: dict[str, Any], top: dict[str, Any]) -> dict[str, Any]:
 
 def bundled_profiles() -> list[str]:
     """Names of the profiles shipped with the package (``profiles/*.yaml``)."""
-    root = resources.files("edgeseg.profiles")
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names()
 
 
 def resolve_profile_path(name_or_path: str | Path) -> Path:
     """A path to an existing YAML file, or the name of a bundled profile (``thesis``, ``tiny``)."""
+    found = resolve_bundled(name_or_path)
+    if found is not None:
+        return found
     path = Path(name_or_path)
-    if path.is_file():
-        return path
-    candidate = resources.files("edgeseg.profiles").joinpath(f"{path.stem}.yaml")
-    if path.suffix in ("", ".yaml") and path.parent == Path(".") and candidate.is_file():
-        return Path(str(candidate))
     names = bundled_profiles()
     raise ConfigError(f"profile: expected a YAML file or one of {names}, got {str(name_or_path)!r}"
                       f"{_hint(path.stem, names)}")

@@ -3,8 +3,8 @@
 Defaults are the final configuration (i) of thesis table A.1: VGG16 FCN-8s with L2-normalised
 score fusion, RGB-H early fusion, CRF-RNN on top. ``profiles/net_a.yaml`` … ``net_i.yaml`` set
 the other rows of the table. Checks that involve another section (``model.input`` against
-``encoding.channels``, ``crf.use_height`` against ``model.input``) live in
-``edgeseg.model.build``, which sees the whole profile.
+``encoding.channels``, ``crf.use_height`` against ``model.input``) are ``check_combination``,
+called by ``edgeseg.model.build_model_from_profile``, which sees the whole profile.
 """
 
 from __future__ import annotations
@@ -17,6 +17,11 @@ from edgeseg.errors import ConfigError
 
 # Which classifier an index of ``score_scale_init`` belongs to: coarsest first.
 SCORE_STRIDES = (32, 16, 8)
+
+
+# The depth encoding each network input takes, and the channels of each encoding.
+INPUT_ENCODING: dict[str, str | None] = {"rgb": None, "rgb_h": "h", "rgb_hha": "hha"}
+ENCODING_CHANNELS: dict[str, int] = {"h": 1, "hha": 3}
 
 
 @dataclass(frozen=True)
@@ -132,6 +137,16 @@ class CRFConfig:
     guide_radius_px: int = 3
     guide_eps: float = 3e-4
 
+    @property
+    def grid_theta_gamma(self) -> float:
+        """The spatial kernel's θγ on the mean-field grid, in grid cells."""
+        return self.theta_gamma_px / self.downsample
+
+    @property
+    def grid_theta_alpha(self) -> float:
+        """The bilateral kernel's θα on the mean-field grid, in grid cells."""
+        return self.theta_alpha_px / self.downsample
+
     def __post_init__(self) -> None:
         check_range("iterations_train", self.iterations_train, 1, 50)
         check_range("iterations_infer", self.iterations_infer, 1, 50)
@@ -150,9 +165,9 @@ class CRFConfig:
 
 def check_combination(*, model: ModelConfig, crf: CRFConfig, depth_channels: int | None) -> None:
     """Raise ``ConfigError`` for options from different sections that do not go together."""
-    needed = {"rgb": None, "rgb_h": 1, "rgb_hha": 3}[model.input]
+    want = INPUT_ENCODING[model.input]
+    needed = None if want is None else ENCODING_CHANNELS[want]
     if needed is not None and depth_channels is not None and depth_channels != needed:
-        want = "h" if needed == 1 else "hha"
         raise ConfigError(f"model.input {model.input!r} expects encoding.channels {want!r} "
                           f"({needed} channel(s)), got {depth_channels} channel(s)")
     if crf.enabled and crf.use_height and model.input == "rgb":

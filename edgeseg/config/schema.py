@@ -15,7 +15,7 @@ from typing import Literal
 
 from edgeseg.config.checks import check_interval, check_range
 from edgeseg.config.data import AugmentConfig, BalanceConfig, DataConfig
-from edgeseg.config.model import CRFConfig, ModelConfig
+from edgeseg.config.model import ENCODING_CHANNELS, CRFConfig, ModelConfig
 from edgeseg.config.train import TrainConfig
 from edgeseg.errors import ConfigError, InputError
 
@@ -149,12 +149,13 @@ class EncodingConfig:
     @property
     def num_depth_channels(self) -> int:
         """Channels of the encoded depth image: 1 for "h", 3 for "hha"."""
-        return 1 if self.channels == "h" else 3
+        return ENCODING_CHANNELS[self.channels]
 
 
 @dataclass(frozen=True)
 class Profile:
-    """A whole recipe. Later issues add ``model``, ``train``, ``export`` and ``runtime``."""
+    """A whole recipe: classes, ground plane, encoding, data, augmentation, balancing, model,
+    CRF and training, one frozen section each."""
 
     name: str = "thesis"
     description: str = ""

@@ -38,7 +38,7 @@ from edgeseg.config.data import AugmentConfig
 from edgeseg.data.markers import draw_marker_paint, random_marker_code
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics, pixel_rays
 from edgeseg.geometry.plane import GroundPlane
 
 
@@ -110,16 +110,6 @@ def jitter_colour(rgb: np.ndarray, rng: np.random.Generator, *, brightness: floa
     return out
 
 
-def _pixel_rays(k: Intrinsics) -> np.ndarray:
-    u = (np.arange(k.width, dtype=np.float32) - np.float32(k.cx)) / np.float32(k.fx)
-    v = (np.arange(k.height, dtype=np.float32) - np.float32(k.cy)) / np.float32(k.fy)
-    rays = np.empty((k.height, k.width, 3), np.float32)
-    rays[..., 0] = u[None, :]
-    rays[..., 1] = v[:, None]
-    rays[..., 2] = 1.0
-    return rays
-
-
 def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) -> Frame:
     """Paste the ``mask`` pixels of ``donor`` (same size) into ``frame`` as class ``class_id``.
 
@@ -133,7 +123,7 @@ def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) ->
     if donor.size != frame.size:
         raise InputError(f"cut-and-paste: expected a donor of size {frame.size}, got {donor.size}")
     height = donor_plane.height_of(donor.points)
-    rays = _pixel_rays(k)
+    rays = pixel_rays(k)
     n = np.asarray(plane.normal, np.float32)
     denom = rays @ n
     with np.errstate(divide="ignore", invalid="ignore"):

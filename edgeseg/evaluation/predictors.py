@@ -62,12 +62,11 @@ class CheckpointPredictor:
     def predict(self, frame: Frame) -> np.ndarray:
         import torch
 
+        from edgeseg.train.validation import predict_labels
+
         net_input = self.preprocessor.network_input(frame)
-        with torch.no_grad():
-            scores = self.net(torch.from_numpy(net_input.rgb)[None].to(self.device),
-                              torch.from_numpy(net_input.depth)[None].to(self.device)
-                              if self.net.depth_channels else None)
-        return scores[0].argmax(0).to(torch.uint8).cpu().numpy()
+        return predict_labels(self.net, torch.from_numpy(net_input.rgb)[None].to(self.device),
+                              torch.from_numpy(net_input.depth)[None].to(self.device))[0]
 
 
 def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None) -> Predictor:

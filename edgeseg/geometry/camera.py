@@ -78,12 +78,18 @@ def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return points
 
 
-def _pixel_rays(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
+def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
+    """Ray directions ((u - cx) / fx, (v - cy) / fy, 1) of every pixel (u, v), float32
+    (H, W, 3), camera frame: a point at depth z on pixel (u, v) is z times its ray."""
     u = (np.arange(intrinsics.width, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(
         intrinsics.fx)
     v = (np.arange(intrinsics.height, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(
         intrinsics.fy)
-    return u, v
+    rays = np.empty((intrinsics.height, intrinsics.width, 3), np.float32)
+    rays[..., 0] = u[None, :]
+    rays[..., 1] = v[:, None]
+    rays[..., 2] = 1.0
+    return rays
 
 
 def depth_to_points(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
@@ -99,10 +105,10 @@ def depth_to_points(depth_m: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
                          f"the intrinsics, got {depth_m.shape[0]}x{depth_m.shape[1]}")
     z = depth_m.astype(np.float32, copy=True)
     z[~(z > 0)] = np.nan
-    u, v = _pixel_rays(intrinsics)
+    rays = pixel_rays(intrinsics)
     points = np.empty(z.shape + (3,), np.float32)
-    np.multiply(z, u[None, :], out=points[..., 0])
-    np.multiply(z, v[:, None], out=points[..., 1])
+    np.multiply(z, rays[None, 0, :, 0], out=points[..., 0])
+    np.multiply(z, rays[:, :1, 1], out=points[..., 1])
     points[..., 2] = z
     return points
 

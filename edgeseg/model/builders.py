@@ -1,8 +1,8 @@
 """Model builders: plain typed functions from the frozen config dataclasses to modules.
 
-``build_model(profile=…)`` is the entry point; it checks the combinations that span sections
-(``model.input`` vs ``encoding.channels``, ``crf.use_height`` vs ``model.input``) and raises
-``ConfigError`` naming both sides.
+``build_model_from_profile(profile, seed=…)`` is the entry point; it checks the combinations
+that span sections (``model.input`` vs ``encoding.channels``, ``crf.use_height`` vs
+``model.input``) and raises ``ConfigError`` naming both sides.
 """
 
 from __future__ import annotations

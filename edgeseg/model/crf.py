@@ -108,7 +108,7 @@ class CRFRNN(nn.Module):
         self.bilateral_weight = nn.Parameter(torch.full((num_classes,),
                                                         config.bilateral_weight_init))
         self.compatibility = nn.Parameter(-torch.eye(num_classes))
-        taps = gaussian_taps(config.theta_gamma_px / config.downsample)
+        taps = gaussian_taps(config.grid_theta_gamma)
         self.register_buffer("spatial_taps", taps, persistent=False)
 
     @property
@@ -152,7 +152,7 @@ class CRFRNN(nn.Module):
         """The unnormalised bilateral filter on the grid, as a function of NCHW Q."""
         cfg = self.config
         n, h, w, k = feats.shape
-        sigma = cfg.theta_alpha_px / cfg.downsample
+        sigma = cfg.grid_theta_alpha
         if cfg.bilateral == "exact":
             if h * w > MAX_EXACT_PIXELS:
                 raise InputError(f"crf.bilateral 'exact': expected at most {MAX_EXACT_PIXELS} grid "

@@ -8,11 +8,11 @@ full resolution by a colour-guided filter and added to the full-resolution unary
 test holds it to the torch layer. Only ``bilateral: separable`` is implemented here (the
 exact O(N²) kernel is a test oracle, not a runtime path).
 
-Speed notes (measured on 2 cores, see ``python -m edgeseg.benchmarks.crf``): arrays on the
-grid are channel-last so the filters are single BLAS/OpenCV calls; at full resolution the
-pairwise term is computed relative to the last class (softmax and argmax do not change when a
-per-pixel constant is added to every class), which saves one class of guided-filter planes,
-and labels come from a running compare instead of ``np.argmax``.
+Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md): arrays on the grid are
+channel-last so the filters are single BLAS/OpenCV calls; at full resolution the pairwise term
+is computed relative to the last class (softmax and argmax do not change when a per-pixel
+constant is added to every class), which saves one class of guided-filter planes, and labels
+come from a running compare instead of ``np.argmax``.
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ class SeparableCRF:
                               f"{config.bilateral!r}")
         self.config = config
         self.params = parameters
-        taps = _gaussian_taps(config.theta_gamma_px / config.downsample)
+        taps = _gaussian_taps(config.grid_theta_gamma)
         c = parameters.num_classes
         # A horizontal pass over channel-last rows flattened to (h, w·C): taps C apart.
         spread = np.zeros((len(taps) - 1) * c + 1, np.float32)
@@ -162,7 +162,7 @@ class SeparableCRF:
         """Mean field on the grid; returns the last iteration's pairwise term (h, w, C)."""
         cfg, prm = self.config, self.params
         h, w, _ = unary_g.shape
-        sigma = cfg.theta_alpha_px / cfg.downsample
+        sigma = cfg.grid_theta_alpha
         rows = _line_kernels(feats, sigma)  # (h, w, w)
         cols = _line_kernels(np.ascontiguousarray(feats.transpose(1, 0, 2)), sigma)  # (w, h, h)
 

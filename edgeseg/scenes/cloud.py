@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics, pixel_rays
 from edgeseg.geometry.plane import GroundPlane
 
 FLOOR, WALL = 0, 1  # labels; boxes get 2, 3, …
@@ -60,9 +60,7 @@ def render_box_scene(intrinsics: Intrinsics, *, camera_height_m: float = 1.5,
     """
     rng = np.random.default_rng(seed)
     w, h = intrinsics.width, intrinsics.height
-    u = (np.arange(w) - intrinsics.cx) / intrinsics.fx
-    v = (np.arange(h) - intrinsics.cy) / intrinsics.fy
-    rays_cam = np.stack(np.broadcast_arrays(u[None, :], v[:, None], np.ones((h, w))), axis=-1)
+    rays_cam = pixel_rays(intrinsics).astype(np.float64)
     rot = camera_rotation(pitch_deg)
     rays = rays_cam @ rot.T
     origin = np.array([0.0, 0.0, camera_height_m])

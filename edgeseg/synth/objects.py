@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from edgeseg.config.schema import DEFAULT_CLASS_NAMES
 from edgeseg.synth.geometry import (
     BOX,
     CYLINDER,
@@ -25,7 +26,7 @@ from edgeseg.synth.geometry import (
 )
 from edgeseg.synth.scene_config import Colour, ForkliftConfig, PersonConfig
 
-CLASS_NAMES = ("ground", "pallet", "person", "forklift", "marker", "void")
+CLASS_NAMES = DEFAULT_CLASS_NAMES
 GROUND, PALLET, PERSON, FORKLIFT, MARKER, VOID = range(6)
 
 # EUR pallet (EN 13698-1): 1200 x 800 x 144 mm. Boards 22 mm, blocks 78 mm high.

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics, pixel_rays
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.synth.geometry import (
     TEX_EMISSIVE,
@@ -62,14 +62,7 @@ class RenderedFrame:
 @functools.lru_cache(maxsize=8)
 def _pixel_directions(intrinsics: Intrinsics) -> np.ndarray:
     """Camera-frame ray directions ((u - cx) / fx, (v - cy) / fy, 1), float32 (H·W, 3)."""
-    u = (np.arange(intrinsics.width, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(
-        intrinsics.fx)
-    v = (np.arange(intrinsics.height, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(
-        intrinsics.fy)
-    grid = np.empty((intrinsics.height, intrinsics.width, 3), np.float32)
-    grid[..., 0] = u[None, :]
-    grid[..., 1] = v[:, None]
-    grid[..., 2] = 1.0
+    grid = pixel_rays(intrinsics)
     grid.setflags(write=False)
     return grid.reshape(-1, 3)
 

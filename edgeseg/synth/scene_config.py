@@ -12,12 +12,12 @@ is a ``ConfigError`` naming the key (``persons.height_m: expected [min, max] …
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from edgeseg.config.bundled import bundled_names, resolve_bundled
 from edgeseg.config.checks import check_range
 from edgeseg.config.data import check_span
 from edgeseg.errors import ConfigError
@@ -383,18 +383,14 @@ class SceneConfig:
 
 def bundled_scenes() -> list[str]:
     """Names of the scene YAMLs shipped in ``profiles/scenes``."""
-    root = resources.files("edgeseg.profiles").joinpath("scenes")
-    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
+    return bundled_names("scenes")
 
 
 def resolve_scene_path(name_or_path: str | Path) -> Path:
     """A path to an existing scene YAML, or the name of a bundled one (``warehouse``)."""
-    path = Path(name_or_path)
-    if path.is_file():
-        return path
-    candidate = resources.files("edgeseg.profiles").joinpath("scenes", f"{path.stem}.yaml")
-    if path.suffix in ("", ".yaml") and path.parent == Path(".") and candidate.is_file():
-        return Path(str(candidate))
+    found = resolve_bundled(name_or_path, "scenes")
+    if found is not None:
+        return found
     raise ConfigError(f"scene: expected a scene YAML file or one of {bundled_scenes()}, got "
                       f"{str(name_or_path)!r}")
 

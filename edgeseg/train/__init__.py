@@ -1,4 +1,4 @@
-"""Training (torch): checkpoints, logs and curves; the training loop arrives with its issue.
+"""Training (torch): the thesis's stages (``loop.train_run``), checkpoints, logs, validation.
 
-Importing this package imports torch; the runtime never does.
+Importing this package itself is cheap; its modules import torch, which the runtime never does.
 """
