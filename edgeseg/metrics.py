@@ -9,9 +9,13 @@
 - mFP  = mean_i FP_i / (N − t_i), FP_i = Σ_j C_ji − C_ii: the mean false-positive rate (the
   thesis's "mFP" / "fp-rate", table 4.4).
 
-Means run over the classes present in the ground truth (t_i > 0), as in FCN's evaluation;
-absent classes report ``None`` per class. The trimap (Kohli et al.; thesis fig. 4.4) restricts
-evaluation to a band of ``width_px`` pixels centred on class boundaries.
+Means follow the standard convention (FCN's ``score.py``, scikit-learn's macro Jaccard): a
+class takes part when it occurs in the ground truth or in the predictions. A class absent
+from the ground truth but predicted has IU 0 (its false positives cost the mean); a class
+absent from both stays out (IU ``None``). PA_i is defined only where t_i > 0, so mPA runs
+over the ground-truth classes; mFP, like mIU, over the classes in either. The trimap
+(Kohli et al.; thesis fig. 4.4) restricts evaluation to a band of ``width_px`` pixels
+centred on class boundaries.
 """
 
 from __future__ import annotations
@@ -62,29 +66,30 @@ def scores_from_confusion(confusion: np.ndarray, class_names: Sequence[str]) -> 
     predicted = c.sum(axis=0)
     hits = np.diag(c)
     present = truth > 0
+    seen = present | (predicted > 0)  # in the ground truth or predicted: part of mIU
     with np.errstate(invalid="ignore", divide="ignore"):
         pa_i = hits / truth
         iu_i = hits / (truth + predicted - hits)
         fpr_i = (predicted - hits) / (total - truth)
 
-    def mean(values: np.ndarray) -> float | None:
-        chosen = values[present & np.isfinite(values)]
+    def mean(values: np.ndarray, among: np.ndarray) -> float | None:
+        chosen = values[among & np.isfinite(values)]
         return float(chosen.mean()) if chosen.size else None
 
     per_class = {}
     for i, name in enumerate(class_names):
         per_class[name] = {
             "PA": float(pa_i[i]) if present[i] else None,
-            "IU": float(iu_i[i]) if present[i] else None,
+            "IU": float(iu_i[i]) if seen[i] else None,
             "FPR": float(fpr_i[i]) if np.isfinite(fpr_i[i]) else None,
             "pixels": int(truth[i]),
         }
     return {
         "PA": float(hits.sum() / total) if total else None,
-        "mPA": mean(pa_i),
-        "mIU": mean(iu_i),
+        "mPA": mean(pa_i, present),
+        "mIU": mean(iu_i, seen),
         "fwIU": float(np.nansum(truth * np.nan_to_num(iu_i)) / total) if total else None,
-        "mFP": mean(fpr_i),
+        "mFP": mean(fpr_i, seen),
         "pixels": int(total),
         "per_class": per_class,
     }

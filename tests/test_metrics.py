@@ -39,13 +39,35 @@ def test_scores_match_scikit_learn(seed):
     assert scores["per_class"]["person"]["IU"] == pytest.approx(iu[2])
 
 
-def test_absent_classes_are_left_out_of_the_means():
-    labels = np.array([[0, 0, 1, 1]], np.uint8)
-    predictions = np.array([[0, 1, 1, 1]], np.uint8)
+def test_absent_classes_follow_the_standard_miu_convention():
+    # person (2) is predicted but absent from the ground truth: IU 0, part of the mean;
+    # forklift, marker and void are absent from both: left out.
+    labels = np.array([[0, 0, 1, 1, 1, 0]], np.uint8)
+    predictions = np.array([[0, 1, 1, 1, 2, 0]], np.uint8)
     scores = scores_from_confusion(confusion_matrix(labels, predictions, 6), NAMES)
-    assert scores["per_class"]["person"]["IU"] is None
-    assert scores["mIU"] == pytest.approx((0.5 + 2 / 3) / 2)
-    assert scores["mPA"] == pytest.approx((0.5 + 1.0) / 2)
+    assert scores["per_class"]["person"]["IU"] == 0.0
+    assert scores["per_class"]["forklift"]["IU"] is None
+    assert scores["mIU"] == pytest.approx((2 / 3 + 2 / 4 + 0.0) / 3)
+    assert scores["mPA"] == pytest.approx((2 / 3 + 2 / 3) / 2)  # PA only where t_i > 0
+    assert scores["per_class"]["person"]["PA"] is None
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_miu_with_an_absent_class_matches_scikit_learn_macro_jaccard(seed):
+    labels, predictions = _random_maps(seed)
+    absent = seed % 6
+    labels[labels == absent] = (absent + 1) % 6  # the class never occurs in the ground truth
+    keep = labels != 255
+    y, p = labels[keep], predictions[keep]
+    assert absent not in y and absent in p
+    scores = scores_from_confusion(confusion_matrix(labels, predictions, 6), NAMES)
+    assert scores["mIU"] == pytest.approx(sklearn_metrics.jaccard_score(y, p, average="macro"))
+    assert scores["per_class"][NAMES[absent]]["IU"] == 0.0
+    # A class absent from both the ground truth and the predictions stays out of the mean.
+    p2 = np.where(p == absent, (absent + 2) % 6, p).astype(np.uint8)
+    both = scores_from_confusion(confusion_matrix(y[None], p2[None], 6), NAMES)
+    assert both["per_class"][NAMES[absent]]["IU"] is None
+    assert both["mIU"] == pytest.approx(sklearn_metrics.jaccard_score(y, p2, average="macro"))
 
 
 def test_trimap_band_width():

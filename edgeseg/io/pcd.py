@@ -2,7 +2,12 @@
 
 All fields are kept (Open3D's reader drops e.g. ``label``). Organized clouds come back as
 (HEIGHT, WIDTH) arrays per field. ``binary_compressed`` stores the fields one after another
-(structure of arrays), LZF-compressed; the LZF decoder below is the whole format (liblzf).
+(structure of arrays), LZF-compressed. LZF is decoded by liblzf's C code when the
+``python-lzf`` package is installed (the ``data`` extra; ~10x faster), else by the pure-Python
+decoder below, which is the whole format.
+
+A damaged or hostile file is an ``InputError`` naming the file: every size the header
+declares is checked against the bytes actually there before anything is allocated.
 """
 
 from __future__ import annotations
@@ -15,6 +20,16 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write_bytes
 from edgeseg.errors import InputError
+
+try:  # python-lzf: liblzf's decoder as a C extension
+    import lzf as _lzf
+
+    _LZF_DECODE = getattr(_lzf, "decompress", None)
+except ImportError:  # optional: the pure-Python decoder below is the fallback
+    _LZF_DECODE = None
+
+# LZF's densest code is a 3-byte back reference of 264 bytes: no stream expands further.
+LZF_MAX_RATIO = 88
 
 _TYPES = {("F", 4): np.float32, ("F", 8): np.float64, ("U", 1): np.uint8, ("U", 2): np.uint16,
           ("U", 4): np.uint32, ("U", 8): np.uint64, ("I", 1): np.int8, ("I", 2): np.int16,
@@ -48,8 +63,35 @@ class PointCloudFile:
         return np.stack([(packed >> s) & 255 for s in (16, 8, 0)], axis=-1).astype(np.uint8)
 
 
+def lzf_backend() -> str:
+    """``"python-lzf"`` when the compiled decoder is used, else ``"python"``."""
+    return "python-lzf" if _LZF_DECODE is not None else "python"
+
+
 def lzf_decompress(data: bytes, expected_size: int) -> bytes:
-    """Decode an LZF stream (liblzf format) into exactly ``expected_size`` bytes."""
+    """Decode an LZF stream (liblzf format) into exactly ``expected_size`` bytes.
+
+    Uses the compiled decoder when installed, the pure-Python one otherwise; both raise
+    ``InputError`` for a damaged stream or one that decodes to another size.
+    """
+    if expected_size < 0 or expected_size > LZF_MAX_RATIO * len(data) + 32:
+        raise InputError(f"expected an LZF stream that can hold {expected_size} bytes, got "
+                         f"{len(data)} compressed bytes")
+    if _LZF_DECODE is None or expected_size == 0:
+        return lzf_decompress_python(data, expected_size)
+    try:
+        # One spare byte: liblzf reports "does not fit" (None) for a stream that is too long.
+        out = _LZF_DECODE(data, expected_size + 1)
+    except ValueError:  # python-lzf raises this for a corrupt stream
+        out = None
+    if out is None or len(out) != expected_size:
+        # Too short, too long or corrupt: the Python decoder says which, in the same words.
+        return lzf_decompress_python(data, expected_size)
+    return out
+
+
+def lzf_decompress_python(data: bytes, expected_size: int) -> bytes:
+    """The pure-Python LZF decoder (liblzf format): exactly ``expected_size`` bytes."""
     out = bytearray(expected_size)
     ip, op, n_in = 0, 0, len(data)
     try:
@@ -58,6 +100,11 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             ip += 1
             if ctrl < 32:  # literal run of ctrl + 1 bytes
                 run = ctrl + 1
+                if ip + run > n_in:
+                    raise IndexError  # truncated literal
+                if op + run > expected_size:
+                    op += run
+                    break  # more output than declared: reported below
                 out[op:op + run] = data[ip:ip + run]
                 ip += run
                 op += run
@@ -71,6 +118,9 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             length += 2
             if ref < 0:
                 raise InputError("expected a valid LZF stream, got a back reference before start")
+            if op + length > expected_size:
+                op += length
+                break  # more output than declared: reported below
             distance = op - ref
             if distance >= length:
                 out[op:op + length] = out[ref:ref + length]
@@ -82,7 +132,8 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
     except IndexError:
         raise InputError("expected a complete LZF stream, got truncated data") from None
     if op != expected_size:
-        raise InputError(f"expected {expected_size} decompressed bytes, got {op}")
+        more = "at least " if op > expected_size else ""
+        raise InputError(f"expected {expected_size} decompressed bytes, got {more}{op}")
     return bytes(out)
 
 
@@ -112,27 +163,48 @@ def _parse_header(blob: bytes, path: Path) -> tuple[dict[str, str], int]:
             return header, pos
 
 
+def _header_ints(header: dict[str, str], key: str, default: str | None, path: Path) -> list[int]:
+    text = header.get(key, default)
+    if text is None:
+        raise InputError(f"{path}: expected a {key} header line, got none")
+    try:
+        return [int(v) for v in text.split()]
+    except ValueError:
+        raise InputError(f"{path}: {key}: expected integers, got {text!r}") from None
+
+
 def read_pcd(path: str | Path) -> PointCloudFile:
-    """Read a PCD file keeping every field. Raises ``InputError`` for malformed files."""
+    """Read a PCD file keeping every field. Raises ``InputError`` (naming the file and the
+    header line or data section at fault) for malformed, truncated or inconsistent files."""
     path = Path(path)
     try:
         blob = path.read_bytes()
     except OSError as err:
         raise InputError(f"{path}: expected a readable PCD file, got {err.strerror}") from None
     header, pos = _parse_header(blob, path)
+    if "FIELDS" not in header:
+        raise InputError(f"{path}: expected a FIELDS header line, got keys {sorted(header)}")
+    names = header["FIELDS"].split()
+    sizes = _header_ints(header, "SIZE", None, path)
+    kinds = header.get("TYPE", "").split()
+    counts = _header_ints(header, "COUNT", " ".join("1" * len(names)), path)
+    (width,) = _single(header, "WIDTH", None, path)
+    (height,) = _single(header, "HEIGHT", "1", path)
+    if width <= 0 or height <= 0:
+        raise InputError(f"{path}: WIDTH/HEIGHT: expected positive sizes, got {width}x{height}")
+    (n_points,) = _single(header, "POINTS", str(width * height), path)
     try:
-        names = header["FIELDS"].split()
-        sizes = [int(s) for s in header["SIZE"].split()]
-        kinds = header["TYPE"].split()
-        counts = [int(c) for c in header.get("COUNT", " ".join("1" * len(names))).split()]
-        width, height = int(header["WIDTH"]), int(header.get("HEIGHT", "1"))
-        n_points = int(header.get("POINTS", str(width * height)))
         viewpoint = tuple(float(v) for v in header.get("VIEWPOINT", "0 0 0 1 0 0 0").split())
-    except (KeyError, ValueError) as err:
-        raise InputError(f"{path}: expected FIELDS/SIZE/TYPE/WIDTH header lines, got {err}") from None
-    if not (len(names) == len(sizes) == len(kinds) == len(counts)):
+    except ValueError:
+        raise InputError(f"{path}: VIEWPOINT: expected 7 numbers, got "
+                         f"{header['VIEWPOINT']!r}") from None
+    if not names or not (len(names) == len(sizes) == len(kinds) == len(counts)):
         raise InputError(f"{path}: expected as many SIZE/TYPE/COUNT entries as FIELDS, got "
                          f"{len(names)}/{len(sizes)}/{len(kinds)}/{len(counts)}")
+    if min(counts) < 1:
+        raise InputError(f"{path}: COUNT: expected counts of at least 1, got {counts}")
+    if len(set(names)) != len(names) and set(n for n in names if names.count(n) > 1) != {"_"}:
+        raise InputError(f"{path}: FIELDS: expected distinct names, got {names}")
     if n_points != width * height:
         raise InputError(f"{path}: expected POINTS = WIDTH x HEIGHT, got {n_points} != "
                          f"{width}x{height}")
@@ -140,11 +212,19 @@ def read_pcd(path: str | Path) -> PointCloudFile:
         dtypes = [np.dtype(_TYPES[(k, s)]) for k, s in zip(kinds, sizes)]
     except KeyError as err:
         raise InputError(f"{path}: expected TYPE/SIZE among {sorted(_TYPES)}, got {err}") from None
+    if "DATA" not in header:
+        raise InputError(f"{path}: expected a DATA header line, got none")
     mode = header["DATA"].lower()
     body = blob[pos:]
+    record_bytes = sum(dt.itemsize * c for dt, c in zip(dtypes, counts))
+    values_per_point = sum(counts)
     columns: dict[str, np.ndarray] = {}
     if mode == "ascii":
-        table = np.loadtxt(body.decode("ascii").splitlines(), dtype=np.float64, ndmin=2)
+        # Every value takes at least 2 bytes ("0 "): a short body cannot hold the cloud.
+        if len(body) + 1 < 2 * values_per_point * n_points:
+            raise InputError(f"{path}: expected {n_points} ASCII rows of {values_per_point} values, "
+                             f"got only {len(body)} data bytes")
+        table = _ascii_table(body, path, n_points, values_per_point)
         col = 0
         for name, dt, count in zip(names, dtypes, counts):
             columns[name] = table[:, col:col + count].astype(dt)
@@ -161,7 +241,16 @@ def read_pcd(path: str | Path) -> PointCloudFile:
         if len(body) < 8:
             raise InputError(f"{path}: expected compressed sizes after DATA, got {len(body)} bytes")
         compressed_size, raw_size = struct.unpack("<II", body[:8])
-        raw = lzf_decompress(body[8:8 + compressed_size], raw_size)
+        if raw_size != record_bytes * n_points:
+            raise InputError(f"{path}: expected an uncompressed size of {record_bytes * n_points} "
+                             f"bytes ({n_points} points x {record_bytes}), got {raw_size}")
+        if compressed_size > len(body) - 8:
+            raise InputError(f"{path}: expected {compressed_size} compressed bytes, got "
+                             f"{len(body) - 8}")
+        try:
+            raw = lzf_decompress(body[8:8 + compressed_size], raw_size)
+        except InputError as err:
+            raise InputError(f"{path}: {err}") from None
         offset = 0
         for name, dt, count in zip(names, dtypes, counts):
             nbytes = dt.itemsize * count * n_points
@@ -177,6 +266,34 @@ def read_pcd(path: str | Path) -> PointCloudFile:
         array = columns[name].reshape(height, width, count)
         fields[name] = array[..., 0] if count == 1 else array
     return PointCloudFile(width, height, fields, viewpoint, header)
+
+
+def _single(header: dict[str, str], key: str, default: str | None, path: Path) -> list[int]:
+    values = _header_ints(header, key, default, path)
+    if len(values) != 1:
+        raise InputError(f"{path}: {key}: expected one integer, got {header.get(key)!r}")
+    return values
+
+
+def _ascii_table(body: bytes, path: Path, rows: int, columns: int) -> np.ndarray:
+    """float64 (rows, columns) of an ASCII data section, or ``InputError`` saying what is off."""
+    try:
+        text = body.decode("ascii")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: expected ASCII data, got byte 0x{body[err.start]:02x} at data "
+                         f"offset {err.start}") from None
+    lines = [line for line in text.splitlines() if line.strip()]
+    if len(lines) != rows:
+        raise InputError(f"{path}: expected {rows} ASCII data rows (POINTS), got {len(lines)}")
+    try:
+        table = np.loadtxt(lines, dtype=np.float64, ndmin=2)
+    except ValueError as err:
+        raise InputError(f"{path}: expected {columns} numbers per ASCII data row, got "
+                         f"{str(err).splitlines()[0]}") from None
+    if table.shape != (rows, columns):
+        raise InputError(f"{path}: expected {rows} ASCII rows of {columns} values, got "
+                         f"{table.shape[0]} rows of {table.shape[1]}")
+    return table
 
 
 def write_pcd(path: str | Path, fields: dict[str, np.ndarray], data: str = "binary") -> Path:
