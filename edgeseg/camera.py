@@ -78,6 +78,25 @@ def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return points
 
 
+def mask_invalid_points(points: np.ndarray) -> tuple[np.ndarray, int]:
+    """(points, n) with every point that no depth camera can measure set to NaN in x, y and z:
+    a coordinate ±inf (some drivers' "out of range"), or z ≤ 0 (on or behind the camera).
+    ``n`` counts the points changed. The array comes back unchanged (no copy) when
+    there are none, which two fast passes establish.
+
+    points: float32 (H, W, 3), camera frame, metres.
+    """
+    check_points(points)
+    z = points[..., 2]
+    if not (np.isinf(points).any() or np.less_equal(z, 0).any()):
+        return points, 0
+    bad = ~(np.isfinite(points).all(axis=2) & (z > 0))
+    count = int(np.count_nonzero(bad & ~np.isnan(z)))  # NaN z: already "no return"
+    cleaned = points.copy()
+    cleaned[bad] = np.nan
+    return cleaned, count
+
+
 def _pixel_rays(intrinsics: Intrinsics) -> tuple[np.ndarray, np.ndarray]:
     u = (np.arange(intrinsics.width, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(
         intrinsics.fx)

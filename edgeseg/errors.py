@@ -21,6 +21,13 @@ class PlaneNotFoundError(InputError):
     """No plane with enough support that matches the camera-mount prior was found."""
 
 
+class NoValidDepthError(InputError):
+    """A frame has no usable depth (no return anywhere, or too few for surface normals).
+
+    ``edgeseg eval`` skips such a frame and lists it in its report; elsewhere it is an error.
+    """
+
+
 def describe_array(array: object) -> str:
     """Return a short 'shape/dtype' description of an array-like for error messages."""
     shape = getattr(array, "shape", None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import tempfile
 from pathlib import Path
 
 from edgeseg.config import load_profile
@@ -35,14 +36,30 @@ def parse_floats(text: str, count: int, name: str) -> tuple[float, ...]:
     return values
 
 
-def prepare_out_dir(out: Path, overwrite: bool) -> None:
-    """Create ``out``; refuse a folder that already holds files unless ``overwrite``.
+def prepare_out_dir(out: Path, overwrite: bool, *, require_empty: bool = True) -> None:
+    """Create ``out`` and check it can be written; refuse a folder that already holds files
+    unless ``overwrite`` (or not ``require_empty``).
 
-    Nothing is lost: the check runs before anything is written.
+    Nothing is lost: the checks run before anything is written, so a bad ``--out`` (a file,
+    a read-only place) fails in a second, not after the work.
     """
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: expected a folder, got the file {out}")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
+    if require_empty and out.is_dir() and any(out.iterdir()) and not overwrite:
         raise InputError(f"--out: expected an empty or new folder, got {out} holding files "
                          "(pass --overwrite to write into it; nothing was changed)")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        # os.access says nothing for root or read-only mounts: try a real file.
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as err:
+        raise InputError(f"--out: expected a writable folder, got {out} "
+                         f"({err.strerror or err})") from None
+
+
+def check_positive(value: int, flag: str, minimum: int = 1) -> int:
+    """``value`` when ≥ ``minimum``, else ``InputError`` naming ``flag``."""
+    if value < minimum:
+        raise InputError(f"{flag}: expected an integer of at least {minimum}, got {value}")
+    return value

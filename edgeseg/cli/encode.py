@@ -10,11 +10,12 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write, atomic_write_png, atomic_write_text
 from edgeseg.camera import Intrinsics
-from edgeseg.cli.common import add_profile_arguments, parse_floats, prepare_out_dir
+from edgeseg.cli.common import add_profile_arguments, check_positive, parse_floats, prepare_out_dir
 from edgeseg.config import load_profile, write_resolved_profile
 from edgeseg.errors import InputError
 from edgeseg.io.frames import load_frame
 from edgeseg.plane import GroundPlane
+from edgeseg.preprocess.ground_plane import check_plane_prior
 from edgeseg.preprocess.pipeline import FramePreprocessor, PreprocessedFrame
 from edgeseg.report import environment_info, markdown_table, write_json
 from edgeseg.visualize import colorize, side_by_side
@@ -84,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + ([f"encoding.channels={args.channels}"] if args.channels
                                         else [])
     profile = load_profile(args.profile, overrides)
+    check_positive(args.repeats, "--repeats")
     if args.benchmark:
         from edgeseg.benchmarks.encoding import run_encoding_benchmark
 
@@ -102,8 +104,10 @@ def run(args: argparse.Namespace) -> int:
     if args.intrinsics:
         fx, fy, cx, cy = parse_floats(args.intrinsics, 4, "--intrinsics")
         intrinsics = Intrinsics(fx, fy, cx, cy, 1, 1)  # size taken from each depth image
-    plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane")) \
-        if args.plane else None
+    plane = None
+    if args.plane:
+        plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane"))
+        check_plane_prior(plane, profile.ground, "--plane")
     prepare_out_dir(args.out, args.overwrite)
     write_resolved_profile(profile, args.out)
     pre = FramePreprocessor(profile.ground, profile.encoding, plane)

@@ -33,13 +33,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate and write the report files."""
-    from edgeseg.cli.common import parse_floats
+    from edgeseg.cli.common import parse_floats, prepare_out_dir
+    from edgeseg.config import write_resolved_profile
     from edgeseg.data.reader import DatasetReader
     from edgeseg.evaluation.outputs import eval_report, write_eval_outputs
     from edgeseg.evaluation.predictors import open_model
     from edgeseg.evaluation.runner import evaluate_split
 
     widths = parse_floats(args.trimap_widths, len(args.trimap_widths.split(",")), "--trimap-widths")
+    # Checked first: a bad --out must not cost the whole evaluation. An existing folder is
+    # written into (its metrics files replaced); a file or a read-only place is an error.
+    prepare_out_dir(args.out, overwrite=True, require_empty=False)
     predictor = open_model(args.model, device=args.device, threads=args.threads)
     reader = DatasetReader(args.data, split=args.split, validate=True)
     result = evaluate_split(predictor, reader, trimap_widths_px=widths,
@@ -47,10 +51,19 @@ def run(args: argparse.Namespace) -> int:
                             max_frames=args.max_frames, progress=not args.no_progress)
     report = eval_report(result, model=str(args.model), model_kind=predictor.kind,
                          data=str(args.data), split=args.split)
-    write_eval_outputs(args.out, report, result)
+    written = write_eval_outputs(args.out, report, result)
+    # The profile the model carries (its preprocessing and classes), as encode/train write it.
+    written.append(write_resolved_profile(predictor.profile, args.out))
+    files = ", ".join(p.name for p in written if p.parent == args.out)
     fmt = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
     print(f"eval: {result.frames} frame(s) of {args.split!r} in {result.seconds:.1f} s: PA "
           f"{fmt(report['PA'])}, mPA {fmt(report['mPA'])}, mIU {fmt(report['mIU'])}, fwIU "
           f"{fmt(report['fwIU'])}, mFP {fmt(report['mFP'])}, trimap {args.trimap_width:g}px mIU "
-          f"{fmt(report['trimap_mIU'])}; wrote {args.out}/metrics.json, .csv, .md, trimap.png")
+          f"{fmt(report['trimap_mIU'])}; wrote {files} to {args.out}")
+    if result.skipped:
+        print(f"eval: skipped {len(result.skipped)} frame(s) (listed in metrics.md): "
+              f"{', '.join(name for name, _ in result.skipped[:10])}"
+              f"{' …' if len(result.skipped) > 10 else ''}")
+    if result.fallback_plane:
+        print(f"eval: {len(result.fallback_plane)} frame(s) used ground.fallback_plane")
     return 0

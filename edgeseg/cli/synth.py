@@ -63,6 +63,8 @@ def run(args: argparse.Namespace) -> int:
     width, height = parse_resolution(args.resolution)
     splits = parse_splits(args.split)
     scene = load_scene(args.scene)
+    if args.seed < 0:
+        raise InputError(f"--seed: expected an integer of at least 0, got {args.seed}")
     if args.frames < 1:
         raise InputError(f"--frames: expected at least 1, got {args.frames}")
     workers = args.workers if args.workers is not None else default_workers()

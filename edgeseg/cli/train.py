@@ -41,8 +41,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Check the inputs, train, print where the model is."""
+    from edgeseg.cli.common import prepare_out_dir
+    from edgeseg.devices import check_torch_device
     from edgeseg.train.loop import RunSpec, read_run_spec, train_run
 
+    check_torch_device(args.device)
     if args.resume is not None:
         extra = [flag for flag, value in (("--out", args.out), ("--init", args.init),
                                           ("--data", args.data)) if value is not None]
@@ -51,14 +54,18 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--resume: expected no {', '.join(extra)} (a resumed run keeps its "
                              "profile, data and stages), got them")
         spec = read_run_spec(args.resume, device=args.device, progress=not args.no_progress)
+        prepare_out_dir(args.resume, overwrite=True, require_empty=False)  # writable?
     else:
         if args.data is None or args.out is None:
             raise InputError("expected --data DIR and --out RUN (or --resume RUN), got "
                              f"{'neither' if args.data is None and args.out is None else 'one'}")
-        if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        if args.out.exists() and not args.out.is_dir():
+            raise InputError(f"--out: expected a run folder to create, got the file {args.out}")
+        if args.out.is_dir() and any(args.out.iterdir()):
             raise InputError(f"--out: expected a new or empty folder, got {args.out} holding files "
                              f"(continue it with --resume {args.out})")
         profile = profile_from_args(args)
+        prepare_out_dir(args.out, overwrite=False, require_empty=False)  # emptiness: above
         stages = profile.train.stages if args.stage == "all" else (args.stage,)
         spec = RunSpec(profile=profile, data_dir=args.data, out_dir=args.out, stages=tuple(stages),
                        init_path=args.init, device=args.device, progress=not args.no_progress)

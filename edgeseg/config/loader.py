@@ -19,7 +19,7 @@ import yaml
 
 from edgeseg.atomic import atomic_write_text
 from edgeseg.config.schema import Profile
-from edgeseg.errors import ConfigError
+from edgeseg.errors import ConfigError, EdgesegError
 
 T = TypeVar("T")
 
@@ -119,6 +119,8 @@ def profile_to_dict(profile: Profile) -> dict[str, Any]:
 
 def profile_from_dict(data: dict[str, Any]) -> Profile:
     """Build a ``Profile`` from plain data, e.g. the copy stored inside a checkpoint or ONNX file."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"profile: expected a mapping of sections, got {type(data).__name__}")
     return build_section(Profile, data)
 
 
@@ -154,9 +156,22 @@ def apply_overrides(data: dict[str, Any], overrides: typing.Sequence[str]) -> di
     return result
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
+def read_utf8(path: Path, error: type[EdgesegError] = ConfigError) -> str:
+    """The text of a YAML/JSON file, or ``error`` naming the file for unreadable or non-UTF-8
+    bytes (a user mistake, not a traceback)."""
     try:
-        data = yaml.safe_load(path.read_text())
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: expected a UTF-8 text file, got byte 0x{err.object[err.start]:02x} "
+                    f"at offset {err.start}") from None
+    except OSError as err:
+        raise error(f"{path}: expected a readable text file, got {err.strerror}") from None
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    text = read_utf8(path)
+    try:
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML ({err})") from None
     if data is None:

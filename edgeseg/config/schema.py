@@ -60,6 +60,9 @@ class GroundConfig:
     reestimate_every_frames: int = 0
     # Re-fit when the cached plane explains fewer valid points than this fraction; 0 = never.
     reestimate_below_inlier_fraction: float = 0.0
+    # [a, b, c, d] (a x + b y + c z + d = 0, camera frame) used by `edgeseg eval` for a frame
+    # whose plane cannot be fitted; None = such frames are skipped (and listed in the report).
+    fallback_plane: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         check_range("ransac_threshold_m", self.ransac_threshold_m, 1e-4, 1.0)
@@ -85,6 +88,12 @@ class GroundConfig:
         check_range("reestimate_every_frames", self.reestimate_every_frames, 0, 10_000_000)
         check_range("reestimate_below_inlier_fraction",
                     self.reestimate_below_inlier_fraction, 0.0, 1.0)
+        if self.fallback_plane is not None:
+            a, b, c, d = self.fallback_plane
+            if not (all(math.isfinite(v) for v in self.fallback_plane)
+                    and math.sqrt(a * a + b * b + c * c) > 1e-6):
+                raise ConfigError(f"fallback_plane: expected finite [a, b, c, d] with a non-zero "
+                                  f"normal, got {list(self.fallback_plane)}")
 
 
 @dataclass(frozen=True)

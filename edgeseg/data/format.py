@@ -30,6 +30,7 @@ import yaml
 
 from edgeseg.atomic import atomic_write_text
 from edgeseg.camera import Intrinsics
+from edgeseg.config.loader import read_utf8
 from edgeseg.errors import InputError
 
 FORMAT_NAME = "edgeseg-rgbd"
@@ -144,8 +145,9 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     path = root / DATASET_FILE
     if not path.is_file():
         raise InputError(f"{root}: expected a dataset folder with {DATASET_FILE}, got none")
+    text = read_utf8(path, InputError)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
         raise InputError(f"{path}: not valid YAML ({err})") from None
     if not isinstance(data, dict):

@@ -24,6 +24,7 @@ from edgeseg.frame import Frame
 from edgeseg.io.depth_png import read_depth_png
 from edgeseg.io.frames import read_rgb
 from edgeseg.plane import GroundPlane
+from edgeseg.progress import progress as progress_bar
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 # PNG colour types: 0 gray, 2 RGB, 3 palette, 4 gray+alpha, 6 RGBA.
@@ -171,12 +172,7 @@ def validate_dataset(root: str | Path | DatasetInfo, split: str | None = None,
     for dup in sorted({n for n in names if names.count(n) > 1}):
         problems.append(FileProblem(dup, "dataset.yaml", "frame name listed more than once"))
     pixels: dict[str, np.ndarray] = {}
-    iterator = records
-    if progress:
-        from tqdm import tqdm
-
-        iterator = tqdm(records, desc="validate", unit="frame")
-    for record in iterator:
+    for record in progress_bar(records, enabled=progress, desc="validate", unit="frame"):
         found, counts = _check_frame(info, record)
         problems += found
         if counts is not None:

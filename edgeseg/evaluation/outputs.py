@@ -25,6 +25,10 @@ def eval_report(result: EvalResult, *, model: str, model_kind: str, data: str, s
         "schema": SCHEMA, "model": model, "model_kind": model_kind, "data": data, "split": split,
         "frames": result.frames, "seconds": round(result.seconds, 3),
         "class_names": list(s["per_class"]),
+        # The per-frame policy (docs/usage.md): frames left out, and frames scored with the
+        # profile's ground.fallback_plane because no plane could be fitted.
+        "skipped_frames": [{"name": name, "reason": reason} for name, reason in result.skipped],
+        "fallback_plane_frames": list(result.fallback_plane),
     }
     report.update({key: s[key] for key in SUMMARY_KEYS})
     report["pixels"] = s["pixels"]
@@ -66,6 +70,13 @@ def metrics_markdown(report: dict[str, Any]) -> str:
              f"Model `{report['model']}` ({report['model_kind']}), data `{report['data']}`, split "
              f"`{report['split']}`: {report['frames']} frame(s), {report['pixels']:,} labelled "
              f"pixels, {report['seconds']:.1f} s.", ""]
+    if report["skipped_frames"]:
+        lines += [f"Skipped {len(report['skipped_frames'])} frame(s), not scored:", ""]
+        lines += [f"- `{f['name']}`: {f['reason']}" for f in report["skipped_frames"]] + [""]
+    if report["fallback_plane_frames"]:
+        lines += [f"{len(report['fallback_plane_frames'])} frame(s) scored with the profile's "
+                  f"ground.fallback_plane (no plane could be fitted): "
+                  f"{', '.join(report['fallback_plane_frames'])}", ""]
     lines.append(markdown_table(["PA", "mPA", "mIU", "fwIU", "mFP", f"trimap {width}px mPA",
                                  f"trimap {width}px mIU"],
                                 [[fmt(report[k]) for k in SUMMARY_KEYS]
@@ -81,9 +92,16 @@ def metrics_markdown(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_trimap(report: dict[str, Any], path: Path) -> Path:
-    """mPA and mIU inside the trimap band over band widths, whole-image values dashed."""
-    import matplotlib
+def plot_trimap(report: dict[str, Any], path: Path) -> Path | None:
+    """mPA and mIU inside the trimap band over band widths, whole-image values dashed.
+
+    Returns None (nothing drawn) when matplotlib is not installed (the runtime core): the
+    same numbers are in metrics.json/.md.
+    """
+    try:
+        import matplotlib
+    except ImportError:
+        return None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -112,12 +130,15 @@ def plot_trimap(report: dict[str, Any], path: Path) -> Path:
 
 
 def write_eval_outputs(out: Path, report: dict[str, Any], result: EvalResult) -> list[Path]:
-    """metrics.json, metrics.csv, metrics.md, trimap.png and overlays/<frame>.png in ``out``."""
+    """metrics.json, metrics.csv, metrics.md, trimap.png (with matplotlib) and
+    overlays/<frame>.png in ``out``; returns the paths written."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [write_json(out / "metrics.json", report),
              atomic_write_text(out / "metrics.csv", metrics_csv(report)),
-             atomic_write_text(out / "metrics.md", metrics_markdown(report)),
-             plot_trimap(report, out / "trimap.png")]
+             atomic_write_text(out / "metrics.md", metrics_markdown(report))]
+    plot = plot_trimap(report, out / "trimap.png")
+    if plot is not None:
+        paths.append(plot)
     for name, image in result.overlays:
         paths.append(atomic_write_png(out / "overlays" / f"{name}.png", image))
     return paths

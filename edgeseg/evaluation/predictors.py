@@ -6,13 +6,14 @@ uint8 (H, W) labels, so their metrics on one split can be compared number for nu
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from edgeseg.config.schema import Profile
-from edgeseg.errors import InputError
+from edgeseg.errors import EdgesegError, InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.runtime.segmenter import OnnxSegmenter, frame_network_input
@@ -35,11 +36,24 @@ class OnnxPredictor:
     kind = "onnx"
 
     def __init__(self, path: str | Path, threads: int | None = None) -> None:
-        self.segmenter = OnnxSegmenter(path, threads=threads)
+        if threads is not None and threads < 1:
+            raise InputError(f"--threads: expected at least 1, got {threads}")
+        try:
+            self.segmenter = OnnxSegmenter(path, threads=threads)
+        except EdgesegError:
+            raise
+        except (KeyError, TypeError, AttributeError, ValueError) as err:
+            # The metadata parser met a payload it did not expect (bad JSON, a wrong type, a
+            # missing key): the file is at fault, not the program.
+            raise InputError(f"{path}: expected valid edgeseg pipeline metadata (edgeseg "
+                             f"export writes it), got {type(err).__name__}: {err}") from None
+        self.path = Path(path)
         self.profile = self.segmenter.profile
+        check_class_list(self.path, tuple(self.segmenter.class_names), self.profile)
 
     def predict(self, frame: Frame) -> np.ndarray:
-        return self.segmenter.segment(frame).labels
+        scores = self.segmenter.segment(frame).scores
+        return labels_from_scores(scores, self.profile, self.path)
 
 
 class CheckpointPredictor:
@@ -50,9 +64,12 @@ class CheckpointPredictor:
     def __init__(self, path: str | Path, device: str = "cpu") -> None:
         import torch
 
+        from edgeseg.devices import check_torch_device
         from edgeseg.train.checkpoint import load_trained_net
 
+        check_torch_device(device)
         self.net, self.profile, _ = load_trained_net(path)
+        self.path = Path(path)
         self.device = torch.device(device)
         self.net.to(self.device).eval()
         self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)
@@ -65,15 +82,46 @@ class CheckpointPredictor:
             scores = self.net(torch.from_numpy(rgb)[None].to(self.device),
                               torch.from_numpy(depth)[None].to(self.device)
                               if self.net.depth_channels else None)
-        return scores[0].argmax(0).to(torch.uint8).cpu().numpy()
+        return labels_from_scores(scores[0].float().cpu().numpy(), self.profile, self.path)
+
+
+def check_class_list(path: Path, class_names: tuple[str, ...], profile: Profile) -> None:
+    """The class names a model file lists must be its profile's: else ``InputError``."""
+    if tuple(class_names) != tuple(profile.classes.names):
+        raise InputError(f"{path}: expected the class names of its profile "
+                         f"{list(profile.classes.names)}, got {list(class_names)}")
+
+
+def labels_from_scores(scores: np.ndarray, profile: Profile, path: Path) -> np.ndarray:
+    """uint8 (H, W) argmax of float (C, H, W) scores, after checking that C is the number of
+    classes and that every score is finite: a model that breaks either would otherwise be
+    scored as if it were right (NaN argmaxes to class 0 everywhere)."""
+    classes = len(profile.classes.names)
+    if scores.ndim != 3 or scores.shape[0] != classes:
+        raise InputError(f"{path}: expected scores with one channel per class ({classes}: "
+                         f"{list(profile.classes.names)}), got shape {tuple(scores.shape)}")
+    if not np.isfinite(scores).all():
+        raise InputError(f"{path}: expected finite scores, got "
+                         f"{int(np.count_nonzero(~np.isfinite(scores)))} NaN/inf values (a "
+                         "damaged model, or NaN/inf in its input)")
+    return scores.argmax(0).astype(np.uint8)
 
 
 def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None) -> Predictor:
-    """``.onnx`` → ``OnnxPredictor``; anything else is read as an edgeseg checkpoint."""
+    """``.onnx`` → ``OnnxPredictor``; anything else is read as an edgeseg checkpoint.
+
+    device: a torch device for checkpoints (``cpu``, ``cuda``, ``cuda:N``); ONNX files run on
+    ONNX Runtime's CPU provider, so anything but ``cpu`` is an error for them.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"--model: expected a checkpoint (.pt) or an ONNX file, got missing path "
                          f"{path}")
+    if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
+        raise InputError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
     if path.suffix.lower() == ".onnx":
+        if device != "cpu":
+            raise InputError(f"--device: expected cpu for an ONNX model (it runs on ONNX "
+                             f"Runtime's CPU provider), got {device!r}")
         return OnnxPredictor(path, threads=threads)
     return CheckpointPredictor(path, device=device)

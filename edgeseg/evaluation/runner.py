@@ -10,11 +10,16 @@ from typing import Any
 
 import numpy as np
 
+from edgeseg.camera import mask_invalid_points
+from edgeseg.config.schema import GroundConfig
 from edgeseg.data.reader import DatasetReader
-from edgeseg.errors import InputError
+from edgeseg.errors import EdgesegError, InputError, NoValidDepthError, PlaneNotFoundError
 from edgeseg.evaluation.predictors import Predictor
+from edgeseg.frame import Frame
 from edgeseg.metrics import ConfusionAccumulator, scores_from_confusion
-from edgeseg.preprocess.ground_plane import fit_ground_plane
+from edgeseg.plane import GroundPlane
+from edgeseg.preprocess.ground_plane import check_plane_prior, fit_ground_plane
+from edgeseg.progress import progress as progress_bar
 from edgeseg.visualize import side_by_side
 
 DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
@@ -23,12 +28,18 @@ DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
 @dataclass
 class EvalResult:
     """Scores (``ConfusionAccumulator.scores()`` plus per-class trimap scores at the headline
-    width), frames, wall time, and (name, uint8 RGB image) overlays."""
+    width), frames evaluated, wall time, and (name, uint8 RGB image) overlays.
+
+    skipped: (frame name, reason) of frames left out (no usable depth, or no plane and no
+    ``ground.fallback_plane``); fallback_plane: names of frames that used the fallback plane.
+    """
 
     scores: dict[str, Any]
     frames: int
     seconds: float
     overlays: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    fallback_plane: list[str] = field(default_factory=list)
 
 
 def colour_labels(labels: np.ndarray, colours: Sequence[Sequence[int]], ignore_index: int = 255
@@ -53,43 +64,85 @@ def overlay_image(rgb: np.ndarray, labels: np.ndarray, predicted: np.ndarray,
                         ["image", "ground truth", "prediction", "errors"])
 
 
+def _frame_with_plane(frame: Frame, ground: GroundConfig, fallback: GroundPlane | None
+                      ) -> tuple[Frame, bool]:
+    """``frame`` with a ground plane: its own, a fitted one, or ``fallback`` when the fit
+    fails (then True). Raises the fit's error when there is no fallback."""
+    if frame.ground_plane is not None:
+        return frame, False
+    try:
+        return replace(frame, ground_plane=fit_ground_plane(frame.points, ground).plane), False
+    except PlaneNotFoundError:
+        if fallback is None:
+            raise
+        return replace(frame, ground_plane=fallback), True
+
+
 def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
                    trimap_widths_px: Sequence[float] = DEFAULT_TRIMAP_WIDTHS_PX,
                    trimap_width_px: float = 20.0, overlay_frames: int = 4,
                    max_frames: int = 0, progress: bool = False) -> EvalResult:
     """Evaluate ``predictor`` on every frame of ``reader`` (the first ``max_frames`` if > 0).
 
-    Frames without a recorded ground plane get one fitted per frame (as in training).
+    Per-frame policy (docs/usage.md, "Errors and exit codes"): frames without a recorded
+    ground plane get one fitted per frame (as in training); where no plane matching the
+    mount prior can be fitted, the profile's ``ground.fallback_plane`` is used (listed in
+    ``fallback_plane``), or without one the frame is skipped. Frames without usable depth are
+    skipped. Skipped frames are counted and listed (``skipped``), never scored; any other
+    error stops the evaluation and names the frame. Points no camera can measure (±inf,
+    z ≤ 0) count as no return.
     """
     profile = predictor.profile
     names = tuple(profile.classes.names)
     if tuple(reader.info.class_names) != names:
         raise InputError(f"{reader.info.root}: expected the model's classes {list(names)}, got "
                          f"{list(reader.info.class_names)}")
+    if not trimap_width_px > 0 or not all(w > 0 for w in trimap_widths_px):
+        raise InputError(f"--trimap-width(s): expected positive band widths in px, got "
+                         f"{trimap_width_px} and {list(trimap_widths_px)}")
+    if overlay_frames < 0 or max_frames < 0:
+        raise InputError(f"--overlays/--max-frames: expected counts of at least 0, got "
+                         f"{overlay_frames} and {max_frames}")
+    fallback = None
+    if profile.ground.fallback_plane is not None:
+        fallback = check_plane_prior(GroundPlane.from_coefficients(profile.ground.fallback_plane),
+                                     profile.ground, "ground.fallback_plane")
     widths = tuple(sorted({float(w) for w in trimap_widths_px} | {float(trimap_width_px)}))
     accumulator = ConfusionAccumulator(names, profile.classes.ignore_index, widths)
     count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))
     overlays = []
-    indices = range(count)
-    if progress:
-        from tqdm import tqdm
-
-        indices = tqdm(indices, desc="eval", unit="frame")
+    skipped: list[tuple[str, str]] = []
+    used_fallback: list[str] = []
+    indices = progress_bar(range(count), enabled=progress, desc="eval", unit="frame")
     started = time.perf_counter()
     for index in indices:
         frame = reader[index]
-        if frame.ground_plane is None:
-            frame = replace(frame, ground_plane=fit_ground_plane(frame.points, profile.ground).plane)
-        predicted = predictor.predict(frame)
+        try:
+            points, _ = mask_invalid_points(frame.points)
+            if points is not frame.points:
+                frame = replace(frame, points=points)
+            frame, fell_back = _frame_with_plane(frame, profile.ground, fallback)
+            predicted = predictor.predict(frame)
+        except (NoValidDepthError, PlaneNotFoundError) as err:
+            skipped.append((frame.name, str(err)))
+            continue
+        except EdgesegError as err:  # anything else stops the run: say which frame
+            raise type(err)(f"frame {frame.name!r} of {reader.info.root}: {err}") from None
+        if fell_back:
+            used_fallback.append(frame.name)
         accumulator.add(frame.labels, predicted)
-        if index < overlay_frames:
+        if len(overlays) < overlay_frames:
             overlays.append((frame.name, overlay_image(frame.rgb, frame.labels, predicted,
                                                        reader.info.class_colours,
                                                        profile.classes.ignore_index)))
     seconds = time.perf_counter() - started
+    if accumulator.frames == 0:
+        raise InputError(f"{reader.info.root}: expected at least one frame that can be evaluated, "
+                         f"got {count} skipped (first: {skipped[0][0]}: {skipped[0][1]})"
+                         if skipped else f"{reader.info.root}: expected frames to evaluate, got none")
     scores = accumulator.scores()
     band = scores_from_confusion(accumulator.bands[float(trimap_width_px)], names)
     scores["trimap_width_px"] = float(trimap_width_px)
     scores["trimap_per_class"] = {n: {"PA": band["per_class"][n]["PA"],
                                       "IU": band["per_class"][n]["IU"]} for n in names}
-    return EvalResult(scores, count, seconds, overlays)
+    return EvalResult(scores, accumulator.frames, seconds, overlays, skipped, used_fallback)

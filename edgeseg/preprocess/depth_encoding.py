@@ -15,7 +15,7 @@ import numpy as np
 
 from edgeseg.camera import check_points
 from edgeseg.config.schema import EncodingConfig
-from edgeseg.errors import InputError
+from edgeseg.errors import InputError, NoValidDepthError
 from edgeseg.plane import GroundPlane
 from edgeseg.preprocess.inpaint import HoleFiller, NoValidValuesError, inpaint_holes
 from edgeseg.preprocess.normals import coarse_surface_angle_deg, upsample_grid
@@ -163,7 +163,8 @@ def _encode_channel(points: np.ndarray, write_band: Callable[[np.ndarray, np.nda
     try:
         fill = filler.inpaint()
     except NoValidValuesError:
-        raise InputError("expected a cloud with at least one valid point, got all NaN") from None
+        raise NoValidDepthError("expected a cloud with at least one valid point, got all NaN"
+                                ) from None
     run_in_row_bands(lambda r0, r1: finish(r0, r1, fill), filler.bands)
     return EncodedDepth(filler.values[..., None], image_u8[..., None], valid[..., None])
 
@@ -183,9 +184,10 @@ def _angle_channel(points: np.ndarray, up: tuple[float, float, float], config: E
     coarse = coarse_surface_angle_deg(points, np.asarray(up), config.normal_window_px,
                                       config.normal_max_depth_change, step)
     if np.isnan(coarse).all():
-        raise InputError("expected a cloud where some surface normals can be estimated, got none "
-                         f"(no {config.normal_window_px}-pixel window has enough neighbouring "
-                         "returns); encode with channels: h, or fill the depth first")
+        raise NoValidDepthError(
+            "expected a cloud where some surface normals can be estimated, got none (no "
+            f"{config.normal_window_px}-pixel window has enough neighbouring returns); encode "
+            "with channels: h, or fill the depth first")
     if step == 1:
         holes = np.isnan(coarse)
         holes |= no_return

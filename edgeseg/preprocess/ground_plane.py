@@ -17,7 +17,7 @@ import numpy as np
 
 from edgeseg.camera import check_points
 from edgeseg.config.schema import GroundConfig
-from edgeseg.errors import InputError, PlaneNotFoundError
+from edgeseg.errors import InputError, NoValidDepthError, PlaneNotFoundError
 from edgeseg.plane import GroundPlane
 
 REFINE_POINTS = 65536  # grid points the fit works on (RANSAC sample and refinement)
@@ -74,6 +74,20 @@ def _prior_ok(normals: np.ndarray, offsets: np.ndarray, config: GroundConfig) ->
             & (offsets >= lo) & (offsets <= hi))
 
 
+def check_plane_prior(plane: GroundPlane, config: GroundConfig, name: str = "plane") -> GroundPlane:
+    """``plane`` when it matches the camera-mount prior (normal within ``max_tilt_deg`` of
+    ``expected_normal``, camera height within ``camera_height_range_m``), else ``InputError``
+    naming ``name``: a given plane 100 m away or a wall taken for the floor is a mistake."""
+    if not _prior_ok(np.asarray([plane.normal]), np.asarray([plane.offset_m]), config)[0]:
+        raise InputError(
+            f"{name}: expected a ground plane within {config.max_tilt_deg}° of "
+            f"{list(config.expected_normal)} at camera height "
+            f"{list(config.camera_height_range_m)} m (the profile's mount prior), got "
+            f"{plane.tilt_deg(config.expected_normal):.1f}° off at {plane.offset_m:.2f} m "
+            "(adjust ground.expected_normal / camera_height_range_m with --set if it is right)")
+    return plane
+
+
 def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
                      region: tuple[float, float, float, float] | None = None) -> PlaneFit:
     """Fit the floor plane of an organized cloud.
@@ -90,8 +104,8 @@ def fit_ground_plane(points: np.ndarray, config: GroundConfig = GroundConfig(),
     # contract: an organized cloud marks "no return" with NaN in all of x, y, z.
     n_valid = int(np.count_nonzero(np.isfinite(region_points[..., 2])))
     if n_valid == 0:
-        raise InputError("expected a cloud with valid (non-NaN) points in the search region, "
-                         "got only NaN")
+        raise NoValidDepthError("expected a cloud with valid (non-NaN) points in the search "
+                                "region, got only NaN")
     need = max(config.min_inliers, int(np.ceil(config.min_inlier_fraction * n_valid)))
     if n_valid < need:
         raise PlaneNotFoundError(f"expected at least {need} valid points to fit the ground plane, "

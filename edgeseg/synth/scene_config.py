@@ -20,6 +20,7 @@ import yaml
 
 from edgeseg.config.checks import check_range
 from edgeseg.config.data import check_span
+from edgeseg.config.loader import read_utf8
 from edgeseg.errors import ConfigError
 
 Span = tuple[float, float]
@@ -409,8 +410,9 @@ def scene_from_dict(data: dict[str, Any]) -> SceneConfig:
 def load_scene(name_or_path: str | Path = "warehouse") -> SceneConfig:
     """Read and validate a scene YAML; missing keys keep the defaults (the default scene)."""
     path = resolve_scene_path(name_or_path)
+    text = read_utf8(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(text)
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML ({err})") from None
     if data is None:

@@ -68,9 +68,16 @@ class TrainLog:
         atomic_write_text(folder / "train_log.csv", _csv_text(self.train_rows, TRAIN_COLUMNS))
         atomic_write_text(folder / "val_log.csv", _csv_text(self.val_rows, self.val_columns))
 
-    def plot(self, path: Path, title: str) -> None:
-        """Learning curves: loss (left), validation mIU/mPA and per-class IU (right)."""
-        import matplotlib
+    def plot(self, path: Path, title: str) -> bool:
+        """Learning curves: loss (left), validation mIU/mPA and per-class IU (right).
+
+        Returns False (and draws nothing) when matplotlib is not installed: the CSV logs
+        hold the same numbers, so a missing plotting library never stops a run.
+        """
+        try:
+            import matplotlib
+        except ImportError:
+            return False
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -105,3 +112,4 @@ class TrainLog:
         fig.tight_layout()
         atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100))
         plt.close(fig)
+        return True

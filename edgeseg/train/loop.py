@@ -105,16 +105,36 @@ def stop_on_signals(flag: threading.Event) -> Iterator[None]:
 
 def read_run_spec(run_dir: Path, *, device: str = "auto", progress: bool = True) -> RunSpec:
     """The ``RunSpec`` of an existing run folder (for ``--resume``)."""
-    from edgeseg.config.loader import RESOLVED_PROFILE_NAME, load_profile
+    from edgeseg.config.loader import RESOLVED_PROFILE_NAME, load_profile, read_utf8
 
     path = run_dir / RUN_FILE
     if not path.is_file():
         raise InputError(f"--resume {run_dir}: expected a run folder with {RUN_FILE}, got none")
-    info = json.loads(path.read_text())
-    profile = load_profile(run_dir / RESOLVED_PROFILE_NAME)
-    init = Path(info["init"]) if info.get("init") else None
+    try:
+        info = json.loads(read_utf8(path, InputError))
+    except json.JSONDecodeError as err:
+        raise InputError(f"{path}: expected the JSON that edgeseg train writes, got {err}") from None
+    if not isinstance(info, dict):
+        raise InputError(f"{path}: expected a JSON object, got {type(info).__name__}")
+    missing = [key for key in ("stages", "data") if key not in info]
+    if missing:
+        raise InputError(f"{path}: expected keys stages and data, missing {missing}")
+    stages = info["stages"]
+    if not (isinstance(stages, list) and stages and all(s in STAGE_ORDER for s in stages)):
+        raise InputError(f"{path}: stages: expected a list of stages among {list(STAGE_ORDER)}, got "
+                         f"{stages!r}")
+    if not isinstance(info["data"], str) or not info["data"]:
+        raise InputError(f"{path}: data: expected the dataset folder's path, got {info['data']!r}")
+    init = info.get("init")
+    if init is not None and not isinstance(init, str):
+        raise InputError(f"{path}: init: expected a path or null, got {init!r}")
+    profile_path = run_dir / RESOLVED_PROFILE_NAME
+    if not profile_path.is_file():
+        raise InputError(f"--resume {run_dir}: expected the run's {RESOLVED_PROFILE_NAME}, got none")
+    profile = load_profile(profile_path)
     return RunSpec(profile=profile, data_dir=Path(info["data"]), out_dir=run_dir,
-                   stages=tuple(info["stages"]), init_path=init, device=device, progress=progress)
+                   stages=tuple(stages), init_path=Path(init) if init else None, device=device,
+                   progress=progress)
 
 
 def train_run(spec: RunSpec, *, should_stop: StopHook | None = None) -> Path:
