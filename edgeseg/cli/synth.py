@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"rendering processes (default: one per core, {os.cpu_count()})")
     p.add_argument("--overwrite", action="store_true",
                    help="allow writing into a folder that already holds files")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in --out (same options): keep its finished "
+                        "frames, render the rest; the files equal an uninterrupted run's")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -53,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.data.reader import DatasetReader
     from edgeseg.report import environment_info, write_json
     from edgeseg.synth.dataset_writer import (
+        SynthInterrupted,
         SynthJob,
         default_workers,
         generate_dataset,
@@ -70,14 +74,21 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
-    prepare_out_dir(args.out, args.overwrite)
+    prepare_out_dir(args.out, args.overwrite or args.resume)
     print(f"synth: scene {scene.name!r} ({resolve_scene_path(args.scene)}), {args.frames} "
           f"frame(s) at {width}x{height}, seed {args.seed}, "
           f"{'sequence, ' if args.sequence else ''}{workers} worker(s)")
     job = SynthJob(out_dir=args.out, frames=args.frames, seed=args.seed, scene=scene,
                    width=width, height=height, splits=splits, sequence=args.sequence,
                    workers=workers)
-    result = generate_dataset(job, progress=not args.no_progress and sys.stderr.isatty())
+    try:
+        result = generate_dataset(job, progress=not args.no_progress and sys.stderr.isatty(),
+                                  resume=args.resume)
+    except SynthInterrupted as stop:
+        print(f"synth: interrupted; {args.out}/dataset.yaml lists the {stop.done} of {stop.total} "
+              f"frame(s) finished (readable as a dataset); continue with the same command and "
+              "--resume", file=sys.stderr)
+        raise
     reader = DatasetReader(args.out, validate=False)
     atomic_write_png(args.out / "preview.png",
                      frame_preview(reader[0], default_colours(reader.info.class_names)))
