@@ -27,6 +27,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="band widths of the trimap curve, px (default 2,5,10,20,40,80)")
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
     p.add_argument("--device", default="cpu", help="torch device for checkpoints (default cpu)")
+    p.add_argument("--fallback-plane", metavar="A,B,C,D",
+                   help="ground plane (camera frame) for frames whose plane cannot be fitted "
+                        "(default: the model profile's ground.fallback_plane; without one such "
+                        "frames are skipped and listed in the report)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -44,11 +48,18 @@ def run(args: argparse.Namespace) -> int:
     # Checked first: a bad --out must not cost the whole evaluation. An existing folder is
     # written into (its metrics files replaced); a file or a read-only place is an error.
     prepare_out_dir(args.out, overwrite=True, require_empty=False)
+    fallback = None
+    if args.fallback_plane:
+        from edgeseg.plane import GroundPlane
+
+        fallback = GroundPlane.from_coefficients(parse_floats(args.fallback_plane, 4,
+                                                              "--fallback-plane"))
     predictor = open_model(args.model, device=args.device, threads=args.threads)
     reader = DatasetReader(args.data, split=args.split, validate=True)
     result = evaluate_split(predictor, reader, trimap_widths_px=widths,
                             trimap_width_px=args.trimap_width, overlay_frames=args.overlays,
-                            max_frames=args.max_frames, progress=not args.no_progress)
+                            max_frames=args.max_frames, progress=not args.no_progress,
+                            fallback_plane=fallback)
     report = eval_report(result, model=str(args.model), model_kind=predictor.kind,
                          data=str(args.data), split=args.split)
     written = write_eval_outputs(args.out, report, result)

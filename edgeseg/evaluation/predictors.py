@@ -40,8 +40,10 @@ class OnnxPredictor:
             raise InputError(f"--threads: expected at least 1, got {threads}")
         try:
             self.segmenter = OnnxSegmenter(path, threads=threads)
-        except EdgesegError:
-            raise
+        except EdgesegError as err:
+            if str(path) in str(err):
+                raise
+            raise type(err)(f"{path}: {err}") from None  # e.g. a bad profile inside the file
         except (KeyError, TypeError, AttributeError, ValueError) as err:
             # The metadata parser met a payload it did not expect (bad JSON, a wrong type, a
             # missing key): the file is at fault, not the program.

@@ -81,8 +81,12 @@ def _frame_with_plane(frame: Frame, ground: GroundConfig, fallback: GroundPlane 
 def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
                    trimap_widths_px: Sequence[float] = DEFAULT_TRIMAP_WIDTHS_PX,
                    trimap_width_px: float = 20.0, overlay_frames: int = 4,
-                   max_frames: int = 0, progress: bool = False) -> EvalResult:
+                   max_frames: int = 0, progress: bool = False,
+                   fallback_plane: GroundPlane | None = None) -> EvalResult:
     """Evaluate ``predictor`` on every frame of ``reader`` (the first ``max_frames`` if > 0).
+
+    fallback_plane: the plane for frames whose plane cannot be fitted (overrides the
+    profile's ``ground.fallback_plane``); checked against the mount prior.
 
     Per-frame policy (docs/usage.md, "Errors and exit codes"): frames without a recorded
     ground plane get one fitted per frame (as in training); where no plane matching the
@@ -103,10 +107,11 @@ def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
     if overlay_frames < 0 or max_frames < 0:
         raise InputError(f"--overlays/--max-frames: expected counts of at least 0, got "
                          f"{overlay_frames} and {max_frames}")
-    fallback = None
-    if profile.ground.fallback_plane is not None:
-        fallback = check_plane_prior(GroundPlane.from_coefficients(profile.ground.fallback_plane),
-                                     profile.ground, "ground.fallback_plane")
+    fallback = fallback_plane
+    if fallback is None and profile.ground.fallback_plane is not None:
+        fallback = GroundPlane.from_coefficients(profile.ground.fallback_plane)
+    if fallback is not None:
+        check_plane_prior(fallback, profile.ground, "fallback plane")
     widths = tuple(sorted({float(w) for w in trimap_widths_px} | {float(trimap_width_px)}))
     accumulator = ConfusionAccumulator(names, profile.classes.ignore_index, widths)
     count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))

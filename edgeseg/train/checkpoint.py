@@ -19,7 +19,7 @@ from edgeseg import __version__
 from edgeseg.atomic import atomic_write
 from edgeseg.config.loader import profile_from_dict, profile_to_dict
 from edgeseg.config.schema import Profile
-from edgeseg.errors import InputError
+from edgeseg.errors import ConfigError, InputError
 
 CHECKPOINT_FORMAT = 1
 REQUIRED_KEYS = ("format", "edgeseg_version", "profile", "model", "step")
@@ -91,7 +91,10 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
     if payload["format"] != CHECKPOINT_FORMAT:
         raise InputError(f"{path}: expected checkpoint format {CHECKPOINT_FORMAT}, got "
                          f"{payload['format']}")
-    payload["profile"] = profile_from_dict(payload["profile"])
+    try:
+        payload["profile"] = profile_from_dict(payload["profile"])
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
     return payload
 
 
