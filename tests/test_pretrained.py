@@ -15,6 +15,27 @@ from edgeseg.pretrained import default_model_path, model_card_path
 
 DATA = Path(__file__).parent / "data" / "warehouse"
 
+# The default model's scores on the fixed subset: all six bundled frames (tests/data/warehouse,
+# seed 777, in no training set), measured with `edgeseg eval` (2026-12-16). Re-pin these
+# when the default model is replaced; the tests allow ± PIN_TOLERANCE.
+#   "model": the shipped model (ONNX = checkpoint, FCN + CRF); "fcn_only": its FCN without CRF.
+PRETRAINED_PINNED_SCORES = {
+    "model": {"PA": 0.9303, "mIU": 0.6916, "trimap_mIU": 0.6583},
+    "fcn_only": {"PA": 0.8869, "mIU": 0.6439, "trimap_mIU": 0.6076},
+}
+PIN_TOLERANCE = 0.01
+# The CRF must beat the FCN alone by at least this much (measured: +0.048 mIU, +0.043 PA).
+MIN_CRF_GAIN = 0.02
+
+
+def _summary(scores: dict) -> dict[str, float]:
+    return {"PA": scores["PA"], "mIU": scores["mIU"], "trimap_mIU": scores["trimap"]["20"]["mIU"]}
+
+
+def _assert_pinned(measured: dict[str, float], key: str) -> None:
+    for name, pinned in PRETRAINED_PINNED_SCORES[key].items():
+        assert measured[name] == pytest.approx(pinned, abs=PIN_TOLERANCE), (key, name, measured)
+
 
 def test_default_model_files_are_small_and_carry_their_pipeline() -> None:
     from edgeseg.runtime.model_file import read_pipeline_metadata
@@ -33,6 +54,18 @@ def test_default_model_files_are_small_and_carry_their_pipeline() -> None:
     card = model_card_path().read_text()
     for needed in ("edge", "seed", "mIU", "minutes"):
         assert needed in card
+    # The card's numbers are the files': parameter count and file sizes as stated.
+    import re
+
+    import torch
+
+    params = sum(int(t.numel()) for t in payload["model"].values()
+                 if isinstance(t, torch.Tensor) and t.is_floating_point())
+    stated = re.search(r"([0-9.]+) M parameters", card)
+    assert stated and float(stated.group(1)) == pytest.approx(params / 1e6, abs=0.01), params
+    for path in (onnx_path, checkpoint):
+        size = re.search(rf"`{re.escape(path.name)}` \| ([0-9.]+) MB", card)
+        assert size and float(size.group(1)) == pytest.approx(path.stat().st_size / 1e6, abs=0.01)
 
 
 def test_default_model_runs_without_torch_and_segments_the_bundled_frames() -> None:
@@ -45,14 +78,33 @@ def test_default_model_runs_without_torch_and_segments_the_bundled_frames() -> N
         f"reader = DatasetReader({str(DATA)!r}, split='test')\n"
         "result = evaluate_split(OnnxPredictor(default_model_path()), reader, overlay_frames=0)\n"
         "assert 'torch' not in sys.modules\n"
-        "print(json.dumps({'PA': result.scores['PA'], 'mIU': result.scores['mIU']}))\n"
+        "s = result.scores\n"
+        "print(json.dumps({'PA': s['PA'], 'mIU': s['mIU'], 'trimap_mIU': s['trimap']['20']['mIU'],"
+        " 'frames': result.frames}))\n"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     scores = json.loads(result.stdout.strip().splitlines()[-1])
-    # Six frames only (the card's numbers are on 200): a broken model or preprocessing scores
-    # far below these; the trained one is well above.
-    assert scores["PA"] > 0.88 and scores["mIU"] > 0.6, scores
+    assert scores.pop("frames") == 6
+    _assert_pinned(scores, "model")
+
+
+def test_the_crf_beats_the_fcn_alone_on_the_bundled_frames() -> None:
+    pytest.importorskip("torch")
+    from edgeseg.data.reader import DatasetReader
+    from edgeseg.evaluation.predictors import CheckpointPredictor
+    from edgeseg.evaluation.runner import evaluate_split
+
+    reader = DatasetReader(DATA, split="test")
+    model = CheckpointPredictor(default_model_path("checkpoint"))
+    assert model.net.crf is not None
+    full = _summary(evaluate_split(model, reader, overlay_frames=0).scores)
+    model.net.crf = None  # the same weights, FCN scores straight to argmax
+    fcn = _summary(evaluate_split(model, reader, overlay_frames=0).scores)
+    _assert_pinned(full, "model")
+    _assert_pinned(fcn, "fcn_only")
+    assert full["mIU"] >= fcn["mIU"] + MIN_CRF_GAIN, (full, fcn)
+    assert full["PA"] >= fcn["PA"] + MIN_CRF_GAIN, (full, fcn)
 
 
 def test_checkpoint_and_onnx_default_models_agree() -> None:
