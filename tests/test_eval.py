@@ -17,6 +17,8 @@ from edgeseg.train.checkpoint import load_checkpoint
 from edgeseg.train.loop import RunSpec, train_run
 from tests.train_data import make_dataset, tiny_rgbh_profile
 
+WAREHOUSE = Path(__file__).parent / "data" / "warehouse"
+
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
@@ -57,9 +59,16 @@ def _eval(model: Path, data: Path, out: Path) -> dict:
     return json.loads((out / "metrics.json").read_text())
 
 
-def test_checkpoint_and_onnx_give_the_same_numbers(trained: tuple[Path, Path, Path],
+@pytest.mark.parametrize("which", ["tiny", "default"])
+def test_checkpoint_and_onnx_give_the_same_numbers(which: str, trained: tuple[Path, Path, Path],
                                                    tmp_path: Path) -> None:
-    data, model, onnx_path = trained
+    if which == "tiny":  # the few-step run: its export, but it predicts only a class or two
+        data, model, onnx_path = trained
+    else:  # the default model: all six classes predicted, so every class's IU is compared
+        from edgeseg.pretrained import default_model_path
+
+        data, model, onnx_path = (WAREHOUSE, default_model_path("checkpoint"),
+                                  default_model_path("onnx"))
     torch_report = _eval(model, data, tmp_path / "torch")
     onnx_report = _eval(onnx_path, data, tmp_path / "onnx")
     assert torch_report["model_kind"] == "checkpoint" and onnx_report["model_kind"] == "onnx"
@@ -70,6 +79,11 @@ def test_checkpoint_and_onnx_give_the_same_numbers(trained: tuple[Path, Path, Pa
     assert np.abs(confusion_t - confusion_o).sum() <= 0.001 * confusion_t.sum()
     for key in ("PA", "mPA", "mIU", "fwIU", "mFP", "trimap_mIU"):
         assert onnx_report[key] == pytest.approx(torch_report[key], abs=2e-3), key
+    if which == "default":
+        predicted = (confusion_t.sum(axis=0) > 0).sum()
+        assert predicted == 6 and torch_report["mIU"] > 0.6, (predicted, torch_report["mIU"])
+        for name, row in torch_report["per_class"].items():
+            assert onnx_report["per_class"][name]["IU"] == pytest.approx(row["IU"], abs=5e-3)
 
 
 def test_report_schema_and_files(trained: tuple[Path, Path, Path], tmp_path: Path) -> None:

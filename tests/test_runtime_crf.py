@@ -64,29 +64,37 @@ def test_runtime_bad_inputs() -> None:
         SeparableCRF(CRFConfig(bilateral="exact"), CRFParameters.initial(cfg, 3))
 
 
-def test_agreement_with_pydensecrf_on_small_frames() -> None:
-    """CI-sized version of the benchmark: 3 frames at 320x180 (θ scaled by 1/3), grid 1/4.
+@pytest.mark.parametrize("iterations,agrees", [(10, True), (1, False)])
+def test_agreement_with_pydensecrf_on_small_frames(iterations: int, agrees: bool) -> None:
+    """CI-sized version of the benchmark: 3 frames at 320x180 (θ scaled by 1/3), grid 1/4,
+    pydensecrf with 10 iterations, ours with ``iterations``.
 
-    Measured: 0.91 of the pixels pydensecrf changes get its label; mIU gain recovered 0.99,
-    trimap-band gain 0.90. The full-size figures come from ``python -m edgeseg.benchmarks.crf``.
+    Measured (ours with 10 / 2 / 1 iterations): changed-pixel agreement 0.911 / 0.901 / 0.855,
+    worst frame 0.897 / 0.877 / 0.829, mIU gain recovered 0.99 / 1.17 / 1.72, trimap-band gain
+    0.90 / 1.01 / 1.42: too few iterations overshoot, so the bounds hold on both sides. The
+    full-size figures come from ``python -m edgeseg.benchmarks.crf``.
     """
     pytest.importorskip("pydensecrf")
     from edgeseg.benchmarks.crf import pydensecrf_labels
 
     scale = 320 / 960
-    cfg = CRFConfig(theta_alpha_px=80 * scale, theta_gamma_px=3 * scale, downsample=4)
+    reference_cfg = CRFConfig(theta_alpha_px=80 * scale, theta_gamma_px=3 * scale, downsample=4)
+    cfg = CRFConfig(theta_alpha_px=80 * scale, theta_gamma_px=3 * scale, downsample=4,
+                    iterations_infer=iterations)
     ours = SeparableCRF(cfg, CRFParameters.initial(cfg, 6))
     acc = AgreementAccumulator(6, band_px=20 * scale)
     for frame in synthetic_frames(count=3, width=320, height=180, seed=50):
-        reference = pydensecrf_labels(frame.rgb, frame.unary_logits, cfg, 10)[0]
+        reference = pydensecrf_labels(frame.rgb, frame.unary_logits, reference_cfg, 10)[0]
         acc.add(ours=ours.refine_labels(frame.unary_logits, frame.rgb), reference=reference,
                 unary=frame.unary_logits.argmax(0).astype(np.uint8), truth=frame.labels)
     summary = acc.summary()
     assert summary["changed_pixels"] > 1000
-    assert summary["changed_pixel_agreement"] >= 0.85
     assert summary["miou_reference"] > summary["miou_unary"] + 0.01
-    assert summary["miou_gain_recovered"] >= 0.8
-    assert summary["band_gain_recovered"] >= 0.8
+    within = (summary["changed_pixel_agreement"] >= 0.89
+              and summary["changed_pixel_agreement_min_frame"] >= 0.88
+              and 0.85 <= summary["miou_gain_recovered"] <= 1.15
+              and 0.8 <= summary["band_gain_recovered"] <= 1.15)
+    assert within == agrees, summary
 
 
 def test_runtime_crf_does_not_import_torch() -> None:
