@@ -93,7 +93,7 @@ def _onnx_with_payload(t: Path, edit: Callable[[dict], object]) -> Path:
     """The default model with its pipeline metadata replaced by ``edit(payload)`` (a dict
     edited in place, or a string/object that replaces the JSON text)."""
     onnx = pytest.importorskip("onnx")
-    from edgeseg.export.metadata import METADATA_KEY
+    from edgeseg.runtime.model_file import METADATA_KEY
 
     model = onnx.load(str(default_model_path("onnx")))
     prop = next(p for p in model.metadata_props if p.key == METADATA_KEY)
@@ -345,7 +345,7 @@ LIBRARY_CASES: dict[str, tuple[Callable[[Path], object], type[EdgesegError], str
                               "m.onnx"),
     "plane_prior": (lambda t: __import__("edgeseg.preprocess.ground_plane").preprocess
                     .ground_plane.check_plane_prior(
-                        __import__("edgeseg.plane").plane.GroundPlane.from_coefficients(
+                        __import__("edgeseg.geometry.plane").geometry.plane.GroundPlane.from_coefficients(
                             [0, -1, 0, 100]), __import__("edgeseg.config.schema").config.schema
                         .GroundConfig(), "--plane"), InputError, "--plane"),
 }

@@ -18,7 +18,6 @@ from edgeseg.model.crf import CRFRNN  # noqa: E402
 from edgeseg.preprocess.pipeline import FramePreprocessor  # noqa: E402
 from edgeseg.pretrained import default_model_path  # noqa: E402
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF  # noqa: E402
-from edgeseg.runtime.segmenter import frame_network_input  # noqa: E402
 from edgeseg.train.checkpoint import load_trained_net  # noqa: E402
 
 DATA = Path(__file__).parent / "data" / "warehouse"
@@ -32,11 +31,12 @@ def shipped() -> dict:
     assert profile.crf.downsample == 4 and profile.crf.theta_alpha_px == 27.0
     assert not profile.crf.use_height  # else the height channel must be passed below
     reader = DatasetReader(DATA, split="test")
-    pre = FramePreprocessor(profile.ground, profile.encoding)
+    pre = FramePreprocessor(profile.ground, profile.encoding, plane_policy="per_frame")
     frames = []
     for index in FRAMES:
         frame = reader[index]
-        rgb, depth = frame_network_input(pre, frame)
+        net_input = pre.network_input(frame)
+        rgb, depth = net_input.rgb, net_input.depth
         with torch.no_grad():
             unary = net.forward_fcn(torch.from_numpy(rgb)[None], torch.from_numpy(depth)[None])
         frames.append({"unary": unary, "rgb": torch.from_numpy(rgb)[None], "labels": frame.labels})

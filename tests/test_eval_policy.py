@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 import yaml
 
-from edgeseg.camera import mask_invalid_points
 from edgeseg.cli.main import main
 from edgeseg.config import load_profile
 from edgeseg.data.reader import DatasetReader
+from edgeseg.geometry.camera import mask_invalid_points
 from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.pretrained import default_model_path
 

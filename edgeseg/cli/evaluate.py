@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     prepare_out_dir(args.out, overwrite=True, require_empty=False)
     fallback = None
     if args.fallback_plane:
-        from edgeseg.plane import GroundPlane
+        from edgeseg.geometry.plane import GroundPlane
 
         fallback = GroundPlane.from_coefficients(parse_floats(args.fallback_plane, 4,
                                                               "--fallback-plane"))

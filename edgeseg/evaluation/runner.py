@@ -10,17 +10,17 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.camera import mask_invalid_points
 from edgeseg.config.schema import GroundConfig
 from edgeseg.data.reader import DatasetReader
 from edgeseg.errors import EdgesegError, InputError, NoValidDepthError, PlaneNotFoundError
+from edgeseg.evaluation.metrics import ConfusionAccumulator, scores_from_confusion
 from edgeseg.evaluation.predictors import Predictor
 from edgeseg.frame import Frame
-from edgeseg.metrics import ConfusionAccumulator, scores_from_confusion
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import mask_invalid_points
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.ground_plane import check_plane_prior, fit_ground_plane
 from edgeseg.progress import progress as progress_bar
-from edgeseg.visualize import side_by_side
+from edgeseg.reports.visualize import colorize_labels, side_by_side
 
 DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
 
@@ -42,20 +42,11 @@ class EvalResult:
     fallback_plane: list[str] = field(default_factory=list)
 
 
-def colour_labels(labels: np.ndarray, colours: Sequence[Sequence[int]], ignore_index: int = 255
-                  ) -> np.ndarray:
-    """uint8 RGB (H, W, 3) of a label map (H, W); ignored and unknown labels white."""
-    lut = np.full((256, 3), 255, np.uint8)
-    lut[: len(colours)] = np.asarray(colours, np.uint8)
-    lut[ignore_index] = 255
-    return lut[labels.astype(np.uint8)]
-
-
 def overlay_image(rgb: np.ndarray, labels: np.ndarray, predicted: np.ndarray,
                   colours: Sequence[Sequence[int]], ignore_index: int = 255) -> np.ndarray:
     """[image | ground truth | prediction over the image | errors in red], uint8 RGB."""
-    truth = colour_labels(labels, colours, ignore_index)
-    guess = colour_labels(predicted, colours, ignore_index)
+    truth = colorize_labels(labels, colours, ignore_index)
+    guess = colorize_labels(predicted, colours, ignore_index)
     blended = (0.45 * rgb.astype(np.float32) + 0.55 * guess.astype(np.float32)).astype(np.uint8)
     wrong = (labels != predicted) & (labels != ignore_index)
     errors = (rgb.astype(np.float32) * 0.35).astype(np.uint8)
@@ -98,9 +89,7 @@ def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
     """
     profile = predictor.profile
     names = tuple(profile.classes.names)
-    if tuple(reader.info.class_names) != names:
-        raise InputError(f"{reader.info.root}: expected the model's classes {list(names)}, got "
-                         f"{list(reader.info.class_names)}")
+    profile.classes.require(reader.info.class_names, reader.info.root)
     if not trimap_width_px > 0 or not all(w > 0 for w in trimap_widths_px):
         raise InputError(f"--trimap-width(s): expected positive band widths in px, got "
                          f"{trimap_width_px} and {list(trimap_widths_px)}")

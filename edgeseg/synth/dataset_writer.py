@@ -26,7 +26,6 @@ import yaml
 
 from edgeseg import __version__
 from edgeseg.atomic import atomic_write, atomic_write_text
-from edgeseg.camera import Intrinsics
 from edgeseg.config.loader import read_utf8
 from edgeseg.data.format import (
     DATASET_FILE,
@@ -40,6 +39,7 @@ from edgeseg.data.format import (
 )
 from edgeseg.data.statistics import class_frequencies, class_pixel_counts, frequency_table
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.io.depth_png import write_depth_png
 from edgeseg.synth.objects import CLASS_NAMES
 from edgeseg.synth.scene_config import SceneConfig, scene_to_dict
