@@ -93,3 +93,26 @@ def frame_intrinsics():
     from edgeseg.geometry.camera import Intrinsics
 
     return Intrinsics(365.5, 365.5, 255.5, 211.5, 512, 424)
+
+
+def test_compiled_and_python_lzf_decoders_agree():
+    lzf = pytest.importorskip("lzf")  # python-lzf, the data extra's compiled decoder
+    from edgeseg.io import pcd
+
+    assert pcd.lzf_backend() == "python-lzf"
+    blob = (DATA / "mosd" / "test31.pcd").read_bytes()
+    body = blob[blob.index(b"DATA binary_compressed\n") + len(b"DATA binary_compressed\n"):]
+    size, raw_size = np.frombuffer(body[:8], "<u4")
+    stream = body[8:8 + int(size)]
+    assert pcd.lzf_decompress(stream, int(raw_size)) == pcd.lzf_decompress_python(stream,
+                                                                                   int(raw_size))
+    data = np.random.default_rng(0).integers(0, 4, 5000, dtype=np.uint8).tobytes() * 3
+    packed = lzf.compress(data)
+    assert pcd.lzf_decompress(packed, len(data)) == data
+    # Damaged streams: both paths raise the same InputError.
+    for stream, size in ((packed[:-5], len(data)), (packed, len(data) + 1), (packed, len(data) - 1)):
+        with pytest.raises(InputError) as compiled:
+            pcd.lzf_decompress(stream, size)
+        with pytest.raises(InputError) as python:
+            pcd.lzf_decompress_python(stream, size)
+        assert str(compiled.value) == str(python.value)

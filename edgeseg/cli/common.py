@@ -36,18 +36,20 @@ def parse_floats(text: str, count: int, name: str) -> tuple[float, ...]:
     return values
 
 
-def prepare_out_dir(out: Path, overwrite: bool, *, require_empty: bool = True) -> None:
+def prepare_out_dir(out: Path, overwrite: bool, *, require_empty: bool = True,
+                    also: str = "") -> None:
     """Create ``out`` and check it can be written; refuse a folder that already holds files
     unless ``overwrite`` (or not ``require_empty``).
 
     Nothing is lost: the checks run before anything is written, so a bad ``--out`` (a file,
-    a read-only place) fails in a second, not after the work.
+    a read-only place) fails in a second, not after the work. ``also``: another way out for
+    the message about a folder holding files (e.g. ``--resume``).
     """
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: expected a folder, got the file {out}")
     if require_empty and out.is_dir() and any(out.iterdir()) and not overwrite:
         raise InputError(f"--out: expected an empty or new folder, got {out} holding files "
-                         "(pass --overwrite to write into it; nothing was changed)")
+                         f"(pass --overwrite to write into it{also}; nothing was changed)")
     try:
         out.mkdir(parents=True, exist_ok=True)
         # os.access says nothing for root or read-only mounts: try a real file.

@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
-    prepare_out_dir(args.out, args.overwrite or args.resume)
+    prepare_out_dir(args.out, args.overwrite or args.resume,
+                    also=", or --resume to continue an interrupted run")
     print(f"synth: scene {scene.name!r} ({resolve_scene_path(args.scene)}), {args.frames} "
           f"frame(s) at {width}x{height}, seed {args.seed}, "
           f"{'sequence, ' if args.sequence else ''}{workers} worker(s)")
