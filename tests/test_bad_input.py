@@ -122,6 +122,17 @@ def _seven_class_data(t: Path) -> Path:
     return root
 
 
+def _dataset_with(t: Path, edit: Callable[[str], str | bytes]) -> Path:
+    """A copy of the bundled frames whose dataset.yaml text is ``edit(text)``."""
+    root = t / "data"
+    shutil.copytree(WAREHOUSE, root)
+    text = (root / "dataset.yaml").read_text()
+    edited = edit(text)
+    assert edited != text
+    _write(root / "dataset.yaml", edited)
+    return root
+
+
 def _eval(model: Path, t: Path, *extra: str, data: Path = WAREHOUSE) -> list[str]:
     return ["eval", "--model", str(model), "--data", str(data), "--out", str(t / "eval"),
             "--max-frames", "1", "--overlays", "0", "--no-progress", *extra]
@@ -268,6 +279,16 @@ CLI_CASES: dict[str, Callable[[Path], tuple[list[str], str]]] = {
         t, lambda p: p.__setitem__("profile", "edge")), t), "model.onnx"),
     "onnx_metadata_class_names_wrong": lambda t: (_eval(_onnx_with_payload(
         t, lambda p: p.__setitem__("class_names", ["a", "b"])), t), "model.onnx"),
+    # --- dataset folders as eval reads them ----------------------------------------------
+    "dataset_yaml_not_utf8": lambda t: (_eval(default_model_path(), t, data=_dataset_with(
+        t, lambda text: text.replace("warehouse", "caf\xe9").encode("latin-1"))),
+        "dataset.yaml"),
+    "dataset_yaml_value_of_wrong_kind": lambda t: (_eval(default_model_path(), t,
+                                                         data=_dataset_with(t, lambda text: (
+        text.replace("depth_scale_m: 0.001", "depth_scale_m: [0.001]")))), "dataset.yaml"),
+    "dataset_yaml_plane_not_numbers": lambda t: (_eval(default_model_path(), t,
+                                                       data=_dataset_with(t, lambda text: (
+        text.replace("ground_plane: [-0.008338049", "ground_plane: [abc")))), "dataset.yaml"),
     # The profile says 7 classes, the graph scores 6: refused, not scored.
     "onnx_score_channels_differ_from_classes": lambda t: (_eval(
         _onnx_with_payload(t, _seven_class_payload), t, data=_seven_class_data(t)),
@@ -363,5 +384,5 @@ def test_library_raises_project_errors_naming_the_input(case: str, tmp_path: Pat
 def test_the_table_covers_every_kind() -> None:
     kinds = {name.split("_")[0] for name in CLI_CASES}
     assert {"pcd", "profile", "scene", "encode", "synth", "train", "eval", "resume",
-            "checkpoint", "onnx"} <= kinds
+            "checkpoint", "onnx", "dataset"} <= kinds
     assert len(CLI_CASES) + len(LIBRARY_CASES) >= 55

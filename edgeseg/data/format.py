@@ -30,7 +30,7 @@ import yaml
 
 from edgeseg.atomic import atomic_write_text
 from edgeseg.config.loader import read_utf8
-from edgeseg.errors import InputError
+from edgeseg.errors import EdgesegError, InputError
 from edgeseg.geometry.camera import Intrinsics
 
 FORMAT_NAME = "edgeseg-rgbd"
@@ -141,6 +141,18 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     Frames without a ``frames:`` list are discovered from ``rgb/``; their depth and label
     files are expected under the same stem (checked by the validator, not here).
     """
+    try:
+        return _read_dataset_info(Path(root))
+    except EdgesegError:
+        raise
+    except (TypeError, ValueError, AttributeError, KeyError) as err:
+        # A value of the wrong kind somewhere in the YAML (a list for a number, text for an
+        # index, ...): the file is at fault, not the program.
+        raise InputError(f"{Path(root) / DATASET_FILE}: expected the {FORMAT_NAME} format, got "
+                         f"{type(err).__name__}: {err}") from None
+
+
+def _read_dataset_info(root: Path) -> DatasetInfo:
     root = Path(root)
     path = root / DATASET_FILE
     if not path.is_file():
