@@ -119,7 +119,8 @@ def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = N
     """
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"--model: expected a checkpoint (.pt) or an ONNX file, got missing path "
+        what = "the folder" if path.is_dir() else "missing path"
+        raise InputError(f"--model: expected a checkpoint (.pt) or an ONNX file, got {what} "
                          f"{path}")
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
         raise InputError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
