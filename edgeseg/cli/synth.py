@@ -65,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.synth.scene_config import load_scene, resolve_scene_path
 
     width, height = parse_resolution(args.resolution)
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):  # before any folder is made
+        raise InputError(f"--resolution: expected 16..8192 pixels per side, got {width}x{height}")
     splits = parse_splits(args.split)
     scene = load_scene(args.scene)
     if args.seed < 0:

@@ -65,7 +65,10 @@ def run(args: argparse.Namespace) -> int:
             raise InputError(f"--out: expected a new or empty folder, got {args.out} holding files "
                              f"(continue it with --resume {args.out})")
         profile = profile_from_args(args)
+        created = not args.out.exists()
         prepare_out_dir(args.out, overwrite=False, require_empty=False)  # emptiness: above
+        if created:  # writable: checked; the run makes it once its inputs pass the preflight
+            args.out.rmdir()
         stages = profile.train.stages if args.stage == "all" else (args.stage,)
         spec = RunSpec(profile=profile, data_dir=args.data, out_dir=args.out, stages=tuple(stages),
                        init_path=args.init, device=args.device, progress=not args.no_progress)
