@@ -17,6 +17,12 @@ class ConfigError(EdgesegError):
     """A profile or scene YAML has an unknown key, a bad value or a bad combination."""
 
 
+class ModelError(InputError):
+    """A model file is not what the runtime expects: metadata missing, of another version or
+    malformed, or a graph whose inputs/outputs disagree with its metadata. An ``InputError``: the
+    model file is an input the user chose."""
+
+
 class PlaneNotFoundError(InputError):
     """No plane with enough support that matches the camera-mount prior was found."""
 

@@ -1,8 +1,9 @@
 """What an exported ONNX graph carries so nothing depends on a second config file.
 
 One ``metadata_props`` entry, ``edgeseg.pipeline``, holds JSON: the resolved profile (with
-its preprocessing spec, the ``encoding`` section) and the class names. The runtime reads it
-with ONNX Runtime alone (``edgeseg.runtime.read_pipeline_metadata``).
+its preprocessing spec, the ``encoding`` section), the class names, the training camera and
+where the CRF runs. The schema and its parser belong to the runtime
+(``edgeseg.runtime.model_file``); this module attaches the payload to an ``onnx.ModelProto``.
 """
 
 from __future__ import annotations
@@ -10,30 +11,52 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from edgeseg import __version__
-from edgeseg.config.loader import profile_to_dict
 from edgeseg.config.schema import Profile
+from edgeseg.runtime.crf import CRFParameters
+from edgeseg.runtime.model_file import (
+    METADATA_KEY,
+    METADATA_VERSION,
+    CRFPlacement,
+    TrainCamera,
+    build_metadata_payload,
+)
 
-METADATA_KEY = "edgeseg.pipeline"
-METADATA_VERSION = 1
+__all__ = ["METADATA_KEY", "METADATA_VERSION", "attach_pipeline_metadata", "pipeline_metadata",
+           "train_camera_of"]
 
 
-def pipeline_metadata(profile: Profile) -> dict[str, str]:
+def train_camera_of(profile: Profile) -> TrainCamera | None:
+    """The camera a net trained on ``profile``'s data saw: the scene camera at
+    ``data.resolution`` (synthetic data), or None when the scene cannot be loaded."""
+    from edgeseg.synth.dataset_writer import frame_intrinsics
+    from edgeseg.synth.scene_config import load_scene
+
+    try:
+        scene = load_scene(profile.data.scene)
+    except (OSError, ValueError):
+        return None
+    width, height = profile.data.resolution
+    k = frame_intrinsics(scene, width, height)
+    return TrainCamera(k.fx, k.fy, width, height)
+
+
+def pipeline_metadata(profile: Profile, *, crf: CRFPlacement = "graph",
+                      crf_parameters: CRFParameters | None = None,
+                      train_camera: TrainCamera | None = None,
+                      variant: str | None = None) -> dict[str, str]:
     """The ``{key: json}`` metadata of a pipeline built from ``profile``."""
-    payload = {
-        "metadata_version": METADATA_VERSION,
-        "edgeseg_version": __version__,
-        "class_names": list(profile.classes.names),
-        "ignore_index": profile.classes.ignore_index,
-        "preprocessing": profile_to_dict(profile)["encoding"],
-        "profile": profile_to_dict(profile),
-    }
+    payload = build_metadata_payload(profile, crf=crf, crf_parameters=crf_parameters,
+                                     train_camera=train_camera, variant=variant)
     return {METADATA_KEY: json.dumps(payload, sort_keys=True)}
 
 
-def attach_pipeline_metadata(model: Any, profile: Profile) -> Any:
-    """Set the pipeline metadata on an ``onnx.ModelProto`` in place (replacing an old entry)."""
-    for key, value in pipeline_metadata(profile).items():
+def attach_pipeline_metadata(model: Any, profile: Profile, **options: Any) -> Any:
+    """Set the pipeline metadata on an ``onnx.ModelProto`` in place (replacing an old entry).
+
+    options: the keyword arguments of ``pipeline_metadata`` (crf, crf_parameters,
+    train_camera, variant).
+    """
+    for key, value in pipeline_metadata(profile, **options).items():
         for prop in list(model.metadata_props):
             if prop.key == key:
                 model.metadata_props.remove(prop)

@@ -23,7 +23,9 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]
     """(data folder, model.pt, model.onnx) of a few-step RGB-H + CRF run."""
     root = tmp_path_factory.mktemp("eval")
     data = make_dataset(root / "ds", frames=10)
-    profile = tiny_rgbh_profile("train.stages=[rgbh, crf]", "train.rgbh.iterations=8",
+    # data.resolution = the frames' size: the export records it as the training camera.
+    profile = tiny_rgbh_profile("data.resolution=[96, 64]", "train.stages=[rgbh, crf]",
+                                "train.rgbh.iterations=8",
                                 "train.rgbh.learning_rate=0.01", "train.accumulate_steps=1",
                                 "train.validate_every=0")
     model = train_run(RunSpec(profile=profile, data_dir=data, out_dir=root / "run",

@@ -15,7 +15,8 @@ from edgeseg.config.schema import Profile
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.segmenter import OnnxSegmenter, frame_network_input
+from edgeseg.runtime.config import RuntimeConfig
+from edgeseg.runtime.segmenter import Segmenter, frame_network_input
 
 
 class Predictor(Protocol):
@@ -30,16 +31,19 @@ class Predictor(Protocol):
 
 
 class OnnxPredictor:
-    """An exported model on ONNX Runtime (``edgeseg.runtime.segmenter``), no torch."""
+    """An exported model through the edge runtime (``edgeseg.runtime.Segmenter``), no torch:
+    the same stages a robot runs (scale, CRF stage, upsample), so eval measures what ships."""
 
     kind = "onnx"
 
-    def __init__(self, path: str | Path, threads: int | None = None) -> None:
-        self.segmenter = OnnxSegmenter(path, threads=threads)
+    def __init__(self, path: str | Path, threads: int | None = None,
+                 config: RuntimeConfig | None = None) -> None:
+        config = config or RuntimeConfig(engine="onnxruntime", threads=threads)
+        self.segmenter = Segmenter.from_onnx(path, config)
         self.profile = self.segmenter.profile
 
     def predict(self, frame: Frame) -> np.ndarray:
-        return self.segmenter.segment(frame).labels
+        return self.segmenter(frame).labels
 
 
 class CheckpointPredictor:

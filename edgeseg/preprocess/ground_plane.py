@@ -11,6 +11,7 @@ then the winner is refined by least squares on its inliers over the whole cloud.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -174,9 +175,13 @@ class GroundPlaneTracker:
     The first frame is fitted; later frames reuse the plane, re-fitting every
     ``reestimate_every_frames`` frames and when the cached plane's inlier fraction falls
     below ``reestimate_below_inlier_fraction`` (e.g. after the camera was bumped).
+    Thread-safe: one segmenter serves several threads, so checking the cache, fitting and
+    storing the plane happen under one lock, and each caller gets the plane decided for its
+    own frame (never one another thread stored meanwhile).
     """
 
     def __init__(self, config: GroundConfig, plane: GroundPlane | None = None) -> None:
+        self._lock = threading.Lock()
         self.config = config
         self.plane = plane
         self.frames_since_fit = 0
@@ -198,12 +203,14 @@ class GroundPlaneTracker:
 
     def update(self, points: np.ndarray) -> tuple[GroundPlane, bool]:
         """Return the plane for this frame and whether it was freshly fitted."""
-        fitted = self._needs_fit(points)
-        if fitted:
-            self.last_fit = fit_ground_plane(points, self.config)
-            self.plane = self.last_fit.plane
-            self.frames_since_fit = 0
-            self.fit_count += 1
-        self.frames_since_fit += 1
-        assert self.plane is not None  # contract: set by the fit above or the constructor
-        return self.plane, fitted
+        with self._lock:
+            fitted = self._needs_fit(points)
+            if fitted:
+                self.last_fit = fit_ground_plane(points, self.config)
+                self.plane = self.last_fit.plane
+                self.frames_since_fit = 0
+                self.fit_count += 1
+            self.frames_since_fit += 1
+            plane = self.plane
+        assert plane is not None  # contract: set by the fit above or the constructor
+        return plane, fitted

@@ -1,8 +1,10 @@
 """The torch-free runtime a robot process embeds (numpy, OpenCV, ONNX Runtime only).
 
-Frame loading, the shared preprocessing (ground plane → H/HHA), an ONNX Runtime segmenter
-that rebuilds its pipeline from the ONNX file's metadata, and the separable CRF in
-numpy/OpenCV. Per-stage profiling against the thesis baseline builds on these.
+``Segmenter.from_onnx(path, RuntimeConfig(...))`` rebuilds the whole pipeline from the ONNX
+file's metadata and runs it as timed stages (scale → preprocess → infer → CRF → upsample) on
+ONNX Runtime or OpenVINO; ``SegmentationResult`` holds the labels, timings, and on demand the
+overlay, the coloured point cloud and the objects. Also: frame loading, the shared
+preprocessing, the separable CRF in numpy/OpenCV and the model-file contract.
 Importing this package never imports torch or open3d (a test checks it).
 """
 
@@ -14,12 +16,16 @@ from edgeseg.preprocess.depth_encoding import EncodedDepth, encode_depth
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, fit_ground_plane
 from edgeseg.preprocess.network_input import prepare_network_input
 from edgeseg.preprocess.pipeline import FramePreprocessor, PreprocessedFrame
+from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF
 from edgeseg.runtime.model_file import PipelineMetadata, read_pipeline_metadata
-from edgeseg.runtime.segmenter import OnnxSegmenter, Segmentation, frame_network_input
+from edgeseg.runtime.objects import DetectedObject, find_objects
+from edgeseg.runtime.result import SegmentationResult
+from edgeseg.runtime.segmenter import Segmenter, frame_network_input
 
 __all__ = [
     "CRFParameters",
+    "DetectedObject",
     "EncodedDepth",
     "EncodingConfig",
     "Frame",
@@ -27,13 +33,15 @@ __all__ = [
     "GroundConfig",
     "GroundPlane",
     "GroundPlaneTracker",
-    "OnnxSegmenter",
     "PipelineMetadata",
     "PreprocessedFrame",
     "Profile",
-    "Segmentation",
+    "RuntimeConfig",
+    "SegmentationResult",
+    "Segmenter",
     "SeparableCRF",
     "encode_depth",
+    "find_objects",
     "fit_ground_plane",
     "frame_network_input",
     "load_frame",

@@ -1,25 +1,62 @@
-"""``OnnxSegmenter``: frame → shared preprocessing → ONNX Runtime → class labels (no torch).
+"""``Segmenter``: frame → scale → preprocess → infer → CRF → upsample → ``SegmentationResult``.
 
-The ONNX file carries the resolved profile (``read_pipeline_metadata``), so the segmenter
-rebuilds exactly the training preprocessing: ground plane (``FramePreprocessor``), H/HHA
-encoding, ``prepare_network_input``. The CRF, when the model has one, is inside the graph.
+What a robot process embeds (no torch)::
+
+    from edgeseg.runtime import RuntimeConfig, Segmenter
+    seg = Segmenter.from_onnx("edge_rgbh_crf_stage.onnx", RuntimeConfig(threads=2))
+    result = seg(frame)              # Frame: points (H, W, 3) + rgb (H, W, 3)
+    result.labels                    # uint8 (H, W) at the input's size
+    result.timings_ms                # {"scale": …, "preprocess": …, …, "total": …}
+    result.objects()                 # people, pallets, forklifts with 3D distances
+
+The ONNX file carries the resolved profile, the training camera and (for ``--crf stage``
+exports) the trained CRF (``edgeseg.runtime.model_file``), so the segmenter rebuilds the
+training preprocessing exactly. Stages, each timed:
+
+1. scale: the frame is resampled to the pixel scale the net was trained at (``scale.py``).
+   It runs before the depth encoding, so the encoding works on 1/9 of the pixels of a
+   960x540 frame for a 320x180 model and sees the cloud the net was trained on.
+2. preprocess: ground plane (the frame's, the config's, or fitted and cached per sequence as
+   the profile's ``ground`` section says; thread-safe), H/HHA encoding, network input.
+3. infer: the engine (ONNX Runtime or OpenVINO, ``engines.py``).
+4. CRF: ``SeparableCRF`` with the metadata's trained parameters and ``crf_iterations``
+   iterations; skipped when the CRF is inside the graph or the model has none.
+5. upsample: labels back to the input size, colour-guided at boundaries (``upsample.py``).
+
+One segmenter may be called from several threads at once.
 """
 
 from __future__ import annotations
 
+import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from edgeseg.errors import InputError
+from edgeseg.camera import Intrinsics
+from edgeseg.data.format import default_colours
+from edgeseg.errors import InputError, ModelError
 from edgeseg.frame import Frame
+from edgeseg.plane import GroundPlane
 from edgeseg.preprocess.network_input import prepare_network_input
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.model_file import open_session, pipeline_metadata_of
+from edgeseg.runtime.config import RuntimeConfig
+from edgeseg.runtime.crf import SeparableCRF
+from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine, choose_engine
+from edgeseg.runtime.model_file import (
+    INPUT_DEPTH,
+    INPUT_RGB,
+    PipelineMetadata,
+    metadata_from_map,
+)
+from edgeseg.runtime.result import SegmentationResult
+from edgeseg.runtime.scale import frame_intrinsics, model_scale_size, resize_frame
+from edgeseg.runtime.upsample import upsample_labels
 
-INPUT_RGB, INPUT_DEPTH, OUTPUT_SCORES = "rgb", "depth", "scores"
+# FCN-8s pools 5 times (stride 32); smaller inputs have no stride-32 cell left.
+MIN_MODEL_SIDE_PX = 32
 
 
 def frame_network_input(preprocessor: FramePreprocessor, frame: Frame
@@ -32,57 +69,187 @@ def frame_network_input(preprocessor: FramePreprocessor, frame: Frame
     return prepare_network_input(frame.rgb, encoded.image_u8, preprocessor.encoding)
 
 
-@dataclass(frozen=True)
-class Segmentation:
-    """labels uint8 (H, W) class indices; scores float32 (C, H, W) logits; stage times in ms."""
-
-    labels: np.ndarray
-    scores: np.ndarray
-    timings_ms: dict[str, float] = field(default_factory=dict)
+def _softmax(scores: np.ndarray) -> np.ndarray:
+    z = scores - scores.max(axis=0, keepdims=True)
+    np.exp(z, out=z)
+    z /= z.sum(axis=0, keepdims=True)
+    return z
 
 
-class OnnxSegmenter:
-    """Segment frames with an exported edgeseg ONNX model on ONNX Runtime (CPU by default).
+class Segmenter:
+    """Segment frames with an exported edgeseg model. Build with ``Segmenter.from_onnx``.
 
-    threads: intra-op threads (None: ONNX Runtime's default). plane: a known ground plane for
-    the sequence (else taken from each frame or fitted as the profile's ``ground`` says).
+    Attributes: ``metadata`` (``PipelineMetadata``), ``profile``, ``class_names``,
+    ``config`` (``RuntimeConfig``), ``engine`` (its ``name``: "onnxruntime"/"openvino"),
+    ``engine_reason`` (why ``auto`` chose it), ``crf_placement`` ("graph"/"stage"/"none").
     """
 
-    def __init__(self, path: str | Path, *, threads: int | None = None,
-                 providers: tuple[str, ...] = ("CPUExecutionProvider",)) -> None:
-        import onnxruntime as ort
-
+    def __init__(self, engine: Engine, metadata: PipelineMetadata, config: RuntimeConfig,
+                 *, path: str | Path = "model", engine_reason: str = "") -> None:
+        self.engine = engine
+        self.metadata = metadata
+        self.config = config
         self.path = Path(path)
-        options = ort.SessionOptions()
-        if threads is not None:
-            options.intra_op_num_threads = threads
-        # One session serves both the metadata and inference: the file is loaded once.
-        self.session = open_session(path, options, providers)
-        meta = pipeline_metadata_of(self.session, path)
-        self.profile = meta.profile
-        self.class_names = meta.class_names
-        self.input_names = tuple(i.name for i in self.session.get_inputs())
-        if INPUT_RGB not in self.input_names:
-            raise InputError(f"{path}: expected an input named {INPUT_RGB!r}, got "
-                             f"{list(self.input_names)}")
-        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)
+        self.engine_reason = engine_reason or engine.name
+        self.profile = metadata.profile
+        self.class_names = metadata.class_names
+        self.class_colours = tuple(tuple(c) for c in default_colours(self.class_names))
+        self.crf_placement = metadata.crf.placement
+        self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding,
+                                              plane=config.plane)
+        self._crf_lock = threading.Lock()
+        self._crfs: dict[int, SeparableCRF] = {}
+        self._check_graph()
+
+    @classmethod
+    def from_onnx(cls, path: str | Path, config: RuntimeConfig | None = None) -> Segmenter:
+        """Open an exported ONNX file on the engine ``config.engine`` says.
+
+        Raises ``InputError`` for a missing or unreadable file and ``ModelError`` for a file
+        without valid edgeseg metadata or whose graph disagrees with it.
+        """
+        config = RuntimeConfig() if config is None else config
+        if not isinstance(config, RuntimeConfig):
+            raise InputError(f"config: expected a RuntimeConfig, got {type(config).__name__}")
+        name, reason = choose_engine(config.engine)
+        # The metadata is read through ONNX Runtime in both cases: one parser, one contract.
+        ort_engine = OnnxRuntimeEngine(path, config.threads)
+        metadata = metadata_from_map(ort_engine.metadata_map(), path)
+        segmenter = cls(ort_engine, metadata, config, path=path, engine_reason=reason)
+        if name == "openvino":
+            segmenter.engine = OpenVinoEngine(path, config.threads, config.precision)
+        return segmenter
+
+    @property
+    def crf_iterations(self) -> int:
+        """Mean-field iterations the CRF stage runs (0: no CRF stage)."""
+        if self.crf_placement != "stage" or self.config.crf_iterations == 0:
+            return 0
+        if self.config.crf_iterations is not None:
+            return self.config.crf_iterations
+        return self.metadata.crf.config.iterations_infer
+
+    def _check_graph(self) -> None:
+        engine = self.engine
+        if not isinstance(engine, OnnxRuntimeEngine):
+            return
+        names = set(engine.input_names)
+        depth_channels = self.profile.encoding.num_depth_channels
+        wants_depth = self.profile.model.input != "rgb"
+        expected = {INPUT_RGB} | ({INPUT_DEPTH} if wants_depth else set())
+        if names != expected:
+            raise ModelError(f"{self.path}: expected graph inputs {sorted(expected)} for model.input "
+                             f"{self.profile.model.input!r}, got {sorted(names)}")
+        channels = engine.input_channels()
+        if channels.get(INPUT_RGB) not in (None, 3):
+            raise ModelError(f"{self.path}: expected input 'rgb' with 3 channels, got "
+                             f"{channels[INPUT_RGB]}")
+        if wants_depth and channels.get(INPUT_DEPTH) not in (None, depth_channels):
+            raise ModelError(f"{self.path}: expected input 'depth' with {depth_channels} channel(s) "
+                             f"for encoding.channels {self.profile.encoding.channels!r}, got "
+                             f"{channels[INPUT_DEPTH]}")
+        out = engine.output_channels()
+        if "scores" not in engine.output_names:
+            raise ModelError(f"{self.path}: expected an output named 'scores', got "
+                             f"{list(engine.output_names)}")
+        if out is not None and out != len(self.class_names):
+            raise ModelError(f"{self.path}: expected {len(self.class_names)} score channels for the "
+                             f"classes {list(self.class_names)}, got {out}")
+
+    def _crf(self, iterations: int) -> SeparableCRF:
+        with self._crf_lock:
+            crf = self._crfs.get(iterations)
+            if crf is None:
+                stage = self.metadata.crf
+                crf = SeparableCRF(replace(stage.config, iterations_infer=iterations),
+                                   stage.parameters)
+                self._crfs[iterations] = crf
+            return crf
 
     def run_network(self, rgb: np.ndarray, depth: np.ndarray | None) -> np.ndarray:
-        """Scores float32 (C, H, W) for one prepared input (rgb (3, H, W), depth (C, H, W))."""
+        """Scores float32 (C, h, w) for one prepared input (rgb (3, h, w), depth (c, h, w))."""
         feed = {INPUT_RGB: rgb[None].astype(np.float32, copy=False)}
-        if INPUT_DEPTH in self.input_names:
+        if INPUT_DEPTH in self.engine.input_names:
             if depth is None:
                 raise InputError(f"{self.path}: expected a depth input, got None")
             feed[INPUT_DEPTH] = depth[None].astype(np.float32, copy=False)
-        return self.session.run([OUTPUT_SCORES], feed)[0][0]
+        scores = self.engine.run(feed)
+        c = len(self.class_names)
+        if scores.ndim != 4 or scores.shape[:2] != (1, c) or scores.shape[2:] != rgb.shape[1:]:
+            raise ModelError(f"{self.path}: expected scores (1, {c}, {rgb.shape[1]}, {rgb.shape[2]}) "
+                             f"for the classes {list(self.class_names)}, got {scores.shape}")
+        return scores[0]
 
-    def segment(self, frame: Frame) -> Segmentation:
-        """Labels and scores for one frame (points + RGB)."""
+    def segment_arrays(self, points: np.ndarray, rgb: np.ndarray, *,
+                       intrinsics: Intrinsics | None = None, plane: GroundPlane | None = None,
+                       name: str = "frame") -> SegmentationResult:
+        """``self(Frame(points, rgb, …))``: points float32 (H, W, 3) camera frame, metres, NaN
+        = no return; rgb uint8 (H, W, 3) registered to them."""
+        return self(Frame(points=points, rgb=rgb, intrinsics=intrinsics, ground_plane=plane,
+                          name=name))
+
+    def __call__(self, frame: Frame) -> SegmentationResult:
+        """Segment one frame (points + RGB); see the module docstring for the stages."""
+        if not isinstance(frame, Frame):
+            raise InputError(f"expected a Frame (edgeseg.frame.Frame), got {type(frame).__name__}; "
+                             "use segment_arrays(points, rgb) for plain arrays")
+        if frame.rgb is None:
+            raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+        cfg = self.config
         t0 = time.perf_counter()
-        rgb, depth = frame_network_input(self.preprocessor, frame)
+        size = frame.size
+        small = frame
+        camera = self.metadata.train_camera
+        if cfg.scale_to_model and camera is not None:
+            intrinsics = frame_intrinsics(frame, cfg.intrinsics)
+            small = resize_frame(frame, model_scale_size(size, intrinsics, camera), intrinsics)
+        model_size = small.size
+        if min(model_size) < MIN_MODEL_SIDE_PX:
+            raise InputError(f"{frame.name}: expected a frame of at least {MIN_MODEL_SIDE_PX} px a "
+                             f"side at the model's scale, got {model_size[1]}x{model_size[0]} (from "
+                             f"{size[1]}x{size[0]})")
         t1 = time.perf_counter()
-        scores = self.run_network(rgb, depth)
+        pre = self.preprocessor.process(small)
+        rgb_in, depth_in = prepare_network_input(small.rgb, pre.encoded.image_u8,
+                                                 self.profile.encoding)
         t2 = time.perf_counter()
-        labels = scores.argmax(0).astype(np.uint8)
-        return Segmentation(labels, scores, {"preprocess_ms": (t1 - t0) * 1e3,
-                                             "network_ms": (t2 - t1) * 1e3})
+        scores = self.run_network(rgb_in, depth_in)
+        t3 = time.perf_counter()
+        iterations = self.crf_iterations
+        logits = scores
+        if iterations:
+            crf = self._crf(iterations)
+            height = pre.encoded.image_u8[..., 0] if crf.config.use_height else None
+            if cfg.probabilities:
+                logits = crf.refine_logits(scores, small.rgb, height)
+                labels_small = logits.argmax(axis=0).astype(np.uint8)
+            else:
+                labels_small = crf.refine_labels(scores, small.rgb, height)
+        else:
+            labels_small = scores.argmax(axis=0).astype(np.uint8)
+        t4 = time.perf_counter()
+        if cfg.upsample == "guided":
+            labels = upsample_labels(labels_small, size, rgb=frame.rgb, rgb_small=small.rgb,
+                                     sigma_color=self.profile.crf.theta_beta)
+        else:
+            labels = upsample_labels(labels_small, size)
+        probabilities = None
+        if cfg.probabilities:
+            import cv2
+
+            probs = _softmax(np.array(logits, np.float32))
+            if probs.shape[1:] != size:
+                probs = np.stack([cv2.resize(p, (size[1], size[0]), interpolation=cv2.INTER_LINEAR)
+                                  for p in probs])
+            probabilities = probs
+        t5 = time.perf_counter()
+        timings = {"scale": (t1 - t0) * 1e3, "preprocess": (t2 - t1) * 1e3,
+                   "infer": (t3 - t2) * 1e3, "crf": (t4 - t3) * 1e3,
+                   "upsample": (t5 - t4) * 1e3, "total": (t5 - t0) * 1e3}
+        return SegmentationResult(labels=labels, timings_ms=timings, frame=frame, plane=pre.plane,
+                                  class_names=self.class_names, class_colours=self.class_colours,
+                                  model_size=model_size, probabilities=probabilities,
+                                  engine=self.engine.name)
+
+    segment = __call__
+

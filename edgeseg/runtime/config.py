@@ -1,0 +1,74 @@
+"""``RuntimeConfig``: how a ``Segmenter`` runs a model file (engine, threads, stages).
+
+Everything about the *model* (preprocessing, classes, CRF parameters, training camera) comes
+from the ONNX file's metadata; this holds only the choices of the process that embeds it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from edgeseg.camera import Intrinsics
+from edgeseg.errors import ConfigError
+from edgeseg.plane import GroundPlane
+
+ENGINES = ("auto", "onnxruntime", "openvino")
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """Choices of the embedding process.
+
+    engine: "onnxruntime", "openvino" (the ``[openvino]`` extra) or "auto" (OpenVINO when it is
+        installed and the CPU has AMX or AVX-VNNI, else ONNX Runtime).
+    threads: intra-op threads of the engine (None: the engine's default, all cores).
+    precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (bf16 where the CPU
+        has AMX/AVX512-BF16, else fp32). ONNX Runtime runs the graph as stored.
+    crf_iterations: mean-field iterations of the CRF stage (None: the model's trained
+        ``iterations_infer``; 0 skips the stage). Ignored when the CRF is inside the graph.
+    scale_to_model: the scale stage: resize each frame to the pixel scale the net was trained
+        at (focal length of the metadata's ``train_camera`` vs the frame's intrinsics).
+    upsample: labels back to the input size: "guided" (colour-guided at label boundaries) or
+        "nearest".
+    probabilities: also return class probabilities float32 (C, H, W) at the input size.
+    intrinsics: the camera's intrinsics, for frames that carry none (else they are fitted
+        from the organized cloud).
+    plane: a ground plane known for the whole sequence (else per-frame ``Frame.ground_plane``,
+        else fitted and cached as the model's profile ``ground`` section says).
+    """
+
+    engine: Literal["auto", "onnxruntime", "openvino"] = "auto"
+    threads: int | None = None
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
+    crf_iterations: int | None = None
+    scale_to_model: bool = True
+    upsample: Literal["guided", "nearest"] = "guided"
+    probabilities: bool = False
+    intrinsics: Intrinsics | None = None
+    plane: GroundPlane | None = None
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ConfigError(f"engine: expected one of {list(ENGINES)}, got {self.engine!r}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"precision: expected one of {list(PRECISIONS)}, got "
+                              f"{self.precision!r}")
+        if self.threads is not None and (not isinstance(self.threads, int)
+                                         or isinstance(self.threads, bool)
+                                         or not 1 <= self.threads <= 1024):
+            raise ConfigError(f"threads: expected None or an int in 1..1024, got {self.threads!r}")
+        if self.crf_iterations is not None and (
+                not isinstance(self.crf_iterations, int) or isinstance(self.crf_iterations, bool)
+                or not 0 <= self.crf_iterations <= 50):
+            raise ConfigError(f"crf_iterations: expected None or an int in 0..50, got "
+                              f"{self.crf_iterations!r}")
+        if self.upsample not in ("guided", "nearest"):
+            raise ConfigError(f"upsample: expected 'guided' or 'nearest', got {self.upsample!r}")
+        if self.intrinsics is not None and not isinstance(self.intrinsics, Intrinsics):
+            raise ConfigError(f"intrinsics: expected an Intrinsics or None, got "
+                              f"{type(self.intrinsics).__name__}")
+        if self.plane is not None and not isinstance(self.plane, GroundPlane):
+            raise ConfigError(f"plane: expected a GroundPlane or None, got "
+                              f"{type(self.plane).__name__}")

@@ -1,0 +1,187 @@
+"""Inference engines behind one small interface: ONNX Runtime (default) and OpenVINO (optional).
+
+An engine runs one exported graph: ``run({"rgb": (1, 3, h, w), "depth": (1, c, h, w)})`` →
+``scores`` float32 (1, C, h, w). Both read the same ONNX files (INT8 QDQ included) and are
+safe to call from several threads at once: ONNX Runtime sessions are; the OpenVINO engine
+keeps one infer request per thread and input shape.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import threading
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from edgeseg.errors import InputError, ModelError
+from edgeseg.runtime.model_file import OUTPUT_SCORES, open_session
+
+
+class Engine(Protocol):
+    """What the infer stage needs."""
+
+    name: str
+    input_names: tuple[str, ...]
+
+    def run(self, feed: dict[str, np.ndarray]) -> np.ndarray:
+        """scores float32 (1, C, h, w) for float32 inputs (1, 3|c, h, w) named as the graph's."""
+        ...
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags (Linux /proc/cpuinfo), empty elsewhere."""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("flags"):
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
+def has_fast_low_precision(flags: frozenset[str] | None = None) -> bool:
+    """Whether the CPU has AMX or VNNI (where OpenVINO's bf16/INT8 kernels beat ONNX Runtime)."""
+    flags = cpu_flags() if flags is None else flags
+    return any(f.startswith("amx") for f in flags) or bool(
+        {"avx512_vnni", "avx_vnni", "avx512_bf16"} & flags)
+
+
+def openvino_available() -> bool:
+    """Whether the ``openvino`` package is importable (the ``[openvino]`` extra)."""
+    return importlib.util.find_spec("openvino") is not None
+
+
+def choose_engine(engine: str, flags: frozenset[str] | None = None) -> tuple[str, str]:
+    """Resolve "auto": (engine name, reason). Explicit names are returned as they are."""
+    if engine != "auto":
+        return engine, f"{engine} (requested)"
+    if not openvino_available():
+        return "onnxruntime", "onnxruntime (auto: openvino is not installed)"
+    if not has_fast_low_precision(flags):
+        return "onnxruntime", "onnxruntime (auto: the CPU has neither AMX nor VNNI)"
+    return "openvino", "openvino (auto: installed and the CPU has AMX/VNNI)"
+
+
+class OnnxRuntimeEngine:
+    """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default)."""
+
+    name = "onnxruntime"
+
+    def __init__(self, path: str | Path, threads: int | None = None) -> None:
+        import onnxruntime as ort
+
+        options = ort.SessionOptions()
+        if threads is not None:
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        self.session = open_session(path, options)
+        self.path = Path(path)
+        self.input_names = tuple(i.name for i in self.session.get_inputs())
+        self.output_names = tuple(o.name for o in self.session.get_outputs())
+        self.version = ort.__version__
+
+    def metadata_map(self) -> dict[str, str]:
+        """The file's ``metadata_props`` as a dict."""
+        return dict(self.session.get_modelmeta().custom_metadata_map)
+
+    def input_channels(self) -> dict[str, int | None]:
+        """Static channel count of each input (None where it is symbolic)."""
+        return {i.name: i.shape[1] if isinstance(i.shape[1], int) else None
+                for i in self.session.get_inputs()}
+
+    def output_channels(self) -> int | None:
+        """Static channel count of ``scores`` (None where symbolic)."""
+        for o in self.session.get_outputs():
+            if o.name == OUTPUT_SCORES and len(o.shape) == 4 and isinstance(o.shape[1], int):
+                return o.shape[1]
+        return None
+
+    def run(self, feed: dict[str, np.ndarray]) -> np.ndarray:
+        try:
+            return self.session.run([OUTPUT_SCORES], feed)[0]
+        except Exception as err:  # onnxruntime's own exception types
+            shapes = {k: v.shape for k, v in feed.items()}
+            raise ModelError(f"{self.path.name}: expected the graph to run on inputs {shapes}, got "
+                             f"an ONNX Runtime error: {str(err).splitlines()[0][:200]}") from None
+
+
+class OpenVinoEngine:
+    """OpenVINO on the CPU, compiled per input shape; precision "bf16" or "fp32".
+
+    INT8 QDQ graphs run as INT8 whatever the precision (OpenVINO folds the Q/DQ pairs).
+    """
+
+    name = "openvino"
+
+    def __init__(self, path: str | Path, threads: int | None = None,
+                 precision: str = "auto") -> None:
+        if not openvino_available():
+            raise InputError("engine 'openvino': expected the openvino package (pip install "
+                             "'edgeseg[openvino]'), got none installed")
+        import openvino as ov
+
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise InputError(f"expected an ONNX file, got missing path {self.path}")
+        self.core = ov.Core()
+        try:
+            self.model = self.core.read_model(str(self.path))
+        except Exception as err:  # OpenVINO's own exception types
+            raise InputError(f"{self.path}: expected a valid ONNX model, got {err}") from None
+        if precision == "auto":
+            precision = "bf16" if has_fast_low_precision() else "fp32"
+        self.precision = precision
+        self.config = {"PERFORMANCE_HINT": "LATENCY",
+                       "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32"}
+        if threads is not None:
+            self.config["INFERENCE_NUM_THREADS"] = threads
+        self.input_names = tuple(p.get_any_name() for p in self.model.inputs)
+        self.version = ov.get_version()
+        self._compiled: dict[tuple, object] = {}
+        self._lock = threading.Lock()
+        self._local = threading.local()
+
+    def _compiled_for(self, shapes: tuple) -> object:
+        with self._lock:
+            compiled = self._compiled.get(shapes)
+            if compiled is None:
+                model = self.model.clone()
+                model.reshape({name: list(shape) for name, shape in shapes})
+                compiled = self.core.compile_model(model, "CPU", self.config)
+                self._compiled[shapes] = compiled
+            return compiled
+
+    def run(self, feed: dict[str, np.ndarray]) -> np.ndarray:
+        shapes = tuple(sorted((k, tuple(v.shape)) for k, v in feed.items()))
+        requests = getattr(self._local, "requests", None)
+        if requests is None:
+            requests = self._local.requests = {}
+        request = requests.get(shapes)
+        try:
+            if request is None:
+                request = requests[shapes] = self._compiled_for(shapes).create_infer_request()
+            result = request.infer(feed)
+        except Exception as err:  # OpenVINO's own exception types
+            raise ModelError(f"{self.path.name}: expected the graph to run on inputs "
+                             f"{dict(shapes)}, got an OpenVINO error: "
+                             f"{str(err).splitlines()[0][:200]}") from None
+        for port, value in result.items():
+            if OUTPUT_SCORES in port.get_names():
+                return np.asarray(value, np.float32)
+        raise ModelError(f"{self.path.name}: expected an output named {OUTPUT_SCORES!r}, got "
+                         f"{[sorted(p.get_names()) for p in result.keys()]}")
+
+
+def open_engine(path: str | Path, engine: str = "auto", *, threads: int | None = None,
+                precision: str = "auto") -> tuple[Engine, str]:
+    """Open ``path`` on the chosen engine: (engine, reason the engine was chosen)."""
+    name, reason = choose_engine(engine)
+    if name == "onnxruntime":
+        return OnnxRuntimeEngine(path, threads), reason
+    if name == "openvino":
+        return OpenVinoEngine(path, threads, precision), reason
+    raise InputError(f"engine: expected auto, onnxruntime or openvino, got {engine!r}")

@@ -1,0 +1,124 @@
+"""Objects: connected regions of pallet, person and forklift with their 3D position.
+
+The reason the thesis fuses depth and semantics: a robot needs *where* the person is, not
+only *that* one is. Each 8-connected region of an object class becomes a ``DetectedObject``
+with statistics of its valid 3D points (NaN depth is skipped):
+
+- camera frame (x right, y down, z forward, metres): centroid, extent (2nd–98th percentile
+  range per axis), the nearest point and its Euclidean distance;
+- ground frame (origin: the camera's foot point on the floor; x forward = the optical axis
+  projected onto the floor, y left, z up, metres): centroid, extent, the point nearest in the
+  floor plane and that horizontal distance, i.e. how far the robot would drive to reach it.
+
+Use ``SegmentationResult.objects()``; ``find_objects`` is the function behind it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+
+from edgeseg.errors import InputError, describe_array
+from edgeseg.plane import GroundPlane
+
+OBJECT_CLASSES = ("pallet", "person", "forklift")
+
+
+@dataclass(frozen=True)
+class DetectedObject:
+    """One connected region of an object class.
+
+    class_name / class_index: its label. pixels: region size at the label image's size.
+    bbox_px: (x, y, width, height) in pixels. valid_points: pixels with a finite 3D point.
+    centroid_m, extent_m, nearest_point_m: camera frame, metres; distance_m = |nearest_point|.
+    ground_*: the same in the ground frame (None without a plane); ground_distance_m is the
+    horizontal distance of the point nearest in the floor plane.
+    """
+
+    class_name: str
+    class_index: int
+    pixels: int
+    bbox_px: tuple[int, int, int, int]
+    valid_points: int
+    centroid_m: tuple[float, float, float]
+    extent_m: tuple[float, float, float]
+    nearest_point_m: tuple[float, float, float]
+    distance_m: float
+    ground_centroid_m: tuple[float, float, float] | None
+    ground_extent_m: tuple[float, float, float] | None
+    ground_nearest_point_m: tuple[float, float, float] | None
+    ground_distance_m: float | None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON data."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
+
+
+def ground_frame(plane: GroundPlane) -> tuple[np.ndarray, np.ndarray]:
+    """(R (3, 3), origin (3,)): p_ground = R @ (p_camera − origin). Rows of R: forward, left, up."""
+    up = np.asarray(plane.normal, np.float64)
+    origin = -plane.offset_m * up  # the camera's foot point on the floor
+    optical = np.array([0.0, 0.0, 1.0])
+    forward = optical - (optical @ up) * up
+    if np.linalg.norm(forward) < 1e-6:  # looking straight down: take image-up as forward
+        forward = np.array([0.0, -1.0, 0.0]) - (np.array([0.0, -1.0, 0.0]) @ up) * up
+    forward /= np.linalg.norm(forward)
+    left = np.cross(up, forward)
+    return np.stack([forward, left, up]), origin
+
+
+def _triple(values: np.ndarray) -> tuple[float, float, float]:
+    return float(values[0]), float(values[1]), float(values[2])
+
+
+def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[str], *,
+                 plane: GroundPlane | None = None, classes: Sequence[str] = OBJECT_CLASSES,
+                 min_pixels: int = 50, min_points: int = 10) -> list[DetectedObject]:
+    """Connected regions of ``classes`` in ``labels`` (uint8 (H, W)) with statistics of their
+    points (float32 (H, W, 3), camera frame, metres, NaN = no return), nearest first.
+
+    Regions smaller than ``min_pixels`` or with fewer than ``min_points`` valid points are
+    dropped (speckle and far-away fragments); unknown class names are ignored.
+    """
+    if not (isinstance(labels, np.ndarray) and labels.dtype == np.uint8 and labels.ndim == 2):
+        raise InputError(f"labels: expected uint8 (H, W), got {describe_array(labels)}")
+    if not isinstance(points, np.ndarray) or points.shape != labels.shape + (3,):
+        raise InputError(f"points: expected {labels.shape + (3,)} to match the labels, got "
+                         f"{describe_array(points)}")
+    rotation, origin = ground_frame(plane) if plane is not None else (None, None)
+    found = []
+    for name in classes:
+        if name not in class_names:
+            continue
+        index = list(class_names).index(name)
+        mask = (labels == index).view(np.uint8)
+        count, components, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        for component in range(1, count):
+            x, y, w, h, area = (int(v) for v in stats[component])
+            if area < min_pixels:
+                continue
+            region = components[y:y + h, x:x + w] == component
+            pts = points[y:y + h, x:x + w][region]
+            pts = pts[np.isfinite(pts).all(axis=1)].astype(np.float64)
+            if len(pts) < min_points:
+                continue
+            lo, hi = np.percentile(pts, [2, 98], axis=0)
+            distances = np.linalg.norm(pts, axis=1)
+            nearest = pts[int(np.argmin(distances))]
+            ground = (None, None, None, None)
+            if rotation is not None:
+                g = (pts - origin) @ rotation.T
+                glo, ghi = np.percentile(g, [2, 98], axis=0)
+                horizontal = np.hypot(g[:, 0], g[:, 1])
+                k = int(np.argmin(horizontal))
+                ground = (_triple(g.mean(axis=0)), _triple(ghi - glo), _triple(g[k]),
+                          float(horizontal[k]))
+            found.append(DetectedObject(name, index, area, (x, y, w, h), len(pts),
+                                        _triple(pts.mean(axis=0)), _triple(hi - lo),
+                                        _triple(nearest), float(distances.min()), *ground))
+    found.sort(key=lambda o: o.distance_m)
+    return found
