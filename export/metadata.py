@@ -8,17 +8,14 @@ where the CRF runs. The schema and its parser belong to the runtime
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from edgeseg.config.schema import Profile
-from edgeseg.runtime.crf import CRFParameters
 from edgeseg.runtime.model_file import (
     METADATA_KEY,
     METADATA_VERSION,
-    CRFPlacement,
     TrainCamera,
-    build_metadata_payload,
+    pipeline_metadata,
 )
 
 __all__ = ["METADATA_KEY", "METADATA_VERSION", "attach_pipeline_metadata", "pipeline_metadata",
@@ -38,16 +35,6 @@ def train_camera_of(profile: Profile) -> TrainCamera | None:
     width, height = profile.data.resolution
     k = frame_intrinsics(scene, width, height)
     return TrainCamera(k.fx, k.fy, width, height)
-
-
-def pipeline_metadata(profile: Profile, *, crf: CRFPlacement = "graph",
-                      crf_parameters: CRFParameters | None = None,
-                      train_camera: TrainCamera | None = None,
-                      variant: str | None = None) -> dict[str, str]:
-    """The ``{key: json}`` metadata of a pipeline built from ``profile``."""
-    payload = build_metadata_payload(profile, crf=crf, crf_parameters=crf_parameters,
-                                     train_camera=train_camera, variant=variant)
-    return {METADATA_KEY: json.dumps(payload, sort_keys=True)}
 
 
 def attach_pipeline_metadata(model: Any, profile: Profile, **options: Any) -> Any:

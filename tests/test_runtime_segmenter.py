@@ -11,18 +11,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edgeseg.camera import Intrinsics, depth_to_points
 from edgeseg.data.reader import DatasetReader
 from edgeseg.errors import ConfigError, EdgesegError, InputError, ModelError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import Intrinsics, depth_to_points
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.io.pcd import read_pcd
-from edgeseg.plane import GroundPlane
+from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.runtime import RuntimeConfig, Segmenter, find_objects
 from edgeseg.runtime.engines import choose_engine, openvino_available
 from edgeseg.runtime.model_file import METADATA_KEY, parse_metadata_payload
 from edgeseg.runtime.objects import ground_frame
 from edgeseg.runtime.upsample import upsample_labels
-from edgeseg.synthetic_cloud import render_box_scene, warehouse_boxes
+from edgeseg.scenes.cloud import render_box_scene, warehouse_boxes
 
 DATA = Path(__file__).parent / "data" / "warehouse"
 onnx = pytest.importorskip("onnx")
@@ -239,9 +240,9 @@ def test_one_segmenter_from_four_threads_equals_sequential_calls(tiny_models, po
 
     def segmenter() -> Segmenter:
         seg = Segmenter.from_onnx(tiny_models["stage"], config)
-        seg.preprocessor.tracker.config = replace(
-            seg.profile.ground, min_inliers=50,
-            reestimate_every_frames=0 if policy == "static" else 1)
+        ground = replace(seg.profile.ground, min_inliers=50,
+                         reestimate_every_frames=0 if policy == "static" else 1)
+        seg.preprocessor = FramePreprocessor(ground, seg.profile.encoding)
         return seg
 
     reference = segmenter()
@@ -253,9 +254,9 @@ def test_one_segmenter_from_four_threads_equals_sequential_calls(tiny_models, po
         if frame.ground_plane is not None:
             assert results[i].plane == frame.ground_plane
     if policy == "static":
-        assert shared.preprocessor.tracker.fit_count == 1  # not once per racing thread
+        assert shared.preprocessor.fit_count == 1  # not once per racing thread
     else:
-        assert shared.preprocessor.tracker.fit_count == 3 * 4
+        assert shared.preprocessor.fit_count == 3 * 4
 
 
 def test_bad_frames_are_input_errors(tiny_models, frames):

@@ -80,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
     parity = verify_onnx(args.out, net, rgb, depth, crf=args.crf)
     size_mb = args.out.stat().st_size / 1e6
     print(f"export: wrote {args.out} ({size_mb:.2f} MB, CRF: {args.crf}); ONNX Runtime vs torch at "
-          f"{width}x{height}: max |Δscores| {parity.max_abs_diff:.2e}, argmax agreement {parity.argmax_agreement:.5f}")
+          f"{width}x{height}: max |Δscores| {parity.max_abs_diff:.2e}, argmax agreement "
+          f"{parity.argmax_agreement:.5f}")
     if parity.max_abs_diff > MAX_ABS_DIFF or parity.argmax_agreement < MIN_ARGMAX_AGREEMENT:
         raise RuntimeError(f"export: expected ONNX Runtime to match torch (|Δ| ≤ {MAX_ABS_DIFF}, "
                            f"agreement ≥ {MIN_ARGMAX_AGREEMENT}), got {parity}")

@@ -10,20 +10,33 @@ Importing this package never imports torch or open3d (a test checks it).
 
 from edgeseg.config.schema import EncodingConfig, GroundConfig, Profile
 from edgeseg.frame import Frame
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.io.frames import load_frame
-from edgeseg.plane import GroundPlane
 from edgeseg.preprocess.depth_encoding import EncodedDepth, encode_depth
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, fit_ground_plane
 from edgeseg.preprocess.network_input import prepare_network_input
-from edgeseg.preprocess.pipeline import FramePreprocessor, PreprocessedFrame
+from edgeseg.preprocess.pipeline import FramePreprocessor, NetworkInput, PreprocessedFrame
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import CRFParameters, SeparableCRF
-from edgeseg.runtime.model_file import PipelineMetadata, read_pipeline_metadata
+from edgeseg.runtime.model_file import (
+    INPUT_DEPTH,
+    INPUT_RGB,
+    METADATA_KEY,
+    METADATA_VERSION,
+    OUTPUT_SCORES,
+    PipelineMetadata,
+    read_pipeline_metadata,
+)
 from edgeseg.runtime.objects import DetectedObject, find_objects
 from edgeseg.runtime.result import SegmentationResult
-from edgeseg.runtime.segmenter import Segmenter, frame_network_input
+from edgeseg.runtime.segmenter import Segmenter
 
 __all__ = [
+    "INPUT_DEPTH",
+    "INPUT_RGB",
+    "METADATA_KEY",
+    "METADATA_VERSION",
+    "OUTPUT_SCORES",
     "CRFParameters",
     "DetectedObject",
     "EncodedDepth",
@@ -33,6 +46,7 @@ __all__ = [
     "GroundConfig",
     "GroundPlane",
     "GroundPlaneTracker",
+    "NetworkInput",
     "PipelineMetadata",
     "PreprocessedFrame",
     "Profile",
@@ -43,7 +57,6 @@ __all__ = [
     "encode_depth",
     "find_objects",
     "fit_ground_plane",
-    "frame_network_input",
     "load_frame",
     "prepare_network_input",
     "read_pipeline_metadata",

@@ -9,9 +9,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from edgeseg.camera import Intrinsics
 from edgeseg.errors import ConfigError
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
+from edgeseg.preprocess.pipeline import PLANE_POLICIES, PlanePolicy
 
 ENGINES = ("auto", "onnxruntime", "openvino")
 PRECISIONS = ("auto", "fp32", "bf16")
@@ -36,7 +37,10 @@ class RuntimeConfig:
     intrinsics: the camera's intrinsics, for frames that carry none (else they are fitted
         from the organized cloud).
     plane: a ground plane known for the whole sequence (else per-frame ``Frame.ground_plane``,
-        else fitted and cached as the model's profile ``ground`` section says).
+        else fitted as ``plane_policy`` says).
+    plane_policy: "per_sequence" (a robot's stream: fitted once and cached, re-estimated as
+        the model's profile ``ground`` section says; thread-safe) or "per_frame" (independent
+        frames, e.g. a dataset: each frame without a plane gets its own fit).
     """
 
     engine: Literal["auto", "onnxruntime", "openvino"] = "auto"
@@ -48,6 +52,7 @@ class RuntimeConfig:
     probabilities: bool = False
     intrinsics: Intrinsics | None = None
     plane: GroundPlane | None = None
+    plane_policy: PlanePolicy = "per_sequence"
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:
@@ -69,6 +74,9 @@ class RuntimeConfig:
         if self.intrinsics is not None and not isinstance(self.intrinsics, Intrinsics):
             raise ConfigError(f"intrinsics: expected an Intrinsics or None, got "
                               f"{type(self.intrinsics).__name__}")
+        if self.plane_policy not in PLANE_POLICIES:
+            raise ConfigError(f"plane_policy: expected one of {list(PLANE_POLICIES)}, got "
+                              f"{self.plane_policy!r}")
         if self.plane is not None and not isinstance(self.plane, GroundPlane):
             raise ConfigError(f"plane: expected a GroundPlane or None, got "
                               f"{type(self.plane).__name__}")

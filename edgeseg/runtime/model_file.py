@@ -122,6 +122,12 @@ def build_metadata_payload(profile: Profile, *, crf: CRFPlacement = "graph",
     }
 
 
+def pipeline_metadata(profile: Profile, **options: Any) -> dict[str, str]:
+    """The ``{METADATA_KEY: json}`` metadata of a graph exported from ``profile``; options are
+    ``build_metadata_payload``'s (crf, crf_parameters, train_camera, variant)."""
+    return {METADATA_KEY: json.dumps(build_metadata_payload(profile, **options), sort_keys=True)}
+
+
 def _need(payload: dict, key: str, kind: type | tuple[type, ...], where: str) -> Any:
     if key not in payload:
         raise ModelError(f"{where}: expected key {key!r} in the edgeseg metadata, got keys "

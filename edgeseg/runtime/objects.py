@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from edgeseg.errors import InputError, describe_array
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.plane import GroundPlane
 
 OBJECT_CLASSES = ("pallet", "person", "forklift")
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.plane import GroundPlane
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.runtime.cloud import write_colored_pcd, write_colored_ply
 from edgeseg.runtime.objects import OBJECT_CLASSES, DetectedObject, find_objects
 

@@ -14,9 +14,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from edgeseg.camera import Intrinsics
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.runtime.model_file import TrainCamera
 
 # Scales this close to 1 are not worth a resize (the net is not that scale-sensitive).

@@ -35,13 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeseg.camera import Intrinsics
-from edgeseg.data.format import default_colours
 from edgeseg.errors import InputError, ModelError
 from edgeseg.frame import Frame
-from edgeseg.plane import GroundPlane
-from edgeseg.preprocess.network_input import prepare_network_input
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.pipeline import FramePreprocessor
+from edgeseg.reports.visualize import default_colours
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import SeparableCRF
 from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine, choose_engine
@@ -57,16 +56,6 @@ from edgeseg.runtime.upsample import upsample_labels
 
 # FCN-8s pools 5 times (stride 32); smaller inputs have no stride-32 cell left.
 MIN_MODEL_SIDE_PX = 32
-
-
-def frame_network_input(preprocessor: FramePreprocessor, frame: Frame
-                        ) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb float32 (3, H, W), depth float32 (C, H, W)) of ``frame`` minus the profile's means:
-    the input every model path (torch, ONNX) feeds its network."""
-    if frame.rgb is None:
-        raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
-    encoded = preprocessor.process(frame).encoded
-    return prepare_network_input(frame.rgb, encoded.image_u8, preprocessor.encoding)
 
 
 def _softmax(scores: np.ndarray) -> np.ndarray:
@@ -96,7 +85,7 @@ class Segmenter:
         self.class_colours = tuple(tuple(c) for c in default_colours(self.class_names))
         self.crf_placement = metadata.crf.placement
         self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding,
-                                              plane=config.plane)
+                                              plane=config.plane, plane_policy=config.plane_policy)
         self._crf_lock = threading.Lock()
         self._crfs: dict[int, SeparableCRF] = {}
         self._check_graph()
@@ -209,11 +198,10 @@ class Segmenter:
                              f"side at the model's scale, got {model_size[1]}x{model_size[0]} (from "
                              f"{size[1]}x{size[0]})")
         t1 = time.perf_counter()
-        pre = self.preprocessor.process(small)
-        rgb_in, depth_in = prepare_network_input(small.rgb, pre.encoded.image_u8,
-                                                 self.profile.encoding)
+        net_input = self.preprocessor.network_input(small)
+        pre = net_input.preprocessed
         t2 = time.perf_counter()
-        scores = self.run_network(rgb_in, depth_in)
+        scores = self.run_network(net_input.rgb, net_input.depth)
         t3 = time.perf_counter()
         iterations = self.crf_iterations
         logits = scores

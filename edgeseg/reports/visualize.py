@@ -2,8 +2,35 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
+
+# Label colours for the thesis's classes (the thesis's figures do not define a palette in
+# its text; these are ours, chosen to be distinct). Unknown names get a generated colour.
+CLASS_COLOURS_RGB = {
+    "ground": (128, 64, 128),
+    "pallet": (255, 160, 0),
+    "person": (220, 20, 60),
+    "forklift": (0, 90, 230),
+    "marker": (0, 240, 240),
+    "void": (40, 40, 40),
+}
+IGNORE_COLOUR_RGB = (255, 255, 255)
+
+
+def default_colours(names: list[str] | tuple[str, ...]) -> list[tuple[int, int, int]]:
+    """A colour per class name: the table above, else a deterministic hash-based one."""
+    colours = []
+    for i, name in enumerate(names):
+        if name in CLASS_COLOURS_RGB:
+            colours.append(CLASS_COLOURS_RGB[name])
+        else:
+            h = (i * 2654435761) & 0xFFFFFF
+            colours.append(((h >> 16) & 255, (h >> 8) & 255, h & 255))
+    return colours
+
 
 
 def colorize(values_u8: np.ndarray, missing: np.ndarray | None = None) -> np.ndarray:
@@ -12,6 +39,15 @@ def colorize(values_u8: np.ndarray, missing: np.ndarray | None = None) -> np.nda
     if missing is not None:
         rgb[missing] = 0
     return rgb
+
+
+def colorize_labels(labels: np.ndarray, colours: Sequence[Sequence[int]],
+                    ignore_index: int = 255) -> np.ndarray:
+    """uint8 RGB (H, W, 3) of a label map (H, W) of class ids; ignored and unknown ids white."""
+    palette = np.full((256, 3), 255, np.uint8)
+    palette[: len(colours)] = np.asarray(colours, np.uint8)
+    palette[ignore_index] = 255
+    return palette[labels.astype(np.uint8, copy=False)]
 
 
 def side_by_side(images: list[np.ndarray], labels: list[str] | None = None,
