@@ -292,7 +292,7 @@ CLI_CASES: dict[str, Callable[[Path], tuple[list[str], str]]] = {
     # The profile says 7 classes, the graph scores 6: refused, not scored.
     "onnx_score_channels_differ_from_classes": lambda t: (_eval(
         _onnx_with_payload(t, _seven_class_payload), t, data=_seven_class_data(t)),
-        "one channel per class"),
+        "for the classes"),
 }
 
 

@@ -17,7 +17,8 @@ from edgeseg.config.schema import Profile
 from edgeseg.errors import EdgesegError, InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.segmenter import OnnxSegmenter
+from edgeseg.runtime.config import RuntimeConfig
+from edgeseg.runtime.segmenter import Segmenter
 
 
 class Predictor(Protocol):
@@ -32,15 +33,20 @@ class Predictor(Protocol):
 
 
 class OnnxPredictor:
-    """An exported model on ONNX Runtime (``edgeseg.runtime.segmenter``), no torch."""
+    """An exported model through the edge runtime (``edgeseg.runtime.Segmenter``), no torch:
+    the stages a robot runs (scale, CRF stage, upsample), so eval measures what ships. Frames
+    are independent (one plane fit per frame without a recorded plane, as in training)."""
 
     kind = "onnx"
 
-    def __init__(self, path: str | Path, threads: int | None = None) -> None:
+    def __init__(self, path: str | Path, threads: int | None = None,
+                 config: RuntimeConfig | None = None) -> None:
         if threads is not None and threads < 1:
             raise InputError(f"--threads: expected at least 1, got {threads}")
+        config = config or RuntimeConfig(engine="onnxruntime", threads=threads,
+                                         plane_policy="per_frame")
         try:
-            self.segmenter = OnnxSegmenter(path, threads=threads, plane_policy="per_frame")
+            self.segmenter = Segmenter.from_onnx(path, config)
         except EdgesegError as err:
             if str(path) in str(err):
                 raise
@@ -55,8 +61,8 @@ class OnnxPredictor:
         check_class_list(self.path, tuple(self.segmenter.class_names), self.profile)
 
     def predict(self, frame: Frame) -> np.ndarray:
-        scores = self.segmenter.segment(frame).scores
-        return labels_from_scores(scores, self.profile, self.path)
+        # The segmenter checks the score channels against the class list (ModelError).
+        return self.segmenter(frame).labels
 
 
 class CheckpointPredictor:
