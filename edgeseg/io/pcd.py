@@ -3,7 +3,8 @@
 All fields are kept (Open3D's reader drops e.g. ``label``). Organized clouds come back as
 (HEIGHT, WIDTH) arrays per field. ``binary_compressed`` stores the fields one after another
 (structure of arrays), LZF-compressed. LZF is decoded by liblzf's C code when the
-``python-lzf`` package is installed (the ``data`` extra; ~10x faster), else by the pure-Python
+``python-lzf`` package is installed (the ``data`` extra; a 640x480 cloud reads in ~25 ms instead
+of ~720 ms: ``python -m edgeseg.benchmarks.pcd``), else by the pure-Python
 decoder below, which is the whole format.
 
 A damaged or hostile file is an ``InputError`` naming the file: every size the header
