@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from edgeseg.cli.common import add_profile_arguments, parse_floats, prepare_out_dir
+from edgeseg.cli.common import add_profile_arguments, check_positive, parse_floats, prepare_out_dir
 from edgeseg.config import load_profile, write_resolved_profile
 from edgeseg.errors import InputError
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.encode_files import FrameSource, check_inputs, encode_files
+from edgeseg.preprocess.ground_plane import check_plane_prior
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -49,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + ([f"encoding.channels={args.channels}"] if args.channels
                                         else [])
     profile = load_profile(args.profile, overrides)
+    check_positive(args.repeats, "--repeats")
     if args.benchmark:
         from edgeseg.benchmarks.encoding import run_encoding_benchmark
 
@@ -62,8 +64,10 @@ def run(args: argparse.Namespace) -> int:
     if args.intrinsics:
         fx, fy, cx, cy = parse_floats(args.intrinsics, 4, "--intrinsics")
         intrinsics = Intrinsics(fx, fy, cx, cy, 1, 1)  # size taken from each depth image
-    plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane")) \
-        if args.plane else None
+    plane = None
+    if args.plane:
+        plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane"))
+        check_plane_prior(plane, profile.ground, "--plane")
     source = FrameSource(intrinsics, args.depth_scale, args.max_valid_raw, args.rgb)
     check_inputs(args.inputs, source)  # before anything is written
     prepare_out_dir(args.out, args.overwrite)

@@ -33,6 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"rendering processes (default: one per core, {os.cpu_count()})")
     p.add_argument("--overwrite", action="store_true",
                    help="allow writing into a folder that already holds files")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in --out (same options): keep its finished "
+                        "frames, render the rest; the files equal an uninterrupted run's")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -47,26 +50,43 @@ def parse_resolution(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Generate the dataset, print class frequencies and the throughput."""
-    from edgeseg.synth.dataset_writer import SynthJob, default_workers, parse_splits
+    from edgeseg.synth.dataset_writer import (
+        SynthInterrupted,
+        SynthJob,
+        default_workers,
+        parse_splits,
+    )
     from edgeseg.synth.job import synthesize
     from edgeseg.synth.scene_config import load_scene, resolve_scene_path
 
     width, height = parse_resolution(args.resolution)
+    if not (16 <= width <= 8192 and 16 <= height <= 8192):  # before any folder is made
+        raise InputError(f"--resolution: expected 16..8192 pixels per side, got {width}x{height}")
     splits = parse_splits(args.split)
     scene = load_scene(args.scene)
+    if args.seed < 0:
+        raise InputError(f"--seed: expected an integer of at least 0, got {args.seed}")
     if args.frames < 1:
         raise InputError(f"--frames: expected at least 1, got {args.frames}")
     workers = args.workers if args.workers is not None else default_workers()
     if workers < 1:
         raise InputError(f"--workers: expected at least 1, got {workers}")
-    prepare_out_dir(args.out, args.overwrite)
+    prepare_out_dir(args.out, args.overwrite or args.resume,
+                    also=", or --resume to continue an interrupted run")
     print(f"synth: scene {scene.name!r} ({resolve_scene_path(args.scene)}), {args.frames} "
           f"frame(s) at {width}x{height}, seed {args.seed}, "
           f"{'sequence, ' if args.sequence else ''}{workers} worker(s)")
     job = SynthJob(out_dir=args.out, frames=args.frames, seed=args.seed, scene=scene,
                    width=width, height=height, splits=splits, sequence=args.sequence,
                    workers=workers)
-    result = synthesize(job, progress=not args.no_progress and sys.stderr.isatty())
+    try:
+        result = synthesize(job, progress=not args.no_progress and sys.stderr.isatty(),
+                            resume=args.resume)
+    except SynthInterrupted as stop:
+        print(f"synth: interrupted; {args.out}/dataset.yaml lists the {stop.done} of {stop.total} "
+              f"frame(s) finished (readable as a dataset); continue with the same command and "
+              "--resume", file=sys.stderr)
+        raise
     print("class pixel frequencies [%] (cf. thesis table 4.2):")
     print(result.table, end="")
     print(f"synth: {result.frames} frames at {width}x{height} in {result.seconds:.1f} s = "

@@ -29,39 +29,18 @@ from typing import Any
 import yaml
 
 from edgeseg.atomic import atomic_write_text
-from edgeseg.errors import InputError
+from edgeseg.config.loader import read_utf8
+from edgeseg.errors import EdgesegError, InputError
 from edgeseg.geometry.camera import Intrinsics
+
+# The class palette lives with the other pictures (the runtime colours its results with it).
+from edgeseg.reports.visualize import CLASS_COLOURS_RGB, IGNORE_COLOUR_RGB, default_colours  # noqa: F401
 
 FORMAT_NAME = "edgeseg-rgbd"
 FORMAT_VERSION = 1
 DATASET_FILE = "dataset.yaml"
 RGB_DIR, DEPTH_DIR, LABEL_DIR = "rgb", "depth", "label"
 RGB_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-# Label colours for the thesis's classes (the thesis's figures do not define a palette in
-# its text; these are ours, chosen to be distinct). Unknown names get a generated colour.
-CLASS_COLOURS_RGB = {
-    "ground": (128, 64, 128),
-    "pallet": (255, 160, 0),
-    "person": (220, 20, 60),
-    "forklift": (0, 90, 230),
-    "marker": (0, 240, 240),
-    "void": (40, 40, 40),
-}
-IGNORE_COLOUR_RGB = (255, 255, 255)
-
-
-def default_colours(names: list[str] | tuple[str, ...]) -> list[tuple[int, int, int]]:
-    """A colour per class name: the table above, else a deterministic hash-based one."""
-    colours = []
-    for i, name in enumerate(names):
-        if name in CLASS_COLOURS_RGB:
-            colours.append(CLASS_COLOURS_RGB[name])
-        else:
-            h = (i * 2654435761) & 0xFFFFFF
-            colours.append(((h >> 16) & 255, (h >> 8) & 255, h & 255))
-    return colours
-
 
 @dataclass(frozen=True)
 class FrameRecord:
@@ -140,12 +119,25 @@ def read_dataset_info(root: str | Path) -> DatasetInfo:
     Frames without a ``frames:`` list are discovered from ``rgb/``; their depth and label
     files are expected under the same stem (checked by the validator, not here).
     """
+    try:
+        return _read_dataset_info(Path(root))
+    except EdgesegError:
+        raise
+    except (TypeError, ValueError, AttributeError, KeyError) as err:
+        # A value of the wrong kind somewhere in the YAML (a list for a number, text for an
+        # index, ...): the file is at fault, not the program.
+        raise InputError(f"{Path(root) / DATASET_FILE}: expected the {FORMAT_NAME} format, got "
+                         f"{type(err).__name__}: {err}") from None
+
+
+def _read_dataset_info(root: Path) -> DatasetInfo:
     root = Path(root)
     path = root / DATASET_FILE
     if not path.is_file():
         raise InputError(f"{root}: expected a dataset folder with {DATASET_FILE}, got none")
+    text = read_utf8(path, InputError)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
         raise InputError(f"{path}: not valid YAML ({err})") from None
     if not isinstance(data, dict):

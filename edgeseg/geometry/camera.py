@@ -78,6 +78,25 @@ def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
     return points
 
 
+def mask_invalid_points(points: np.ndarray) -> tuple[np.ndarray, int]:
+    """(points, n) with every point that no depth camera can measure set to NaN in x, y and z:
+    a coordinate ±inf (some drivers' "out of range"), or z ≤ 0 (on or behind the camera).
+    ``n`` counts the points changed. The array comes back unchanged (no copy) when
+    there are none, which two fast passes establish.
+
+    points: float32 (H, W, 3), camera frame, metres.
+    """
+    check_points(points)
+    z = points[..., 2]
+    if not (np.isinf(points).any() or np.less_equal(z, 0).any()):
+        return points, 0
+    bad = ~(np.isfinite(points).all(axis=2) & (z > 0))
+    count = int(np.count_nonzero(bad & ~np.isnan(z)))  # NaN z: already "no return"
+    cleaned = points.copy()
+    cleaned[bad] = np.nan
+    return cleaned, count
+
+
 def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
     """Ray directions ((u - cx) / fx, (v - cy) / fy, 1) of every pixel (u, v), float32
     (H, W, 3), camera frame: a point at depth z on pixel (u, v) is z times its ray."""

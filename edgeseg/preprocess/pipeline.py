@@ -17,6 +17,7 @@ import numpy as np
 from edgeseg.config.schema import EncodingConfig, GroundConfig
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import mask_invalid_points
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.depth_encoding import EncodedDepth, encode_depth
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, PlaneFit, fit_ground_plane
@@ -32,12 +33,14 @@ PLANE_POLICIES: tuple[str, ...] = ("per_frame", "per_sequence")
 @dataclass(frozen=True)
 class PreprocessedFrame:
     """A frame's encoded depth, the plane used, its fit (None when the plane was reused or
-    recorded with the frame) and stage times in milliseconds (``plane_ms``, ``encode_ms``)."""
+    recorded with the frame), stage times in milliseconds (``plane_ms``, ``encode_ms``) and
+    how many points were set to "no return" because no camera can measure them (±inf, z ≤ 0)."""
 
     encoded: EncodedDepth
     plane: GroundPlane
     fit: PlaneFit | None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    invalid_points: int = 0
 
     @property
     def plane_fitted(self) -> bool:
@@ -102,14 +105,22 @@ class FramePreprocessor:
         return replace(frame, ground_plane=self.ground_plane(frame)[0])
 
     def process(self, frame: Frame) -> PreprocessedFrame:
-        """Encode one frame's depth; the plane is recorded, fitted or reused as configured."""
+        """Encode one frame's depth; the plane is recorded, fitted or reused as configured.
+
+        Points no camera can measure (±inf, z ≤ 0: ``mask_invalid_points``) count as no
+        return, like NaN; ``invalid_points`` in the result says how many there were.
+        """
         t0 = time.perf_counter()
+        points, invalid = mask_invalid_points(frame.points)
+        if invalid:
+            frame = replace(frame, points=points)
         plane, fit = self.ground_plane(frame)
         t1 = time.perf_counter()
-        encoded = encode_depth(frame.points, plane, self.encoding)
+        encoded = encode_depth(points, plane, self.encoding)
         t2 = time.perf_counter()
         return PreprocessedFrame(encoded, plane, fit,
-                                 {"plane_ms": (t1 - t0) * 1e3, "encode_ms": (t2 - t1) * 1e3})
+                                 {"plane_ms": (t1 - t0) * 1e3, "encode_ms": (t2 - t1) * 1e3},
+                                 invalid_points=invalid)
 
     def network_input(self, frame: Frame) -> NetworkInput:
         """The network input of one frame (points + RGB): the only frame → network path."""

@@ -7,6 +7,31 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+# Label colours for the thesis's classes (the thesis's figures do not define a palette in
+# its text; these are ours, chosen to be distinct). Unknown names get a generated colour.
+CLASS_COLOURS_RGB = {
+    "ground": (128, 64, 128),
+    "pallet": (255, 160, 0),
+    "person": (220, 20, 60),
+    "forklift": (0, 90, 230),
+    "marker": (0, 240, 240),
+    "void": (40, 40, 40),
+}
+IGNORE_COLOUR_RGB = (255, 255, 255)
+
+
+def default_colours(names: list[str] | tuple[str, ...]) -> list[tuple[int, int, int]]:
+    """A colour per class name: the table above, else a deterministic hash-based one."""
+    colours = []
+    for i, name in enumerate(names):
+        if name in CLASS_COLOURS_RGB:
+            colours.append(CLASS_COLOURS_RGB[name])
+        else:
+            h = (i * 2654435761) & 0xFFFFFF
+            colours.append(((h >> 16) & 255, (h >> 8) & 255, h & 255))
+    return colours
+
+
 
 def colorize(values_u8: np.ndarray, missing: np.ndarray | None = None) -> np.ndarray:
     """Turbo-colourise an 8-bit (H, W) image to uint8 RGB (H, W, 3); ``missing`` pixels black."""

@@ -15,10 +15,11 @@ from edgeseg.reports.report import environment_info, write_json
 from edgeseg.synth.dataset_writer import SynthJob, SynthResult, generate_dataset
 
 
-def synthesize(job: SynthJob, *, progress: bool = True) -> SynthResult:
+def synthesize(job: SynthJob, *, progress: bool = True, resume: bool = False) -> SynthResult:
     """Generate ``job`` into ``job.out_dir`` (existing, empty or allowed to overwrite) and
-    write its ``preview.png`` and ``synth.json``."""
-    result = generate_dataset(job, progress=progress)
+    write its ``preview.png`` and ``synth.json``. resume: keep the frames an interrupted run
+    finished (``SynthInterrupted`` leaves a readable ``dataset.yaml`` of them)."""
+    result = generate_dataset(job, progress=progress, resume=resume)
     reader = DatasetReader(job.out_dir, validate=False)
     atomic_write_png(job.out_dir / "preview.png",
                      frame_preview(reader[0], default_colours(reader.info.class_names)))
