@@ -5,10 +5,16 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from edgeseg.cli.common import prepare_out_dir
 from edgeseg.errors import InputError
+
+if TYPE_CHECKING:
+    from edgeseg.robot.recording import SequenceFrame
+    from edgeseg.synth.scene_config import SceneConfig
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +24,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Render procedural warehouse scenes (Open3D ray casting) with a Kinect v2-like "
                     "camera on a trolley: rgb/, depth/ (uint16 mm, 0 = no return), label/ PNGs "
                     "and dataset.yaml. Same seed and scene YAML give byte-identical files.")
-    p.add_argument("--out", type=Path, required=True, help="output folder (new or empty)")
+    p.add_argument("--out", type=Path, help="output folder (new or empty)")
+    p.add_argument("--bag", type=Path, default=None,
+                   help="with --sequence: write the sequence as a bag instead (.bag: ROS 1, else a "
+                        "ROS 2 folder): colour, 16UC1 depth + CameraInfo a few ms later, "
+                        "ground-truth labels and the camera pose")
     p.add_argument("--frames", type=int, required=True, help="number of frames")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--scene", default="warehouse",
@@ -45,8 +55,56 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
+# Bag stamps start here (2023-11-14): ROS 1 treats a zero stamp as "unset".
+BAG_START_NS = 1_700_000_000 * 1_000_000_000
+
+
+def _sequence_frames(scene: SceneConfig, seed: int, count: int, width: int, height: int
+                     ) -> Iterator[SequenceFrame]:
+    """The generator's sequence frames, one at a time, as frames to record."""
+    from edgeseg.robot.recording import SequenceFrame, rotation_to_quaternion
+    from edgeseg.synth.dataset_writer import render_indexed_frame
+
+    for index in range(count):
+        frame, t, _ = render_indexed_frame(scene, seed=seed, index=index, width=width,
+                                           height=height, sequence=True, sequence_frames=count)
+        pose = (tuple(float(v) for v in frame.pose.position),
+                rotation_to_quaternion(frame.pose.rotation))
+        yield SequenceFrame(stamp_ns=BAG_START_NS + int(round(t * 1e9)), rgb=frame.rgb,
+                            depth_m=frame.depth_m, intrinsics=frame.intrinsics,
+                            labels=frame.labels, pose=pose)
+
+
+def run_bag(args: argparse.Namespace) -> int:
+    """``synth --sequence --bag OUT``: render the sequence straight into a bag."""
+    from tqdm import tqdm
+
+    from edgeseg.robot.recording import write_sequence_bag
+    from edgeseg.synth.scene_config import load_scene
+
+    if not args.sequence:
+        raise InputError("--bag: expected --sequence (a bag records one sequence), got none")
+    if args.out is not None:
+        raise InputError("expected --out (a dataset folder) or --bag, got both")
+    width, height = parse_resolution(args.resolution)
+    scene = load_scene(args.scene)
+    if args.frames < 1:
+        raise InputError(f"--frames: expected at least 1, got {args.frames}")
+    frames = tqdm(_sequence_frames(scene, args.seed, args.frames, width, height),
+                  total=args.frames, desc="synth", unit="frame",
+                  disable=args.no_progress or not sys.stderr.isatty())
+    count = write_sequence_bag(args.bag, frames, overwrite=args.overwrite)
+    print(f"synth: {count} frames of scene {scene.name!r} at {width}x{height}, seed {args.seed}, "
+          f"written to the bag {args.bag}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Generate the dataset, print class frequencies and the throughput."""
+    if args.bag is not None:
+        return run_bag(args)
+    if args.out is None:
+        raise InputError("expected --out (a dataset folder) or --sequence --bag, got neither")
     from edgeseg.atomic import atomic_write_png
     from edgeseg.data.format import default_colours
     from edgeseg.data.preview import frame_preview

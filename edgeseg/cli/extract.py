@@ -1,0 +1,60 @@
+"""``edgeseg extract``: synchronised frames of a bag → a dataset folder to annotate."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from edgeseg.cli.common import prepare_out_dir
+from edgeseg.errors import InputError
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """Register ``extract``."""
+    p = sub.add_parser(
+        "extract", help="pull synchronised RGB-D frames from a bag into a dataset folder",
+        description="Pair colour and depth like `edgeseg run`, keep every Nth frame or one per "
+                    "D metres of camera motion, and write rgb/, depth/, label/ PNGs and "
+                    "dataset.yaml (labels from --label-topic, else 255 = to annotate).")
+    p.add_argument("--bag", type=Path, required=True, help="input bag (.bag, .db3, .mcap, folder)")
+    p.add_argument("--out", type=Path, required=True, help="output dataset folder (new or empty)")
+    choose = p.add_mutually_exclusive_group()
+    choose.add_argument("--every", type=int, default=None, metavar="N", help="keep every Nth frame")
+    choose.add_argument("--min-motion-m", type=float, default=None, metavar="D",
+                        help="keep a frame when the camera moved D metres since the last kept")
+    p.add_argument("--pose-topic", help="PoseStamped/Odometry topic for --min-motion-m "
+                                        "(default: the bag's only one)")
+    p.add_argument("--label-topic", help="mono8 label Image topic stamped like the colour images")
+    p.add_argument("--image-topic", help="colour sensor_msgs/Image topic")
+    p.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
+    p.add_argument("--depth-topic", help="depth sensor_msgs/Image topic")
+    p.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
+    p.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
+    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
+                   help="metres per raw depth unit, input and output (default 0.001)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="allow writing into a folder that already holds files")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Extract and print what was kept."""
+    from edgeseg.robot.extract import ExtractJob, extract_frames
+    from edgeseg.robot.source import TopicSelection
+
+    if not args.bag.exists():
+        raise InputError(f"--bag: expected an existing bag, got {args.bag} (no such file)")
+    prepare_out_dir(args.out, args.overwrite)
+    job = ExtractJob(bag=args.bag, out=args.out,
+                     topics=TopicSelection(args.image_topic, args.cloud_topic, args.depth_topic,
+                                           args.camera_info_topic),
+                     slop_ms=args.slop_ms, every=args.every, min_motion_m=args.min_motion_m,
+                     pose_topic=args.pose_topic, label_topic=args.label_topic,
+                     depth_scale_m=args.depth_scale)
+    summary = extract_frames(job, progress=not args.no_progress and sys.stderr.isatty())
+    print(f"extract: kept {summary.frames_kept} of {summary.frames_seen} frames "
+          f"({summary.frames_labelled} with labels; {summary.unmatched} unmatched messages, "
+          f"{summary.dropped} dropped); wrote {summary.out}")
+    return 0

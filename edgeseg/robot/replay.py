@@ -1,0 +1,280 @@
+"""Replay a bag through a segmenter and record the results as a bag (thesis § 4.5's
+"Segmenter" + "Visualizer" nodes, offline).
+
+For every synchronised frame the output bag gets, stamped like its input:
+
+- ``<prefix>/labels``  ``sensor_msgs/Image`` mono8 (colour header)
+- ``<prefix>/overlay`` ``sensor_msgs/Image`` rgb8 (colour header)
+- ``<prefix>/cloud``   ``sensor_msgs/PointCloud2`` organized xyz + rgb (cloud/depth header)
+- ``<prefix>/objects`` ``visualization_msgs/MarkerArray`` (cloud/depth header)
+
+The output is written by ``BagWriter``: a damaged input, an error or Ctrl-C still leaves a
+complete bag of every frame processed before it. Summary: frames processed, unmatched and
+dropped, and per-stage latency; JSON + Markdown beside the output bag.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from edgeseg.errors import EdgesegError, InputError
+from edgeseg.robot.bag import BagReader, BagWriter
+from edgeseg.robot.messages import (
+    CLOUD,
+    IMAGE,
+    MARKER_ARRAY,
+    coloured_cloud_message,
+    label_message,
+    marker_array_message,
+    overlay_message,
+)
+from edgeseg.robot.ros1_scan import BagError
+from edgeseg.robot.segment import FrameSegmenter
+from edgeseg.robot.source import BagFrameSource, SourceStats, TopicSelection, resolve_topics
+from edgeseg.robot.stats import LatencyStats
+
+
+@dataclass(frozen=True)
+class OutputTopics:
+    """Names of the four output topics."""
+
+    labels: str = "/edgeseg/labels"
+    overlay: str = "/edgeseg/overlay"
+    cloud: str = "/edgeseg/cloud"
+    objects: str = "/edgeseg/objects"
+
+    @classmethod
+    def under(cls, prefix: str) -> OutputTopics:
+        """The four topics below ``prefix`` (e.g. ``/edgeseg``)."""
+        p = "/" + prefix.strip("/")
+        return cls(f"{p}/labels", f"{p}/overlay", f"{p}/cloud", f"{p}/objects")
+
+
+@dataclass(frozen=True)
+class ReplayJob:
+    """A replay: input bag, output bag, topics, pairing tolerance.
+
+    slop_ms: the largest stamp difference of a colour/depth pair. queue_size: messages per
+    topic the synchroniser keeps waiting. storage: ROS 2 output storage (None: like the
+    input). colours: RGB per class for the markers (None: the segmenter's).
+    """
+
+    bag: Path
+    out: Path
+    topics: TopicSelection = TopicSelection()
+    slop_ms: float = 30.0
+    queue_size: int = 10
+    depth_scale_m: float = 0.001
+    output_topics: OutputTopics = OutputTopics()
+    storage: str | None = None
+    overwrite: bool = False
+    colours: tuple[tuple[int, int, int], ...] | None = None
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay did. ``stages`` are per-frame latencies (ms); ``outside_share`` is the
+    fraction of wall time spent outside the segmenter (bag I/O, conversion, writing)."""
+
+    bag: str
+    out: str
+    topics: dict[str, str | None]
+    frames_processed: int = 0
+    unmatched: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    messages_read: dict[str, int] = field(default_factory=dict)
+    messages_written: int = 0
+    wall_s: float = 0.0
+    segment_s: float = 0.0
+    read_s: float = 0.0
+    convert_s: float = 0.0
+    stages: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    interrupted: bool = False
+    error: str | None = None
+
+    @property
+    def frames_per_s(self) -> float:
+        """Processed frames per wall-clock second."""
+        return self.frames_processed / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def outside_share(self) -> float:
+        """Share of wall time outside the segmenter call."""
+        return max(0.0, 1.0 - self.segment_s / self.wall_s) if self.wall_s > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        return {"bag": self.bag, "out": self.out, "topics": self.topics,
+                "frames_processed": self.frames_processed, "unmatched": self.unmatched,
+                "dropped": self.dropped, "messages_read": self.messages_read,
+                "messages_written": self.messages_written, "wall_s": round(self.wall_s, 3),
+                "frames_per_s": round(self.frames_per_s, 3),
+                "segment_s": round(self.segment_s, 3), "read_s": round(self.read_s, 3),
+                "convert_s": round(self.convert_s, 3),
+                "outside_share": round(self.outside_share, 4), "stages": self.stages,
+                "interrupted": self.interrupted, "error": self.error,
+                "environment": {"python": platform.python_version(),
+                                "machine": platform.machine(), "processor": platform.processor()}}
+
+    def markdown(self) -> str:
+        """A Markdown report: counts and the per-stage latency table."""
+        lines = [f"# edgeseg run: {self.bag}", "",
+                 f"- output: {self.out}",
+                 f"- frames processed: {self.frames_processed}; unmatched messages: "
+                 f"{self.unmatched}; dropped frames: {sum(self.dropped.values())}"
+                 + (f" ({', '.join(f'{k}: {v}' for k, v in self.dropped.items())})"
+                    if self.dropped else ""),
+                 f"- {self.frames_per_s:.2f} frames/s; outside the segmenter: "
+                 f"{100 * self.outside_share:.1f} % of {self.wall_s:.2f} s",
+                 *(["- interrupted (Ctrl-C)"] if self.interrupted else []),
+                 *([f"- stopped by: {self.error}"] if self.error else []), "",
+                 "| stage | frames | mean ms | p50 ms | p95 ms | max ms |",
+                 "|---|---:|---:|---:|---:|---:|"]
+        for name, s in self.stages.items():
+            lines.append(f"| {name} | {s['count']} | {s['mean_ms']:.2f} | {s['p50_ms']:.2f} | "
+                         f"{s['p95_ms']:.2f} | {s['max_ms']:.2f} |")
+        return "\n".join(lines) + "\n"
+
+
+def summary_paths(out: Path) -> tuple[Path, Path]:
+    """Where the JSON and Markdown summaries of a replay to ``out`` go (beside it)."""
+    return out.with_name(out.name + ".summary.json"), out.with_name(out.name + ".summary.md")
+
+
+def replay_bag(job: ReplayJob, segment: FrameSegmenter, *, progress: bool = True,
+               colours: tuple[tuple[int, int, int], ...] | None = None) -> ReplaySummary:
+    """Replay ``job.bag`` through ``segment`` into ``job.out``; returns the summary.
+
+    Ctrl-C stops after the current frame: the summary says ``interrupted`` and the output
+    bag is complete. A bag damaged mid-way raises ``BagError`` after the output bag of the
+    frames before the damage has been closed (the summary's ``error`` says where).
+    """
+    from tqdm import tqdm
+
+    if job.slop_ms < 0:
+        raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
+    colours = job.colours or colours or getattr(segment, "colours", None)
+    if colours is None:
+        raise InputError("expected class colours for the markers (ReplayJob.colours), got none")
+    clock = time.perf_counter
+    start = clock()
+    with BagReader(job.bag) as reader:
+        topics = resolve_topics(reader.topics, job.topics)
+        summary = ReplaySummary(str(job.bag), str(job.out),
+                                {"image": topics.image, "cloud": topics.cloud,
+                                 "depth": topics.depth, "camera_info": topics.camera_info})
+        source = BagFrameSource(reader, topics, slop_ns=int(round(job.slop_ms * 1e6)),
+                                queue_size=job.queue_size, depth_scale_m=job.depth_scale_m)
+        storage = job.storage or reader.storage
+        # input: reading, deserializing, pairing and converting the messages of one frame.
+        stages = {name: LatencyStats() for name in ("input", "segment", "encode", "write")}
+        sub_stages: dict[str, LatencyStats] = {}
+        out_topics = job.output_topics
+        total = _expected_frames(reader, topics)
+        bar = tqdm(total=total, desc="run", unit="frame", disable=not progress)
+        writer = BagWriter(job.out, storage=storage, overwrite=job.overwrite)
+        try:
+            with writer:
+                kit = writer.kit
+                for name, msgtype in ((out_topics.labels, IMAGE), (out_topics.overlay, IMAGE),
+                                      (out_topics.cloud, CLOUD),
+                                      (out_topics.objects, MARKER_ARRAY)):
+                    writer.topic(name, msgtype)
+                frames = iter(source)
+                try:
+                    while True:
+                        t_in = clock()
+                        synced = next(frames, None)
+                        t0 = clock()
+                        if synced is None:
+                            break
+                        stages["input"].add((t0 - t_in) * 1e3)
+                        try:
+                            result = segment(synced.frame)
+                        except EdgesegError as err:  # e.g. no ground plane in this frame
+                            reason = str(err).split(", got")[0]
+                            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+                            summary.segment_s += clock() - t0
+                            bar.update(1)
+                            continue
+                        t1 = clock()
+                        messages = (
+                            (out_topics.labels,
+                             label_message(kit, synced.colour_header, result.labels)),
+                            (out_topics.overlay,
+                             overlay_message(kit, synced.colour_header, result.overlay)),
+                            (out_topics.cloud,
+                             coloured_cloud_message(kit, synced.geometry_header, result.points,
+                                                    result.colours)),
+                            (out_topics.objects,
+                             marker_array_message(kit, synced.geometry_header, result.objects,
+                                                  colours)))
+                        t2 = clock()
+                        for name, msg in messages:
+                            writer.write(name, synced.log_time_ns, msg)
+                        t3 = clock()
+                        summary.segment_s += t1 - t0
+                        stages["segment"].add((t1 - t0) * 1e3)
+                        stages["encode"].add((t2 - t1) * 1e3)
+                        stages["write"].add((t3 - t2) * 1e3)
+                        for key, ms in result.timings_ms.items():
+                            sub_stages.setdefault(key, LatencyStats()).add(ms)
+                        summary.frames_processed += 1
+                        bar.update(1)
+                except KeyboardInterrupt:
+                    summary.interrupted = True
+                except BagError as err:
+                    summary.error = str(err)
+        finally:
+            bar.close()
+            summary.wall_s = clock() - start
+            _finish(summary, source.stats, stages, sub_stages, writer.messages_written)
+            _write_summary(job.out, summary)
+    if summary.error is not None:
+        raise BagError(f"{summary.error}; the output bag {job.out} holds the "
+                       f"{summary.frames_processed} frames processed before it")
+    return summary
+
+
+def _expected_frames(reader: BagReader, topics: TopicSelection) -> int | None:
+    """The progress bar's total: the colour (or cloud) message count, when the index has it."""
+    return reader.message_counts().get(topics.image or topics.geometry)
+
+
+def _finish(summary: ReplaySummary, stats: SourceStats, stages: dict[str, LatencyStats],
+            sub_stages: dict[str, LatencyStats], written: int) -> None:
+    summary.unmatched = stats.unmatched
+    for reason, count in stats.dropped.items():
+        summary.dropped[reason] = summary.dropped.get(reason, 0) + count
+    summary.messages_read = dict(stats.messages)
+    summary.messages_written = written
+    summary.read_s = stats.read_s
+    summary.convert_s = stats.convert_s
+    summary.stages = {
+        **{name: s.to_dict() for name, s in stages.items()},
+        **{f"segment.{name.removesuffix('_ms')}": s.to_dict() for name, s in sub_stages.items()},
+    }
+
+
+def _write_summary(out: Path, summary: ReplaySummary) -> None:
+    import json
+
+    from edgeseg.atomic import atomic_write_text
+
+    json_path, md_path = summary_paths(out)
+    atomic_write_text(json_path, json.dumps(summary.to_dict(), indent=2) + "\n")
+    atomic_write_text(md_path, summary.markdown())
+
+
+def replay_bag_with_model(job: ReplayJob, model: str | Path, *, ground: Any = None,
+                          threads: int | None = None, progress: bool = True) -> ReplaySummary:
+    """``replay_bag`` with the ONNX model at ``model`` (the one place the robot code picks its
+    segmenter). ground: a ``GroundConfig`` for the rig (None: the model profile's)."""
+    from edgeseg.robot.segment import OnnxFrameSegmenter
+
+    segmenter = OnnxFrameSegmenter(model, ground=ground, threads=threads)
+    return replay_bag(job, segmenter, progress=progress)
