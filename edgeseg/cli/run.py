@@ -69,4 +69,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"run: {summary.frames_processed} frames at {summary.frames_per_s:.2f} frames/s, "
           f"{100 * summary.outside_share:.1f} % of the time outside the segmenter; wrote {out} "
           f"and {summary_paths(out)[0]}")
-    return 130 if summary.interrupted else 0
+    if summary.interrupted:
+        print(f"edgeseg run: interrupted; {out} holds the {summary.frames_processed} frames "
+              "processed before Ctrl-C", file=sys.stderr)
+        return 130
+    return 0

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from edgeseg.atomic import atomic_write_png
-from edgeseg.camera import fit_intrinsics, points_to_depth
 from edgeseg.data.format import (
     DEPTH_DIR,
     FORMAT_NAME,
@@ -33,6 +32,7 @@ from edgeseg.data.format import (
     write_dataset_yaml,
 )
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import fit_intrinsics, points_to_depth
 from edgeseg.io.depth_png import write_depth_png
 from edgeseg.robot.bag import BagReader
 from edgeseg.robot.kit import header_stamp_ns, stamp_to_ns

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.camera import Intrinsics
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.robot.kit import MessageKit
 
 IMAGE, CLOUD, CAMERA_INFO = ("sensor_msgs/msg/Image", "sensor_msgs/msg/PointCloud2",
@@ -27,6 +27,8 @@ MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
 _FLOAT32, _UINT32 = 7, 6
 _COLOUR_ENCODINGS = ("rgb8", "bgr8", "mono8", "rgba8", "bgra8")
 _DEPTH_ENCODINGS = ("16UC1", "mono16", "32FC1")
+# rviz does not draw a box with a zero side: a flat object's box is at least this thick.
+MIN_MARKER_SIDE_M = 0.01
 
 
 def _image_array(msg: Any, channels: int, dtype: np.dtype) -> np.ndarray:
@@ -207,7 +209,8 @@ def marker_array_message(kit: MessageKit, header: Any, objects: Sequence[Detecte
                          colours_rgb: Sequence[tuple[int, int, int]], *,
                          namespace: str = "edgeseg", lifetime_s: float = 0.5) -> Any:
     """A ``visualization_msgs/MarkerArray``: a DELETEALL, then per object a translucent CUBE
-    (its box) and a TEXT_VIEW_FACING label above it, in the input's frame."""
+    (its box, sides at least ``MIN_MARKER_SIDE_M``) and a TEXT_VIEW_FACING label above it,
+    in the input's frame."""
     marker_cls = kit.cls("visualization_msgs/msg/Marker")
     point = kit.cls("geometry_msgs/msg/Point")
     quat = kit.cls("geometry_msgs/msg/Quaternion")
@@ -235,7 +238,7 @@ def marker_array_message(kit: MessageKit, header: Any, objects: Sequence[Detecte
                       (0.0, 0.0, 0.0, 0.0))]
     for i, obj in enumerate(objects):
         r, g, b = (c / 255.0 for c in colours_rgb[obj.class_id])
-        size = tuple(max(float(e), 0.01) for e in obj.extent_m)
+        size = tuple(max(float(e), MIN_MARKER_SIDE_M) for e in obj.extent_m)
         markers.append(marker(2 * i + 1, marker_cls.CUBE, marker_cls.ADD, obj.centroid_m, size,
                               (r, g, b, 0.5)))
         # y points down in the optical frame: "above" the box is -y.

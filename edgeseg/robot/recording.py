@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.camera import Intrinsics
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.robot.bag import BagWriter
 from edgeseg.robot.kit import MessageKit
 from edgeseg.robot.messages import CAMERA_INFO, CLOUD, IMAGE, coloured_cloud_message, image_message

@@ -20,9 +20,9 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from edgeseg.camera import depth_to_points
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
+from edgeseg.geometry.camera import depth_to_points
 from edgeseg.robot.bag import BagReader
 from edgeseg.robot.kit import header_stamp_ns
 from edgeseg.robot.messages import (
