@@ -17,7 +17,6 @@ from edgeseg.robot.messages import (
     camera_info_to_intrinsics,
     cloud_to_arrays,
     coloured_cloud_message,
-    image_message,
     image_to_depth_m,
     image_to_rgb,
     label_message,

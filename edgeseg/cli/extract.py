@@ -46,13 +46,13 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.bag.exists():
         raise InputError(f"--bag: expected an existing bag, got {args.bag} (no such file)")
-    prepare_out_dir(args.out, args.overwrite)
     job = ExtractJob(bag=args.bag, out=args.out,
                      topics=TopicSelection(args.image_topic, args.cloud_topic, args.depth_topic,
                                            args.camera_info_topic),
                      slop_ms=args.slop_ms, every=args.every, min_motion_m=args.min_motion_m,
                      pose_topic=args.pose_topic, label_topic=args.label_topic,
                      depth_scale_m=args.depth_scale)
+    prepare_out_dir(args.out, args.overwrite)
     summary = extract_frames(job, progress=not args.no_progress and sys.stderr.isatty())
     print(f"extract: kept {summary.frames_kept} of {summary.frames_seen} frames "
           f"({summary.frames_labelled} with labels; {summary.unmatched} unmatched messages, "

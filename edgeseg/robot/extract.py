@@ -62,6 +62,15 @@ class ExtractJob:
     depth_scale_m: float = 0.001
     class_names: Sequence[str] = DEFAULT_CLASSES
 
+    def __post_init__(self) -> None:
+        if self.every is not None and self.min_motion_m is not None:
+            raise InputError("expected --every or --min-motion-m, got both")
+        if self.every is not None and self.every < 1:
+            raise InputError(f"--every: expected at least 1, got {self.every}")
+        if self.min_motion_m is not None and not self.min_motion_m > 0:
+            raise InputError(f"--min-motion-m: expected a positive distance, got "
+                             f"{self.min_motion_m}")
+
 
 @dataclass(frozen=True)
 class ExtractSummary:
@@ -85,12 +94,6 @@ def extract_frames(job: ExtractJob, *, progress: bool = True) -> ExtractSummary:
     """Extract ``job.bag``'s selected frames into ``job.out`` (an empty or new folder)."""
     from tqdm import tqdm
 
-    if job.every is not None and job.min_motion_m is not None:
-        raise InputError("expected --every or --min-motion-m, got both")
-    if job.every is not None and job.every < 1:
-        raise InputError(f"--every: expected at least 1, got {job.every}")
-    if job.min_motion_m is not None and not job.min_motion_m > 0:
-        raise InputError(f"--min-motion-m: expected a positive distance, got {job.min_motion_m}")
     out = Path(job.out)
     for sub in (RGB_DIR, DEPTH_DIR, LABEL_DIR):
         (out / sub).mkdir(parents=True, exist_ok=True)
