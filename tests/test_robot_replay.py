@@ -239,8 +239,8 @@ def test_streaming_memory_stays_bounded(tmp_path, name):
     assert size > 20_000_000
     tracemalloc.start()
     try:
-        summary = replay_bag(ReplayJob(bag=tmp_path / name, out=tmp_path / f"out_{name}",
-                                       colours=((0, 0, 0),)), _quick_result, progress=False)
+        summary = replay_bag(ReplayJob(bag=tmp_path / name, out=tmp_path / f"out_{name}"),
+                             _quick_result, colours=((0, 0, 0),), progress=False)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()

@@ -15,8 +15,12 @@ dropped, and per-stage latency; JSON + Markdown beside the output bag.
 
 from __future__ import annotations
 
+import contextlib
 import platform
+import signal
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,8 +37,14 @@ from edgeseg.robot.messages import (
     overlay_message,
 )
 from edgeseg.robot.ros1_scan import BagError
-from edgeseg.robot.segment import FrameSegmenter
-from edgeseg.robot.source import BagFrameSource, SourceStats, TopicSelection, resolve_topics
+from edgeseg.robot.segment import FrameResult, FrameSegmenter
+from edgeseg.robot.source import (
+    BagFrameSource,
+    SourceStats,
+    SyncedFrame,
+    TopicSelection,
+    resolve_topics,
+)
 from edgeseg.robot.stats import LatencyStats
 
 
@@ -60,7 +70,7 @@ class ReplayJob:
 
     slop_ms: the largest stamp difference of a colour/depth pair. queue_size: messages per
     topic the synchroniser keeps waiting. storage: ROS 2 output storage (None: like the
-    input). colours: RGB per class for the markers (None: the segmenter's).
+    input).
     """
 
     bag: Path
@@ -72,7 +82,6 @@ class ReplayJob:
     output_topics: OutputTopics = OutputTopics()
     storage: str | None = None
     overwrite: bool = False
-    colours: tuple[tuple[int, int, int], ...] | None = None
 
 
 @dataclass
@@ -145,21 +154,24 @@ def summary_paths(out: Path) -> tuple[Path, Path]:
     return out.with_name(out.name + ".summary.json"), out.with_name(out.name + ".summary.md")
 
 
-def replay_bag(job: ReplayJob, segment: FrameSegmenter, *, progress: bool = True,
-               colours: tuple[tuple[int, int, int], ...] | None = None) -> ReplaySummary:
+def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
+               colours: tuple[tuple[int, int, int], ...] | None = None,
+               progress: bool = True) -> ReplaySummary:
     """Replay ``job.bag`` through ``segment`` into ``job.out``; returns the summary.
 
-    Ctrl-C stops after the current frame: the summary says ``interrupted`` and the output
-    bag is complete. A bag damaged mid-way raises ``BagError`` after the output bag of the
-    frames before the damage has been closed (the summary's ``error`` says where).
+    colours: RGB per class for the object markers (None: the segmenter's ``colours``).
+    Ctrl-C stops after the current frame (a second one at once): the summary says
+    ``interrupted`` and the output bag is complete. A bag damaged mid-way raises
+    ``BagError`` after the output bag of the frames before the damage has been closed (the
+    summary's ``error`` says where).
     """
     from tqdm import tqdm
 
     if job.slop_ms < 0:
         raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
-    colours = job.colours or colours or getattr(segment, "colours", None)
+    colours = colours or getattr(segment, "colours", None)
     if colours is None:
-        raise InputError("expected class colours for the markers (ReplayJob.colours), got none")
+        raise InputError("expected class colours for the markers (colours=...), got none")
     clock = time.perf_counter
     start = clock()
     with BagReader(job.bag) as reader:
@@ -179,53 +191,41 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *, progress: bool = True
         writer = BagWriter(job.out, storage=storage, overwrite=job.overwrite)
         try:
             with writer:
-                kit = writer.kit
                 for name, msgtype in ((out_topics.labels, IMAGE), (out_topics.overlay, IMAGE),
                                       (out_topics.cloud, CLOUD),
                                       (out_topics.objects, MARKER_ARRAY)):
                     writer.topic(name, msgtype)
                 frames = iter(source)
                 try:
-                    while True:
-                        t_in = clock()
-                        synced = next(frames, None)
-                        t0 = clock()
-                        if synced is None:
-                            break
-                        stages["input"].add((t0 - t_in) * 1e3)
-                        try:
-                            result = segment(synced.frame)
-                        except EdgesegError as err:  # e.g. no ground plane in this frame
-                            reason = str(err).split(", got")[0]
-                            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
-                            summary.segment_s += clock() - t0
+                    with _stop_on_sigint() as stop:
+                        while not stop.requested:
+                            t_in = clock()
+                            synced = next(frames, None)
+                            t0 = clock()
+                            if synced is None:
+                                break
+                            stages["input"].add((t0 - t_in) * 1e3)
+                            try:
+                                result = segment(synced.frame)
+                            except EdgesegError as err:  # e.g. no ground plane in this frame
+                                reason = str(err).split(", got")[0]
+                                summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+                                summary.segment_s += clock() - t0
+                                bar.update(1)
+                                continue
+                            t1 = clock()
+                            encode_ms, write_ms = _record(writer, out_topics, synced, result,
+                                                          colours)
+                            summary.segment_s += t1 - t0
+                            stages["segment"].add((t1 - t0) * 1e3)
+                            stages["encode"].add(encode_ms)
+                            stages["write"].add(write_ms)
+                            for key, ms in result.timings_ms.items():
+                                sub_stages.setdefault(key, LatencyStats()).add(ms)
+                            summary.frames_processed += 1
                             bar.update(1)
-                            continue
-                        t1 = clock()
-                        messages = (
-                            (out_topics.labels,
-                             label_message(kit, synced.colour_header, result.labels)),
-                            (out_topics.overlay,
-                             overlay_message(kit, synced.colour_header, result.overlay)),
-                            (out_topics.cloud,
-                             coloured_cloud_message(kit, synced.geometry_header, result.points,
-                                                    result.colours)),
-                            (out_topics.objects,
-                             marker_array_message(kit, synced.geometry_header, result.objects,
-                                                  colours)))
-                        t2 = clock()
-                        for name, msg in messages:
-                            writer.write(name, synced.log_time_ns, msg)
-                        t3 = clock()
-                        summary.segment_s += t1 - t0
-                        stages["segment"].add((t1 - t0) * 1e3)
-                        stages["encode"].add((t2 - t1) * 1e3)
-                        stages["write"].add((t3 - t2) * 1e3)
-                        for key, ms in result.timings_ms.items():
-                            sub_stages.setdefault(key, LatencyStats()).add(ms)
-                        summary.frames_processed += 1
-                        bar.update(1)
-                except KeyboardInterrupt:
+                    summary.interrupted = stop.requested
+                except KeyboardInterrupt:  # the second Ctrl-C
                     summary.interrupted = True
                 except BagError as err:
                     summary.error = str(err)
@@ -238,6 +238,24 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *, progress: bool = True
         raise BagError(f"{summary.error}; the output bag {job.out} holds the "
                        f"{summary.frames_processed} frames processed before it")
     return summary
+
+
+def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame, result: FrameResult,
+            colours: tuple[tuple[int, int, int], ...]) -> tuple[float, float]:
+    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms)."""
+    t0 = time.perf_counter()
+    kit = writer.kit
+    messages = (
+        (topics.labels, label_message(kit, synced.colour_header, result.labels)),
+        (topics.overlay, overlay_message(kit, synced.colour_header, result.overlay)),
+        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, result.points,
+                                              result.colours)),
+        (topics.objects, marker_array_message(kit, synced.geometry_header, result.objects,
+                                              colours)))
+    t1 = time.perf_counter()
+    for name, msg in messages:
+        writer.write(name, synced.log_time_ns, msg)
+    return (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
 
 
 def _expected_frames(reader: BagReader, topics: TopicSelection) -> int | None:
@@ -278,3 +296,29 @@ def replay_bag_with_model(job: ReplayJob, model: str | Path, *, ground: Any = No
 
     segmenter = OnnxFrameSegmenter(model, ground=ground, threads=threads)
     return replay_bag(job, segmenter, progress=progress)
+
+
+class _StopFlag:
+    requested = False
+
+
+@contextlib.contextmanager
+def _stop_on_sigint() -> Iterator[_StopFlag]:
+    """While active, the first SIGINT asks the loop to stop after the current frame (a frame
+    is written whole); a second one raises ``KeyboardInterrupt`` at once. Outside the main
+    thread signals cannot be caught: the flag then never trips and Ctrl-C raises as usual."""
+    flag = _StopFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handle(signum: int, frame: Any) -> None:
+        if flag.requested:
+            raise KeyboardInterrupt
+        flag.requested = True
+
+    previous = signal.signal(signal.SIGINT, handle)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)

@@ -162,6 +162,13 @@ class BagFrameSource:
         self._camera_info: Any = None
 
     def __iter__(self) -> Iterator[SyncedFrame]:
+        try:
+            yield from self._frames()
+        finally:  # also when the bag breaks off: the summary counts what was left unpaired
+            if self.sync is not None:
+                self.stats.sync = self.sync.counts()
+
+    def _frames(self) -> Iterator[SyncedFrame]:
         topics = self.topics
         stream = self.reader.messages(topics.topics() + list(self.extra))
         clock = time.perf_counter
@@ -193,8 +200,6 @@ class BagFrameSource:
             synced = self._convert(colour, geometry, max(colour_time, geometry_time))
             if synced is not None:
                 yield synced
-        if self.sync is not None:
-            self.stats.sync = self.sync.counts()
 
     def _convert(self, colour: Any, geometry: Any, log_time_ns: int) -> SyncedFrame | None:
         t0 = time.perf_counter()
