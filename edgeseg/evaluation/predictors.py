@@ -16,7 +16,8 @@ from edgeseg.config.schema import Profile
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
-from edgeseg.runtime.segmenter import OnnxSegmenter
+from edgeseg.runtime.config import RuntimeConfig
+from edgeseg.runtime.segmenter import Segmenter
 
 
 class Predictor(Protocol):
@@ -31,16 +32,21 @@ class Predictor(Protocol):
 
 
 class OnnxPredictor:
-    """An exported model on ONNX Runtime (``edgeseg.runtime.segmenter``), no torch."""
+    """An exported model through the edge runtime (``edgeseg.runtime.Segmenter``), no torch:
+    the stages a robot runs (scale, CRF stage, upsample), so eval measures what ships. Frames
+    are independent (one plane fit per frame without a recorded plane, as in training)."""
 
     kind = "onnx"
 
-    def __init__(self, path: str | Path, threads: int | None = None) -> None:
-        self.segmenter = OnnxSegmenter(path, threads=threads, plane_policy="per_frame")
+    def __init__(self, path: str | Path, threads: int | None = None,
+                 config: RuntimeConfig | None = None) -> None:
+        config = config or RuntimeConfig(engine="onnxruntime", threads=threads,
+                                         plane_policy="per_frame")
+        self.segmenter = Segmenter.from_onnx(path, config)
         self.profile = self.segmenter.profile
 
     def predict(self, frame: Frame) -> np.ndarray:
-        return self.segmenter.segment(frame).labels
+        return self.segmenter(frame).labels
 
 
 class CheckpointPredictor:
