@@ -13,7 +13,6 @@ from edgeseg.robot.messages import (
     CLOUD,
     IMAGE,
     MARKER_ARRAY,
-    DetectedObject,
     camera_info_to_intrinsics,
     cloud_to_arrays,
     coloured_cloud_message,
@@ -25,6 +24,7 @@ from edgeseg.robot.messages import (
     overlay_message,
 )
 from edgeseg.robot.recording import camera_info_message, depth_message, rotation_to_quaternion
+from edgeseg.runtime.objects import DetectedObject
 
 pytest.importorskip("rosbags")
 
@@ -159,8 +159,12 @@ def test_label_and_overlay_images_carry_the_input_header(dialect):
 @pytest.mark.parametrize("dialect", DIALECTS)
 def test_marker_array_has_a_box_and_a_label_per_object(dialect):
     kit = bag_kit(dialect)
-    objects = [DetectedObject(1, "pallet", (0.5, 0.2, 2.0), (1.2, 0.15, 0.8), 400),
-               DetectedObject(2, "person", (-1.0, -0.3, 3.0), (0.5, 1.7, 0.4), 900)]
+    def detected(index, name, centroid, extent):
+        return DetectedObject(name, index, 400, (0, 0, 10, 10), 100, centroid, extent, centroid,
+                              1.0, None, None, None, None)
+
+    objects = [detected(1, "pallet", (0.5, 0.2, 2.0), (1.2, 0.15, 0.8)),
+               detected(2, "person", (-1.0, -0.3, 3.0), (0.5, 1.7, 0.4))]
     colours = [(0, 0, 0), (255, 160, 0), (220, 20, 60)]
     header = kit.header(9, "depth_frame")
     msg = _roundtrip(dialect, marker_array_message(kit, header, objects, colours), MARKER_ARRAY)

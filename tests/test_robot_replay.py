@@ -20,6 +20,7 @@ pytest.importorskip("rosbags")
 from edgeseg.cli.main import main  # noqa: E402
 from edgeseg.config import load_profile  # noqa: E402
 from edgeseg.frame import Frame  # noqa: E402
+from edgeseg.geometry.plane import GroundPlane  # noqa: E402
 from edgeseg.robot.bag import BagReader  # noqa: E402
 from edgeseg.robot.messages import (  # noqa: E402
     MIN_MARKER_SIDE_M,
@@ -29,8 +30,8 @@ from edgeseg.robot.messages import (  # noqa: E402
 )
 from edgeseg.robot.replay import ReplayJob, replay_bag, summary_paths  # noqa: E402
 from edgeseg.robot.ros1_scan import BagError  # noqa: E402
-from edgeseg.robot.segment import FrameResult, OnnxFrameSegmenter  # noqa: E402
-from edgeseg.runtime import FramePreprocessor, OnnxSegmenter  # noqa: E402
+from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
+from edgeseg.runtime import SegmentationResult, Segmenter  # noqa: E402
 from tests.robot_bags import (  # noqa: E402
     CLOUD_FRAME,
     COLOUR_FRAME,
@@ -44,16 +45,10 @@ MODEL = Path(__file__).resolve().parents[1] / "edgeseg" / "pretrained" / "edge_r
 OUT = ("/edgeseg/labels", "/edgeseg/overlay", "/edgeseg/cloud", "/edgeseg/objects")
 
 
-def segmenter() -> OnnxFrameSegmenter:
-    """The default model with the table-top ground prior of the mOSD rig, one thread."""
-    return OnnxFrameSegmenter(MODEL, ground=load_profile("mosd").ground, threads=1)
-
-
-def runtime_labels(frames: list[Frame]) -> list[np.ndarray]:
-    """The runtime's own labels for ``frames`` in sequence order (a fresh plane tracker)."""
-    runtime = OnnxSegmenter(MODEL, threads=1)
-    runtime.preprocessor = FramePreprocessor(load_profile("mosd").ground, runtime.profile.encoding)
-    return [runtime.segment(f).labels for f in frames]
+def segmenter() -> Segmenter:
+    """The runtime segmenter of the default model with the table-top ground prior of the mOSD
+    rig, one thread (a fresh one per sequence: the plane is fitted per sequence)."""
+    return onnx_segmenter(MODEL, ground=load_profile("mosd").ground, threads=1)
 
 
 def _stamp(msg) -> int:
@@ -61,11 +56,11 @@ def _stamp(msg) -> int:
 
 
 @pytest.fixture(scope="module")
-def expected_four() -> tuple[list[np.ndarray], list[FrameResult]]:
-    """The runtime's labels and the segmenter's results for the 4-frame mOSD sequence."""
+def expected_four() -> list[SegmentationResult]:
+    """The runtime's own results for the 4-frame mOSD sequence, frame by frame."""
     arrays = mosd_arrays()
     frames = [Frame(points=arrays[i % 2][0], rgb=arrays[i % 2][1]) for i in range(4)]
-    return runtime_labels(frames), [r for r in map(segmenter(), frames)]
+    return [r for r in map(segmenter(), frames)]
 
 
 @pytest.mark.parametrize("name,storage", [("in.bag", "sqlite3"), ("in_db3", "sqlite3"),
@@ -75,7 +70,7 @@ def test_replay_matches_the_runtime_array_for_array(tmp_path, name, storage, exp
     out = tmp_path / ("out.bag" if name.endswith(".bag") else "out")
     summary = replay_bag(ReplayJob(bag=tmp_path / name, out=out), segmenter(), progress=False)
     assert (summary.frames_processed, summary.unmatched, summary.dropped) == (4, 0, {})
-    expected_labels, expected = expected_four
+    expected = expected_four
     bag = read_bag(out)
     assert sorted(bag) == sorted(OUT) and all(len(bag[t]) == 4 for t in OUT)
     for i, frame in enumerate(frames):
@@ -89,16 +84,18 @@ def test_replay_matches_the_runtime_array_for_array(tmp_path, name, storage, exp
         assert all((_stamp(m), m.header.frame_id) == (cloud_ns, CLOUD_FRAME)
                    for m in markers.markers)
         assert labels.encoding == "mono8" and overlay.encoding == "rgb8"
-        np.testing.assert_array_equal(labels.data.reshape(frame.size), expected_labels[i])
-        np.testing.assert_array_equal(image_to_rgb(overlay), expected[i].overlay)
+        np.testing.assert_array_equal(labels.data.reshape(frame.size), expected[i].labels)
+        np.testing.assert_array_equal(image_to_rgb(overlay), expected[i].overlay())
         points, colours = cloud_to_arrays(cloud)
+        want_points, want_colours = expected[i].colored_cloud()
+        np.testing.assert_array_equal(points, want_points)
         np.testing.assert_array_equal(points, frame.points)
-        np.testing.assert_array_equal(colours, expected[i].colours)
+        np.testing.assert_array_equal(colours, want_colours)
         assert markers_to_objects(markers) == [
             (o.class_name, pytest.approx(o.centroid_m),
              pytest.approx(tuple(max(e, MIN_MARKER_SIDE_M) for e in o.extent_m)))
-            for o in expected[i].objects]
-    assert any(expected[i].objects for i in range(4))  # the markers are not trivially empty
+            for o in expected[i].objects()]
+    assert any(expected[i].objects() for i in range(4))  # the markers are not trivially empty
     report = json.loads(summary_paths(out)[0].read_text())
     assert report["frames_processed"] == 4 and report["stages"]["segment"]["count"] == 4
 
@@ -224,10 +221,11 @@ def test_sigint_leaves_a_valid_readable_bag(tmp_path):
     assert not staged.parent.exists()
 
 
-def _quick_result(frame: Frame) -> FrameResult:
+def _quick_result(frame: Frame) -> SegmentationResult:
     """A cheap stand-in segmenter: the memory test measures the bag path, not the network."""
-    labels = np.zeros(frame.size, np.uint8)
-    return FrameResult(labels, frame.rgb, frame.points, frame.rgb, ())
+    return SegmentationResult(np.zeros(frame.size, np.uint8), {}, frame,
+                              GroundPlane((0.0, -1.0, 0.0), 1.0), ("void",), ((0, 0, 0),),
+                              frame.size)
 
 
 @pytest.mark.parametrize("name", ["big.bag", "big_db3"])
@@ -240,7 +238,7 @@ def test_streaming_memory_stays_bounded(tmp_path, name):
     tracemalloc.start()
     try:
         summary = replay_bag(ReplayJob(bag=tmp_path / name, out=tmp_path / f"out_{name}"),
-                             _quick_result, colours=((0, 0, 0),), progress=False)
+                             _quick_result, progress=False)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()

@@ -10,8 +10,9 @@ import pytest
 
 from edgeseg.errors import InputError, PlaneNotFoundError
 from edgeseg.frame import Frame
-from edgeseg.robot.segment import FrameResult
+from edgeseg.geometry.plane import GroundPlane
 from edgeseg.robot.worker import LiveWorker
+from edgeseg.runtime import SegmentationResult
 
 
 def _frame(name: str) -> Frame:
@@ -27,14 +28,15 @@ class GatedSegmenter:
         self.started = threading.Event()
         self.seen: list[str] = []
 
-    def __call__(self, frame: Frame) -> FrameResult:
+    def __call__(self, frame: Frame) -> SegmentationResult:
         self.started.set()
         self.gate.acquire()
         if frame.name == "bad":
             raise PlaneNotFoundError("expected a floor, got none")
         self.seen.append(frame.name)
-        labels = np.zeros(frame.size, np.uint8)
-        return FrameResult(labels, frame.rgb, frame.points, frame.rgb, ())
+        return SegmentationResult(np.zeros(frame.size, np.uint8), {}, frame,
+                                  GroundPlane((0.0, -1.0, 0.0), 1.0), ("void",), ((0, 0, 0),),
+                                  frame.size)
 
 
 def test_a_slow_frame_never_builds_a_backlog_the_oldest_waiting_frame_is_dropped():
@@ -103,4 +105,4 @@ def test_ros2_node_is_optional_and_checks_its_topics():
     assert config.worker_queue_size == 1
     if not ros2_node.rclpy_available():
         with pytest.raises(InputError, match="rclpy"):
-            ros2_node.spin_node(lambda f: None, config, colours=((0, 0, 0),))
+            ros2_node.spin_node(lambda f: None, config)

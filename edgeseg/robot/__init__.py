@@ -17,9 +17,8 @@ export packages (a test checks it). ``rosbags`` is the ``[robot]`` extra; import
 package does not import it.
 """
 
-from edgeseg.robot.segment import FrameResult, FrameSegmenter, OnnxFrameSegmenter
+from edgeseg.robot.segment import FrameSegmenter, onnx_segmenter
 from edgeseg.robot.sync import ApproximateTimeSynchronizer
 from edgeseg.robot.worker import LiveWorker
 
-__all__ = ["ApproximateTimeSynchronizer", "FrameResult", "FrameSegmenter", "LiveWorker",
-           "OnnxFrameSegmenter"]
+__all__ = ["ApproximateTimeSynchronizer", "FrameSegmenter", "LiveWorker", "onnx_segmenter"]

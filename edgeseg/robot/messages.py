@@ -10,7 +10,6 @@ Frames: clouds are in the sensor's optical frame (x right, y down, z forward), m
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from edgeseg.errors import InputError
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.robot.kit import MessageKit
+from edgeseg.runtime.objects import DetectedObject
 
 IMAGE, CLOUD, CAMERA_INFO = ("sensor_msgs/msg/Image", "sensor_msgs/msg/PointCloud2",
                              "sensor_msgs/msg/CameraInfo")
@@ -190,27 +190,13 @@ def coloured_cloud_message(kit: MessageKit, header: Any, points: np.ndarray,
                     data=kit.array(packed.reshape(-1).view(np.uint8)), is_dense=dense)
 
 
-@dataclass(frozen=True)
-class DetectedObject:
-    """One object: a class and its box in the cloud's frame.
-
-    centroid_m: (x, y, z) metres; extent_m: box side lengths (x, y, z) metres (axis-aligned
-    in the sensor frame); pixels: image pixels it covers.
-    """
-
-    class_id: int
-    class_name: str
-    centroid_m: tuple[float, float, float]
-    extent_m: tuple[float, float, float]
-    pixels: int
-
-
 def marker_array_message(kit: MessageKit, header: Any, objects: Sequence[DetectedObject],
-                         colours_rgb: Sequence[tuple[int, int, int]], *,
+                         colours_rgb: Sequence[Sequence[int]], *,
                          namespace: str = "edgeseg", lifetime_s: float = 0.5) -> Any:
     """A ``visualization_msgs/MarkerArray``: a DELETEALL, then per object a translucent CUBE
-    (its box, sides at least ``MIN_MARKER_SIDE_M``) and a TEXT_VIEW_FACING label above it,
-    in the input's frame."""
+    (its box: ``centroid_m`` and ``extent_m``, camera frame, sides at least
+    ``MIN_MARKER_SIDE_M``) in its class colour (``colours_rgb[class_index]``) and a
+    TEXT_VIEW_FACING class name above it, in the input's frame."""
     marker_cls = kit.cls("visualization_msgs/msg/Marker")
     point = kit.cls("geometry_msgs/msg/Point")
     quat = kit.cls("geometry_msgs/msg/Quaternion")
@@ -237,7 +223,7 @@ def marker_array_message(kit: MessageKit, header: Any, objects: Sequence[Detecte
     markers = [marker(0, marker_cls.CUBE, marker_cls.DELETEALL, (0, 0, 0), (1, 1, 1),
                       (0.0, 0.0, 0.0, 0.0))]
     for i, obj in enumerate(objects):
-        r, g, b = (c / 255.0 for c in colours_rgb[obj.class_id])
+        r, g, b = (c / 255.0 for c in colours_rgb[obj.class_index])
         size = tuple(max(float(e), MIN_MARKER_SIDE_M) for e in obj.extent_m)
         markers.append(marker(2 * i + 1, marker_cls.CUBE, marker_cls.ADD, obj.centroid_m, size,
                               (r, g, b, 0.5)))

@@ -37,7 +37,7 @@ from edgeseg.robot.messages import (
     overlay_message,
 )
 from edgeseg.robot.ros1_scan import BagError
-from edgeseg.robot.segment import FrameResult, FrameSegmenter
+from edgeseg.robot.segment import FrameSegmenter
 from edgeseg.robot.source import (
     BagFrameSource,
     SourceStats,
@@ -46,6 +46,7 @@ from edgeseg.robot.source import (
     resolve_topics,
 )
 from edgeseg.robot.stats import LatencyStats
+from edgeseg.runtime import SegmentationResult
 
 
 @dataclass(frozen=True)
@@ -155,11 +156,9 @@ def summary_paths(out: Path) -> tuple[Path, Path]:
 
 
 def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
-               colours: tuple[tuple[int, int, int], ...] | None = None,
                progress: bool = True) -> ReplaySummary:
     """Replay ``job.bag`` through ``segment`` into ``job.out``; returns the summary.
 
-    colours: RGB per class for the object markers (None: the segmenter's ``colours``).
     Ctrl-C stops after the current frame (a second one at once): the summary says
     ``interrupted`` and the output bag is complete. A bag damaged mid-way raises
     ``BagError`` after the output bag of the frames before the damage has been closed (the
@@ -169,9 +168,6 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
 
     if job.slop_ms < 0:
         raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
-    colours = colours or getattr(segment, "colours", None)
-    if colours is None:
-        raise InputError("expected class colours for the markers (colours=...), got none")
     clock = time.perf_counter
     start = clock()
     with BagReader(job.bag) as reader:
@@ -214,14 +210,14 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
                                 bar.update(1)
                                 continue
                             t1 = clock()
-                            encode_ms, write_ms = _record(writer, out_topics, synced, result,
-                                                          colours)
+                            encode_ms, write_ms = _record(writer, out_topics, synced, result)
                             summary.segment_s += t1 - t0
                             stages["segment"].add((t1 - t0) * 1e3)
                             stages["encode"].add(encode_ms)
                             stages["write"].add(write_ms)
                             for key, ms in result.timings_ms.items():
-                                sub_stages.setdefault(key, LatencyStats()).add(ms)
+                                if key != "total":  # that is the segment stage itself
+                                    sub_stages.setdefault(key, LatencyStats()).add(ms)
                             summary.frames_processed += 1
                             bar.update(1)
                     summary.interrupted = stop.requested
@@ -240,18 +236,19 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
     return summary
 
 
-def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame, result: FrameResult,
-            colours: tuple[tuple[int, int, int], ...]) -> tuple[float, float]:
-    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms)."""
+def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame,
+            result: SegmentationResult) -> tuple[float, float]:
+    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms). The
+    encode time includes the result's on-demand overlay, cloud colours and objects."""
     t0 = time.perf_counter()
     kit = writer.kit
+    points, colours = result.colored_cloud()
     messages = (
         (topics.labels, label_message(kit, synced.colour_header, result.labels)),
-        (topics.overlay, overlay_message(kit, synced.colour_header, result.overlay)),
-        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, result.points,
-                                              result.colours)),
-        (topics.objects, marker_array_message(kit, synced.geometry_header, result.objects,
-                                              colours)))
+        (topics.overlay, overlay_message(kit, synced.colour_header, result.overlay())),
+        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, points, colours)),
+        (topics.objects, marker_array_message(kit, synced.geometry_header, result.objects(),
+                                              result.class_colours)))
     t1 = time.perf_counter()
     for name, msg in messages:
         writer.write(name, synced.log_time_ns, msg)
@@ -292,10 +289,10 @@ def replay_bag_with_model(job: ReplayJob, model: str | Path, *, ground: Any = No
                           threads: int | None = None, progress: bool = True) -> ReplaySummary:
     """``replay_bag`` with the ONNX model at ``model`` (the one place the robot code picks its
     segmenter). ground: a ``GroundConfig`` for the rig (None: the model profile's)."""
-    from edgeseg.robot.segment import OnnxFrameSegmenter
+    from edgeseg.robot.segment import onnx_segmenter
 
-    segmenter = OnnxFrameSegmenter(model, ground=ground, threads=threads)
-    return replay_bag(job, segmenter, progress=progress)
+    return replay_bag(job, onnx_segmenter(model, ground=ground, threads=threads),
+                      progress=progress)
 
 
 class _StopFlag:

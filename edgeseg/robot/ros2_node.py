@@ -30,10 +30,11 @@ from edgeseg.robot.messages import (
     overlay_message,
 )
 from edgeseg.robot.replay import OutputTopics
-from edgeseg.robot.segment import FrameResult, FrameSegmenter
+from edgeseg.robot.segment import FrameSegmenter
 from edgeseg.robot.source import frame_from_messages
 from edgeseg.robot.sync import ApproximateTimeSynchronizer
 from edgeseg.robot.worker import LiveWorker, WorkItem
+from edgeseg.runtime import SegmentationResult
 
 
 def rclpy_available() -> bool:
@@ -86,8 +87,7 @@ class NodeConfig:
 
 
 def build_node(segment: FrameSegmenter, config: NodeConfig, *,
-               colours: tuple[tuple[int, int, int], ...], name: str = "edgeseg_segmenter"
-               ) -> Any:
+               name: str = "edgeseg_segmenter") -> Any:
     """Create the rclpy node (``rclpy.init()`` must have been called). Returns the node; its
     ``worker`` attribute holds the ``LiveWorker`` (stats, stop)."""
     from rclpy.node import Node
@@ -147,14 +147,14 @@ def build_node(segment: FrameSegmenter, config: NodeConfig, *,
             self.worker.submit(frame, header_stamp_ns(geometry),
                                ((colour or geometry).header, geometry.header))
 
-        def publish(self, item: WorkItem, result: FrameResult, latency_ms: float) -> None:
+        def publish(self, item: WorkItem, result: SegmentationResult, latency_ms: float) -> None:
             colour_header, geometry_header = item.context
+            points, colours = result.colored_cloud()
             self.pub_labels.publish(label_message(kit, colour_header, result.labels))
-            self.pub_overlay.publish(overlay_message(kit, colour_header, result.overlay))
-            self.pub_cloud.publish(coloured_cloud_message(kit, geometry_header, result.points,
-                                                          result.colours))
-            self.pub_objects.publish(marker_array_message(kit, geometry_header, result.objects,
-                                                          colours))
+            self.pub_overlay.publish(overlay_message(kit, colour_header, result.overlay()))
+            self.pub_cloud.publish(coloured_cloud_message(kit, geometry_header, points, colours))
+            self.pub_objects.publish(marker_array_message(kit, geometry_header, result.objects(),
+                                                          result.class_colours))
 
         def rejected(self, item: WorkItem, error: EdgesegError) -> None:
             self.get_logger().warning(f"frame {item.frame.name} not segmented: {error}")
@@ -166,15 +166,14 @@ def build_node(segment: FrameSegmenter, config: NodeConfig, *,
     return SegmenterNode()
 
 
-def spin_node(segment: FrameSegmenter, config: NodeConfig, *,
-              colours: tuple[tuple[int, int, int], ...]) -> dict[str, Any]:
+def spin_node(segment: FrameSegmenter, config: NodeConfig) -> dict[str, Any]:
     """Run the node until Ctrl-C; returns the worker's statistics."""
     if not rclpy_available():
         raise InputError("the ROS 2 node: expected rclpy (source a ROS 2 setup.bash), got none")
     import rclpy
 
     rclpy.init()
-    node = build_node(segment, config, colours=colours)
+    node = build_node(segment, config)
     try:
         rclpy.spin(node)
     except KeyboardInterrupt:

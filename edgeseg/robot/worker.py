@@ -19,8 +19,9 @@ from typing import Any
 
 from edgeseg.errors import EdgesegError, InputError
 from edgeseg.frame import Frame
-from edgeseg.robot.segment import FrameResult, FrameSegmenter
+from edgeseg.robot.segment import FrameSegmenter
 from edgeseg.robot.stats import LatencyStats
+from edgeseg.runtime import SegmentationResult
 
 
 @dataclass(frozen=True)
@@ -55,7 +56,7 @@ class LiveWorker:
     """
 
     def __init__(self, segment: FrameSegmenter,
-                 on_result: Callable[[WorkItem, FrameResult, float], None], *,
+                 on_result: Callable[[WorkItem, SegmentationResult, float], None], *,
                  queue_size: int = 1, clock_ns: Callable[[], int] = time.time_ns,
                  on_error: Callable[[WorkItem, EdgesegError], None] | None = None) -> None:
         if queue_size < 1:
