@@ -29,7 +29,7 @@ from edgeseg.robot.messages import (  # noqa: E402
     markers_to_objects,
 )
 from edgeseg.robot.replay import ReplayJob, replay_bag, summary_paths  # noqa: E402
-from edgeseg.robot.ros1_scan import BagError  # noqa: E402
+from edgeseg.robot.raw import BagError  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
 from edgeseg.runtime import SegmentationResult, Segmenter  # noqa: E402
 from tests.robot_bags import (  # noqa: E402
@@ -122,18 +122,24 @@ def _processed_prefix(out: Path, full: Path) -> int:
     return count
 
 
-@pytest.fixture(scope="module")
-def eight_frames(tmp_path_factory) -> tuple[Path, Path]:
-    """An 8-frame ROS 1 bag (about 3 MB in three chunks) and its undamaged replay."""
-    root = tmp_path_factory.mktemp("eight")
-    write_mosd_bag(root / "in.bag", 8)
-    replay_bag(ReplayJob(bag=root / "in.bag", out=root / "full.bag"), segmenter(), progress=False)
-    return root / "in.bag", root / "full.bag"
+@pytest.fixture(scope="module", params=["ros1", "mcap"])
+def eight_frames(request, tmp_path_factory) -> tuple[Path, Path]:
+    """An 8-frame bag file (about 3 MB; ROS 1 in three chunks, or one MCAP file) and its
+    undamaged replay."""
+    root = tmp_path_factory.mktemp(f"eight_{request.param}")
+    if request.param == "ros1":
+        write_mosd_bag(root / "in.bag", 8)
+        source = root / "in.bag"
+    else:
+        write_mosd_bag(root / "in_mcap", 8, storage="mcap")
+        source = root / "in_mcap" / "in_mcap.mcap"
+    replay_bag(ReplayJob(bag=source, out=root / "full.bag"), segmenter(), progress=False)
+    return source, root / "full.bag"
 
 
 def test_truncated_bag_gives_a_clear_error_and_the_frames_before_it(tmp_path, eight_frames):
     source, full = eight_frames
-    cut = tmp_path / "cut.bag"
+    cut = tmp_path / f"cut{source.suffix}"
     blob = source.read_bytes()
     cut.write_bytes(blob[: int(len(blob) * 0.6)])  # a recording killed mid-way: no index
     with pytest.raises(BagError, match="cut short|damaged"):
@@ -146,6 +152,7 @@ def test_truncated_bag_gives_a_clear_error_and_the_frames_before_it(tmp_path, ei
     assert report["frames_processed"] == kept and "cut short" in report["error"]
 
 
+@pytest.mark.parametrize("eight_frames", ["ros1"], indirect=True)  # ROS 1's record layout
 def test_corrupted_chunk_gives_a_clear_error_and_the_frames_before_it(tmp_path, eight_frames):
     source, full = eight_frames
     blob = bytearray(source.read_bytes())

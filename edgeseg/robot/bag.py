@@ -2,9 +2,9 @@
 
 Reading goes through rosbags' ``AnyReader``: messages come one at a time (ROS 1: one
 decompressed chunk in memory; ROS 2: a database cursor or one MCAP chunk), never the whole
-bag. A ROS 1 bag without a usable index (a cut-off recording) is read front to back by
-``edgeseg.robot.ros1_scan``. Any decoding failure becomes a ``BagError`` naming how far the
-bag was read.
+bag. A ROS 1 bag without a usable index or an MCAP file without its summary (a cut-off
+recording) is read front to back by ``edgeseg.robot.ros1_scan`` / ``mcap_scan``. Any decoding
+failure becomes a ``BagError`` naming how far the bag was read.
 
 Writing goes to a temporary sibling and is renamed onto the target when the writer closes,
 which it does on success, on an error and on Ctrl-C alike: the target is always a complete,
@@ -15,14 +15,16 @@ from __future__ import annotations
 
 import os
 import shutil
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 from edgeseg.robot.kit import ROS1, ROS2, bag_kit, bag_typestore
-from edgeseg.robot.ros1_scan import BagError, scan_ros1, scan_ros1_topics
+from edgeseg.robot.mcap_scan import scan_mcap
+from edgeseg.robot.raw import BagError, RawMessage, scan_topics
+from edgeseg.robot.ros1_scan import scan_ros1
 
 ROS2_SUFFIXES = (".db3", ".mcap")
 
@@ -59,12 +61,26 @@ class BagReader:
         self.topics: dict[str, str] = {}
         self.storage = "mcap" if self._is_mcap() else "sqlite3"
         self._reader: Any = None
-        self._scan_error: BagError | None = None  # set when the ROS 1 index is unusable
+        self._scan: Callable[[], Iterator[RawMessage]] | None = None  # front-to-back reading
+        self.damage: BagError | None = None  # what ended a front-to-back topic scan
+
+    def _mcap_files(self) -> list[Path]:
+        if self.path.suffix == ".mcap":
+            return [self.path]
+        return sorted(p for p in self.path.iterdir() if p.suffix == ".mcap") \
+            if self.path.is_dir() else []
 
     def _is_mcap(self) -> bool:
-        if self.path.suffix == ".mcap":
-            return True
-        return self.path.is_dir() and any(p.suffix == ".mcap" for p in self.path.iterdir())
+        return bool(self._mcap_files())
+
+    def _scanner(self) -> Callable[[], Iterator[RawMessage]] | None:
+        """Front-to-back reading for the formats that allow it (ROS 1, MCAP), else None."""
+        if self.dialect == ROS1:
+            return lambda: scan_ros1(self.path)
+        files = self._mcap_files()
+        if files:
+            return lambda: (m for f in files for m in scan_mcap(f))
+        return None
 
     def __enter__(self) -> BagReader:
         from rosbags.highlevel import AnyReader
@@ -74,14 +90,17 @@ class BagReader:
             self._reader.open()
         except Exception as err:  # rosbags raises several types for a damaged file
             self._reader = None
-            if self.dialect != ROS1:
-                raise BagError(f"{self.path}: expected a readable ROS 2 bag, got: "
+            scan = self._scanner()
+            kind = "ROS 1" if self.dialect == ROS1 else "ROS 2"
+            if scan is None:
+                raise BagError(f"{self.path}: expected a readable {kind} bag, got: "
                                f"{_describe(err)}") from None
             # No usable index: read front to back (the messages before the damage survive).
-            self.topics, self._scan_error = scan_ros1_topics(self.path)
+            self.topics, self.damage = scan_topics(scan)
             if not self.topics:
-                raise BagError(f"{self.path}: expected a readable ROS 1 bag, got: "
+                raise BagError(f"{self.path}: expected a readable {kind} bag, got: "
                                f"{_describe(err)}") from None
+            self._scan = scan
             return self
         self.topics = {c.topic: c.msgtype for c in self._reader.connections}
         return self
@@ -103,7 +122,7 @@ class BagReader:
 
     @property
     def indexed(self) -> bool:
-        """False when a ROS 1 bag is read front to back (its index was missing or damaged)."""
+        """False when the bag is read front to back (its index was missing or damaged)."""
         return self._reader is not None
 
     def messages(self, topics: Iterable[str]) -> Iterator[BagMessage]:
@@ -113,12 +132,13 @@ class BagReader:
         wanted = set(topics)
         count = 0
         if self._reader is None:
-            store = bag_typestore(ROS1)
+            assert self._scan is not None, "messages() outside the with block"
+            store = bag_typestore(self.dialect)
+            decode = store.deserialize_ros1 if self.dialect == ROS1 else store.deserialize_cdr
             try:
-                for raw in scan_ros1(self.path):
+                for raw in self._scan():
                     if raw.topic in wanted:
-                        msg = _deserialize(store.deserialize_ros1, raw.data, raw.msgtype,
-                                           self.path, count)
+                        msg = _deserialize(decode, raw.data, raw.msgtype, self.path, count)
                         count += 1
                         yield BagMessage(raw.topic, raw.msgtype, raw.log_time_ns, msg)
             except BagError as err:

@@ -36,7 +36,7 @@ from edgeseg.robot.messages import (
     marker_array_message,
     overlay_message,
 )
-from edgeseg.robot.ros1_scan import BagError
+from edgeseg.robot.raw import BagError
 from edgeseg.robot.segment import FrameSegmenter
 from edgeseg.robot.source import (
     BagFrameSource,

@@ -14,36 +14,14 @@ from __future__ import annotations
 import bz2
 import struct
 from collections.abc import Iterator
-from dataclasses import dataclass
 from io import BytesIO
 from pathlib import Path
 from typing import BinaryIO
 
-from edgeseg.errors import InputError
+from edgeseg.robot.raw import BagError, RawMessage, read_exact
 
 MAGIC = b"#ROSBAG V2.0\n"
 OP_MESSAGE, OP_BAG_HEADER, OP_CHUNK, OP_CONNECTION = 0x02, 0x03, 0x05, 0x07
-
-
-class BagError(InputError):
-    """A bag that cannot be read (any further): damaged, truncated, or not a bag."""
-
-
-@dataclass(frozen=True)
-class RawMessage:
-    """One message record: topic, ROS 2-style type name, log time (ns), serialized bytes."""
-
-    topic: str
-    msgtype: str
-    log_time_ns: int
-    data: bytes
-
-
-def _read_exact(src: BinaryIO, size: int, what: str) -> bytes:
-    data = src.read(size)
-    if len(data) != size:
-        raise BagError(f"expected {size} bytes of {what}, got {len(data)} (the bag is cut short)")
-    return data
 
 
 def _read_record(src: BinaryIO) -> tuple[dict[str, bytes], bytes] | None:
@@ -54,7 +32,7 @@ def _read_record(src: BinaryIO) -> tuple[dict[str, bytes], bytes] | None:
     if len(head) != 4:
         raise BagError("expected a record header length, got a cut-off record")
     (header_len,) = struct.unpack("<I", head)
-    header = _read_exact(src, header_len, "record header")
+    header = read_exact(src, header_len, "record header")
     fields: dict[str, bytes] = {}
     pos = 0
     while pos < header_len:
@@ -67,8 +45,8 @@ def _read_record(src: BinaryIO) -> tuple[dict[str, bytes], bytes] | None:
             raise BagError("expected name=value header fields, got a damaged record header")
         fields[name.decode("ascii", "replace")] = value
         pos += field_len
-    (data_len,) = struct.unpack("<I", _read_exact(src, 4, "record data length"))
-    return fields, _read_exact(src, data_len, "record data")
+    (data_len,) = struct.unpack("<I", read_exact(src, 4, "record data length"))
+    return fields, read_exact(src, data_len, "record data")
 
 
 def _op(fields: dict[str, bytes]) -> int:
@@ -158,12 +136,3 @@ def _connection_fields(data: bytes) -> dict[str, str]:
     return fields
 
 
-def scan_ros1_topics(path: str | Path) -> tuple[dict[str, str], BagError | None]:
-    """Topic → type of an index-less ROS 1 bag by one streaming pass (None: no damage)."""
-    topics: dict[str, str] = {}
-    try:
-        for message in scan_ros1(path):
-            topics.setdefault(message.topic, message.msgtype)
-    except BagError as err:
-        return topics, err
-    return topics, None
