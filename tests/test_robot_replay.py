@@ -28,8 +28,8 @@ from edgeseg.robot.messages import (  # noqa: E402
     image_to_rgb,
     markers_to_objects,
 )
-from edgeseg.robot.replay import ReplayJob, replay_bag, summary_paths  # noqa: E402
 from edgeseg.robot.raw import BagError  # noqa: E402
+from edgeseg.robot.replay import ReplayJob, replay_bag, summary_paths  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
 from edgeseg.runtime import SegmentationResult, Segmenter  # noqa: E402
 from tests.robot_bags import (  # noqa: E402
@@ -150,6 +150,7 @@ def test_truncated_bag_gives_a_clear_error_and_the_frames_before_it(tmp_path, ei
     assert 1 <= kept < 8
     report = json.loads(summary_paths(tmp_path / "out.bag")[0].read_text())
     assert report["frames_processed"] == kept and "cut short" in report["error"]
+    assert report["indexed"] is False  # read front to back
 
 
 @pytest.mark.parametrize("eight_frames", ["ros1"], indirect=True)  # ROS 1's record layout

@@ -158,12 +158,6 @@ def overlay_message(kit: MessageKit, header: Any, overlay: np.ndarray) -> Any:
     return image_message(kit, header, overlay, "rgb8")
 
 
-def pack_rgb(colours: np.ndarray) -> np.ndarray:
-    """uint8 (..., 3) RGB → uint32 (...) packed as PCL does (0x00RRGGBB)."""
-    c = colours.astype(np.uint32)
-    return (c[..., 0] << 16) | (c[..., 1] << 8) | c[..., 2]
-
-
 def coloured_cloud_message(kit: MessageKit, header: Any, points: np.ndarray,
                            colours: np.ndarray) -> Any:
     """An organized ``sensor_msgs/PointCloud2``: x, y, z float32 + packed ``rgb`` (float32
@@ -178,16 +172,20 @@ def coloured_cloud_message(kit: MessageKit, header: Any, points: np.ndarray,
                          f"the same shape, got {points.dtype} {points.shape} and {colours.dtype} "
                          f"{colours.shape}")
     h, w = points.shape[:2]
-    packed = np.empty((h, w, 4), np.float32)
-    packed[..., :3] = points
-    packed[..., 3] = pack_rgb(colours).view(np.float32)
+    # Bytes of each point: x y z as little-endian float32, then B G R 0 (0x00RRGGBB as a
+    # little-endian uint32). Byte copies are faster than packing the colour as uint32.
+    packed = np.empty((h, w, 16), np.uint8)
+    packed[..., :12] = np.ascontiguousarray(points, dtype="<f4").view(np.uint8).reshape(h, w, 12)
+    for byte, channel in ((12, 2), (13, 1), (14, 0)):
+        packed[..., byte] = colours[..., channel]
+    packed[..., 15] = 0
     field = kit.cls("sensor_msgs/msg/PointField")
     fields = [field(name=n, offset=4 * i, datatype=_FLOAT32, count=1)
               for i, n in enumerate(("x", "y", "z", "rgb"))]
     dense = bool(np.isfinite(points).all())
     return kit.make(CLOUD, header=kit.copy_header(header), height=h, width=w, fields=fields,
                     is_bigendian=False, point_step=16, row_step=16 * w,
-                    data=kit.array(packed.reshape(-1).view(np.uint8)), is_dense=dense)
+                    data=kit.array(packed.reshape(-1)), is_dense=dense)
 
 
 def marker_array_message(kit: MessageKit, header: Any, objects: Sequence[DetectedObject],

@@ -20,10 +20,12 @@ import platform
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from edgeseg.errors import EdgesegError, InputError
 from edgeseg.robot.bag import BagReader, BagWriter
@@ -46,7 +48,7 @@ from edgeseg.robot.source import (
     resolve_topics,
 )
 from edgeseg.robot.stats import LatencyStats
-from edgeseg.runtime import SegmentationResult
+from edgeseg.runtime import DetectedObject, SegmentationResult
 
 
 @dataclass(frozen=True)
@@ -87,8 +89,11 @@ class ReplayJob:
 
 @dataclass
 class ReplaySummary:
-    """What a replay did. ``stages`` are per-frame latencies (ms); ``outside_share`` is the
-    fraction of wall time spent outside the segmenter (bag I/O, conversion, writing)."""
+    """What a replay did. ``stages`` are per-frame latencies (ms). ``outside_share``: the
+    fraction of wall time spent outside the segmenter — bag reading, pairing, conversion to and
+    from messages, writing — where the segmenter is its call plus the result's on-demand
+    overlay, cloud colours and objects (``outputs_s``, runtime work);
+    ``outside_share_strict`` counts those outputs as outside too."""
 
     bag: str
     out: str
@@ -100,11 +105,13 @@ class ReplaySummary:
     messages_written: int = 0
     wall_s: float = 0.0
     segment_s: float = 0.0
+    outputs_s: float = 0.0
     read_s: float = 0.0
     convert_s: float = 0.0
     stages: dict[str, dict[str, float | int]] = field(default_factory=dict)
     interrupted: bool = False
     error: str | None = None
+    indexed: bool = True
 
     @property
     def frames_per_s(self) -> float:
@@ -113,7 +120,13 @@ class ReplaySummary:
 
     @property
     def outside_share(self) -> float:
-        """Share of wall time outside the segmenter call."""
+        """Share of wall time outside the segmenter (its call and its result's outputs)."""
+        inside = self.segment_s + self.outputs_s
+        return max(0.0, 1.0 - inside / self.wall_s) if self.wall_s > 0 else 0.0
+
+    @property
+    def outside_share_strict(self) -> float:
+        """Share of wall time outside the segmenter call alone."""
         return max(0.0, 1.0 - self.segment_s / self.wall_s) if self.wall_s > 0 else 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -123,10 +136,12 @@ class ReplaySummary:
                 "dropped": self.dropped, "messages_read": self.messages_read,
                 "messages_written": self.messages_written, "wall_s": round(self.wall_s, 3),
                 "frames_per_s": round(self.frames_per_s, 3),
-                "segment_s": round(self.segment_s, 3), "read_s": round(self.read_s, 3),
+                "segment_s": round(self.segment_s, 3), "outputs_s": round(self.outputs_s, 3),
+                "outside_share_strict": round(self.outside_share_strict, 4),
+                "read_s": round(self.read_s, 3),
                 "convert_s": round(self.convert_s, 3),
                 "outside_share": round(self.outside_share, 4), "stages": self.stages,
-                "interrupted": self.interrupted, "error": self.error,
+                "interrupted": self.interrupted, "error": self.error, "indexed": self.indexed,
                 "environment": {"python": platform.python_version(),
                                 "machine": platform.machine(), "processor": platform.processor()}}
 
@@ -138,9 +153,13 @@ class ReplaySummary:
                  f"{self.unmatched}; dropped frames: {sum(self.dropped.values())}"
                  + (f" ({', '.join(f'{k}: {v}' for k, v in self.dropped.items())})"
                     if self.dropped else ""),
-                 f"- {self.frames_per_s:.2f} frames/s; outside the segmenter: "
-                 f"{100 * self.outside_share:.1f} % of {self.wall_s:.2f} s",
+                 f"- {self.frames_per_s:.2f} frames/s; outside the segmenter (bag I/O, "
+                 f"conversion, writing): {100 * self.outside_share:.1f} % of {self.wall_s:.2f} s "
+                 f"({100 * self.outside_share_strict:.1f} % counting the result's overlay, "
+                 "cloud colours and objects as outside too)",
                  *(["- interrupted (Ctrl-C)"] if self.interrupted else []),
+                 *([] if self.indexed else ["- the input had no usable index: read front to "
+                                            "back"]),
                  *([f"- stopped by: {self.error}"] if self.error else []), "",
                  "| stage | frames | mean ms | p50 ms | p95 ms | max ms |",
                  "|---|---:|---:|---:|---:|---:|"]
@@ -168,67 +187,36 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
 
     if job.slop_ms < 0:
         raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
-    clock = time.perf_counter
-    start = clock()
+    start = time.perf_counter()
     with BagReader(job.bag) as reader:
         topics = resolve_topics(reader.topics, job.topics)
         summary = ReplaySummary(str(job.bag), str(job.out),
                                 {"image": topics.image, "cloud": topics.cloud,
-                                 "depth": topics.depth, "camera_info": topics.camera_info})
+                                 "depth": topics.depth, "camera_info": topics.camera_info},
+                                indexed=reader.indexed)
         source = BagFrameSource(reader, topics, slop_ns=int(round(job.slop_ms * 1e6)),
                                 queue_size=job.queue_size, depth_scale_m=job.depth_scale_m)
         storage = job.storage or reader.storage
-        # input: reading, deserializing, pairing and converting the messages of one frame.
-        stages = {name: LatencyStats() for name in ("input", "segment", "encode", "write")}
-        sub_stages: dict[str, LatencyStats] = {}
-        out_topics = job.output_topics
-        total = _expected_frames(reader, topics)
-        bar = tqdm(total=total, desc="run", unit="frame", disable=not progress)
+        timing = _Timing()
+        bar = tqdm(total=_expected_frames(reader, topics), desc="run", unit="frame",
+                   disable=not progress)
         writer = BagWriter(job.out, storage=storage, overwrite=job.overwrite)
         try:
-            with writer:
-                for name, msgtype in ((out_topics.labels, IMAGE), (out_topics.overlay, IMAGE),
-                                      (out_topics.cloud, CLOUD),
-                                      (out_topics.objects, MARKER_ARRAY)):
+            with writer, _stop_on_sigint() as stop:
+                out = job.output_topics
+                for name, msgtype in ((out.labels, IMAGE), (out.overlay, IMAGE),
+                                      (out.cloud, CLOUD), (out.objects, MARKER_ARRAY)):
                     writer.topic(name, msgtype)
-                frames = iter(source)
                 try:
-                    with _stop_on_sigint() as stop:
-                        while not stop.requested:
-                            t_in = clock()
-                            synced = next(frames, None)
-                            t0 = clock()
-                            if synced is None:
-                                break
-                            stages["input"].add((t0 - t_in) * 1e3)
-                            try:
-                                result = segment(synced.frame)
-                            except EdgesegError as err:  # e.g. no ground plane in this frame
-                                reason = str(err).split(", got")[0]
-                                summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
-                                summary.segment_s += clock() - t0
-                                bar.update(1)
-                                continue
-                            t1 = clock()
-                            encode_ms, write_ms = _record(writer, out_topics, synced, result)
-                            summary.segment_s += t1 - t0
-                            stages["segment"].add((t1 - t0) * 1e3)
-                            stages["encode"].add(encode_ms)
-                            stages["write"].add(write_ms)
-                            for key, ms in result.timings_ms.items():
-                                if key != "total":  # that is the segment stage itself
-                                    sub_stages.setdefault(key, LatencyStats()).add(ms)
-                            summary.frames_processed += 1
-                            bar.update(1)
-                    summary.interrupted = stop.requested
+                    _replay_frames(source, segment, writer, out, summary, timing, bar, stop)
                 except KeyboardInterrupt:  # the second Ctrl-C
                     summary.interrupted = True
                 except BagError as err:
                     summary.error = str(err)
         finally:
             bar.close()
-            summary.wall_s = clock() - start
-            _finish(summary, source.stats, stages, sub_stages, writer.messages_written)
+            summary.wall_s = time.perf_counter() - start
+            _finish(summary, source.stats, timing, writer.messages_written)
             _write_summary(job.out, summary)
     if summary.error is not None:
         raise BagError(f"{summary.error}; the output bag {job.out} holds the "
@@ -236,18 +224,72 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
     return summary
 
 
+class _Timing:
+    """Per-frame latencies: the replay's stages and the segmenter's own."""
+
+    def __init__(self) -> None:
+        # input: reading, deserializing, pairing and converting the messages of one frame.
+        # segment: the segmenter call; outputs: the result's on-demand overlay, cloud colours
+        # and objects (runtime work, counted with the segmenter); encode: messages; write.
+        self.stages = {name: LatencyStats()
+                       for name in ("input", "segment", "outputs", "encode", "write")}
+        self.segmenter: dict[str, LatencyStats] = {}
+
+    def add_segmenter(self, timings_ms: dict[str, float]) -> None:
+        for key, ms in timings_ms.items():
+            if key != "total":  # that is the segment stage itself
+                self.segmenter.setdefault(key, LatencyStats()).add(ms)
+
+
+def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagWriter,
+                   out: OutputTopics, summary: ReplaySummary, timing: _Timing, bar: Any,
+                   stop: _StopFlag) -> None:
+    """Segment and record every synchronised frame until the bag ends or ``stop`` trips."""
+    clock = time.perf_counter
+    frames = iter(source)
+    stages = timing.stages
+    while not stop.requested:
+        t_in = clock()
+        synced = next(frames, None)
+        t0 = clock()
+        if synced is None:
+            return
+        stages["input"].add((t0 - t_in) * 1e3)
+        bar.update(1)
+        try:
+            result = segment(synced.frame)
+        except EdgesegError as err:  # e.g. no ground plane in this frame: dropped, counted
+            reason = str(err).split(", got")[0]
+            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+            summary.segment_s += clock() - t0
+            continue
+        t1 = clock()
+        outputs = (result.overlay(), result.colored_cloud(), result.objects())
+        t2 = clock()
+        encode_ms, write_ms = _record(writer, out, synced, result, *outputs)
+        summary.segment_s += t1 - t0
+        summary.outputs_s += t2 - t1
+        stages["segment"].add((t1 - t0) * 1e3)
+        stages["outputs"].add((t2 - t1) * 1e3)
+        stages["encode"].add(encode_ms)
+        stages["write"].add(write_ms)
+        timing.add_segmenter(result.timings_ms)
+        summary.frames_processed += 1
+    summary.interrupted = True
+
+
 def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame,
-            result: SegmentationResult) -> tuple[float, float]:
-    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms). The
-    encode time includes the result's on-demand overlay, cloud colours and objects."""
+            result: SegmentationResult, overlay: np.ndarray,
+            cloud: tuple[np.ndarray, np.ndarray], objects: Sequence[DetectedObject]
+            ) -> tuple[float, float]:
+    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms)."""
     t0 = time.perf_counter()
     kit = writer.kit
-    points, colours = result.colored_cloud()
     messages = (
         (topics.labels, label_message(kit, synced.colour_header, result.labels)),
-        (topics.overlay, overlay_message(kit, synced.colour_header, result.overlay())),
-        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, points, colours)),
-        (topics.objects, marker_array_message(kit, synced.geometry_header, result.objects(),
+        (topics.overlay, overlay_message(kit, synced.colour_header, overlay)),
+        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, *cloud)),
+        (topics.objects, marker_array_message(kit, synced.geometry_header, objects,
                                               result.class_colours)))
     t1 = time.perf_counter()
     for name, msg in messages:
@@ -260,8 +302,7 @@ def _expected_frames(reader: BagReader, topics: TopicSelection) -> int | None:
     return reader.message_counts().get(topics.image or topics.geometry)
 
 
-def _finish(summary: ReplaySummary, stats: SourceStats, stages: dict[str, LatencyStats],
-            sub_stages: dict[str, LatencyStats], written: int) -> None:
+def _finish(summary: ReplaySummary, stats: SourceStats, timing: _Timing, written: int) -> None:
     summary.unmatched = stats.unmatched
     for reason, count in stats.dropped.items():
         summary.dropped[reason] = summary.dropped.get(reason, 0) + count
@@ -270,8 +311,9 @@ def _finish(summary: ReplaySummary, stats: SourceStats, stages: dict[str, Latenc
     summary.read_s = stats.read_s
     summary.convert_s = stats.convert_s
     summary.stages = {
-        **{name: s.to_dict() for name, s in stages.items()},
-        **{f"segment.{name.removesuffix('_ms')}": s.to_dict() for name, s in sub_stages.items()},
+        **{name: s.to_dict() for name, s in timing.stages.items()},
+        **{f"segment.{name.removesuffix('_ms')}": s.to_dict()
+           for name, s in timing.segmenter.items()},
     }
 
 
