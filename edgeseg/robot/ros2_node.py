@@ -14,6 +14,7 @@ and plain installs never need it. The node is thesis § 4.5's "Segmenter" + "Vis
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.util
 from dataclasses import dataclass
@@ -183,4 +184,4 @@ def spin_node(segment: FrameSegmenter, config: NodeConfig) -> dict[str, Any]:
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
-    return stats.__dict__
+    return dataclasses.asdict(stats)
