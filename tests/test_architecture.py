@@ -39,6 +39,10 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     "edgeseg.train": ("edgeseg.export", "edgeseg.compress", "edgeseg.runtime",
                       "edgeseg.evaluation.runner", "edgeseg.evaluation.predictors",
                       "edgeseg.evaluation.outputs", "edgeseg.benchmarks"),
+    "edgeseg.robot": HEAVY + ("edgeseg.model", "edgeseg.train", "edgeseg.export",
+                              "edgeseg.compress", "edgeseg.synth", "edgeseg.evaluation",
+                              "edgeseg.benchmarks", "edgeseg.data.torch_dataset",
+                              "edgeseg.data.augment"),
     "edgeseg.scenes": HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth"),
     **{basic: HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth",
                                                  "edgeseg.preprocess", "edgeseg.scenes")
@@ -89,7 +93,8 @@ def test_no_module_breaks_the_import_rules() -> None:
 def test_the_rules_see_the_modules_they_guard() -> None:
     """The scan must find the packages it checks (a renamed folder would pass silently)."""
     names = {name for name, _ in _modules()}
-    for package in ("edgeseg.runtime", "edgeseg.preprocess", "edgeseg.model", "edgeseg.export",
+    for package in ("edgeseg.runtime", "edgeseg.robot", "edgeseg.preprocess", "edgeseg.model",
+                    "edgeseg.export",
                     "edgeseg.compress", "edgeseg.cli", *BASICS):
         assert package in names
     assert "torch" in _imports(SOURCES["edgeseg"] / "model" / "net.py")

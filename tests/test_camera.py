@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 
 from edgeseg.errors import InputError
-from edgeseg.geometry.camera import Intrinsics, check_points, depth_to_points, fit_intrinsics
+from edgeseg.geometry.camera import (
+    Intrinsics,
+    check_points,
+    depth_to_points,
+    fit_intrinsics,
+    points_to_depth,
+)
 
 
 def test_depth_points_round_trip(small_intrinsics):
@@ -13,10 +19,10 @@ def test_depth_points_round_trip(small_intrinsics):
     points = depth_to_points(depth, small_intrinsics)
     assert points.dtype == np.float32 and points.shape == (120, 160, 3)
     assert np.isnan(points[10:20, 30:40]).all() and np.isnan(points[50, 50]).all()
-    back = check_points(points)[..., 2]
+    back = points_to_depth(points)
     valid = depth > 0
     np.testing.assert_array_equal(back[valid], depth[valid])
-    assert np.isnan(back[~valid]).all()
+    assert (back[~valid] == 0).all()
     # pixel (u, v) sees x = (u - cx) z / fx
     u, v = 120, 90
     np.testing.assert_allclose(points[v, u, 0], (u - 79.5) * depth[v, u] / 140.0, rtol=1e-6)

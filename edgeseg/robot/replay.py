@@ -1,0 +1,363 @@
+"""Replay a bag through a segmenter and record the results as a bag (thesis § 4.5's
+"Segmenter" + "Visualizer" nodes, offline).
+
+For every synchronised frame the output bag gets, stamped like its input:
+
+- ``<prefix>/labels``  ``sensor_msgs/Image`` mono8 (colour header)
+- ``<prefix>/overlay`` ``sensor_msgs/Image`` rgb8 (colour header)
+- ``<prefix>/cloud``   ``sensor_msgs/PointCloud2`` organized xyz + rgb (cloud/depth header)
+- ``<prefix>/objects`` ``visualization_msgs/MarkerArray`` (cloud/depth header)
+
+The output is written by ``BagWriter``: a damaged input, an error or Ctrl-C still leaves a
+complete bag of every frame processed before it. Summary: frames processed, unmatched and
+dropped, and per-stage latency; JSON + Markdown beside the output bag.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import platform
+import signal
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeseg.errors import EdgesegError, InputError
+from edgeseg.robot.bag import BagReader, BagWriter
+from edgeseg.robot.messages import (
+    CLOUD,
+    IMAGE,
+    MARKER_ARRAY,
+    coloured_cloud_message,
+    label_message,
+    marker_array_message,
+    overlay_message,
+)
+from edgeseg.robot.raw import BagError
+from edgeseg.robot.segment import FrameSegmenter
+from edgeseg.robot.source import (
+    BagFrameSource,
+    SourceStats,
+    SyncedFrame,
+    TopicSelection,
+    resolve_topics,
+)
+from edgeseg.robot.stats import LatencyStats
+from edgeseg.runtime import DetectedObject, SegmentationResult
+
+
+@dataclass(frozen=True)
+class OutputTopics:
+    """Names of the four output topics."""
+
+    labels: str = "/edgeseg/labels"
+    overlay: str = "/edgeseg/overlay"
+    cloud: str = "/edgeseg/cloud"
+    objects: str = "/edgeseg/objects"
+
+    @classmethod
+    def under(cls, prefix: str) -> OutputTopics:
+        """The four topics below ``prefix`` (e.g. ``/edgeseg``)."""
+        p = "/" + prefix.strip("/")
+        return cls(f"{p}/labels", f"{p}/overlay", f"{p}/cloud", f"{p}/objects")
+
+
+@dataclass(frozen=True)
+class ReplayJob:
+    """A replay: input bag, output bag, topics, pairing tolerance.
+
+    slop_ms: the largest stamp difference of a colour/depth pair. queue_size: messages per
+    topic the synchroniser keeps waiting. storage: ROS 2 output storage (None: like the
+    input).
+    """
+
+    bag: Path
+    out: Path
+    topics: TopicSelection = TopicSelection()
+    slop_ms: float = 30.0
+    queue_size: int = 10
+    depth_scale_m: float = 0.001
+    output_topics: OutputTopics = OutputTopics()
+    storage: str | None = None
+    overwrite: bool = False
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay did. ``stages`` are per-frame latencies (ms). ``outside_share``: the
+    fraction of wall time spent outside the segmenter — bag reading, pairing, conversion to and
+    from messages, writing — where the segmenter is its call plus the result's on-demand
+    overlay, cloud colours and objects (``outputs_s``, runtime work);
+    ``outside_share_strict`` counts those outputs as outside too."""
+
+    bag: str
+    out: str
+    topics: dict[str, str | None]
+    frames_processed: int = 0
+    unmatched: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    messages_read: dict[str, int] = field(default_factory=dict)
+    messages_written: int = 0
+    wall_s: float = 0.0
+    segment_s: float = 0.0
+    outputs_s: float = 0.0
+    read_s: float = 0.0
+    convert_s: float = 0.0
+    stages: dict[str, dict[str, float | int]] = field(default_factory=dict)
+    interrupted: bool = False
+    error: str | None = None
+    indexed: bool = True
+
+    @property
+    def frames_per_s(self) -> float:
+        """Processed frames per wall-clock second."""
+        return self.frames_processed / self.wall_s if self.wall_s > 0 else 0.0
+
+    @property
+    def outside_share(self) -> float:
+        """Share of wall time outside the segmenter (its call and its result's outputs)."""
+        inside = self.segment_s + self.outputs_s
+        return max(0.0, 1.0 - inside / self.wall_s) if self.wall_s > 0 else 0.0
+
+    @property
+    def outside_share_strict(self) -> float:
+        """Share of wall time outside the segmenter call alone."""
+        return max(0.0, 1.0 - self.segment_s / self.wall_s) if self.wall_s > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for JSON."""
+        return {"bag": self.bag, "out": self.out, "topics": self.topics,
+                "frames_processed": self.frames_processed, "unmatched": self.unmatched,
+                "dropped": self.dropped, "messages_read": self.messages_read,
+                "messages_written": self.messages_written, "wall_s": round(self.wall_s, 3),
+                "frames_per_s": round(self.frames_per_s, 3),
+                "segment_s": round(self.segment_s, 3), "outputs_s": round(self.outputs_s, 3),
+                "outside_share_strict": round(self.outside_share_strict, 4),
+                "read_s": round(self.read_s, 3),
+                "convert_s": round(self.convert_s, 3),
+                "outside_share": round(self.outside_share, 4), "stages": self.stages,
+                "interrupted": self.interrupted, "error": self.error, "indexed": self.indexed,
+                "environment": {"python": platform.python_version(),
+                                "machine": platform.machine(), "processor": platform.processor()}}
+
+    def markdown(self) -> str:
+        """A Markdown report: counts and the per-stage latency table."""
+        lines = [f"# edgeseg run: {self.bag}", "",
+                 f"- output: {self.out}",
+                 f"- frames processed: {self.frames_processed}; unmatched messages: "
+                 f"{self.unmatched}; dropped frames: {sum(self.dropped.values())}"
+                 + (f" ({', '.join(f'{k}: {v}' for k, v in self.dropped.items())})"
+                    if self.dropped else ""),
+                 f"- {self.frames_per_s:.2f} frames/s; outside the segmenter (bag I/O, "
+                 f"conversion, writing): {100 * self.outside_share:.1f} % of {self.wall_s:.2f} s "
+                 f"({100 * self.outside_share_strict:.1f} % counting the result's overlay, "
+                 "cloud colours and objects as outside too)",
+                 *(["- interrupted (Ctrl-C)"] if self.interrupted else []),
+                 *([] if self.indexed else ["- the input had no usable index: read front to "
+                                            "back"]),
+                 *([f"- stopped by: {self.error}"] if self.error else []), "",
+                 "| stage | frames | mean ms | p50 ms | p95 ms | max ms |",
+                 "|---|---:|---:|---:|---:|---:|"]
+        for name, s in self.stages.items():
+            lines.append(f"| {name} | {s['count']} | {s['mean_ms']:.2f} | {s['p50_ms']:.2f} | "
+                         f"{s['p95_ms']:.2f} | {s['max_ms']:.2f} |")
+        return "\n".join(lines) + "\n"
+
+
+def summary_paths(out: Path) -> tuple[Path, Path]:
+    """Where the JSON and Markdown summaries of a replay to ``out`` go (beside it)."""
+    return out.with_name(out.name + ".summary.json"), out.with_name(out.name + ".summary.md")
+
+
+def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
+               progress: bool = True) -> ReplaySummary:
+    """Replay ``job.bag`` through ``segment`` into ``job.out``; returns the summary.
+
+    Ctrl-C stops after the current frame (a second one at once): the summary says
+    ``interrupted`` and the output bag is complete. A bag damaged mid-way raises
+    ``BagError`` after the output bag of the frames before the damage has been closed (the
+    summary's ``error`` says where).
+    """
+    from tqdm import tqdm
+
+    if job.slop_ms < 0:
+        raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
+    start = time.perf_counter()
+    with BagReader(job.bag) as reader:
+        topics = resolve_topics(reader.topics, job.topics)
+        summary = ReplaySummary(str(job.bag), str(job.out),
+                                {"image": topics.image, "cloud": topics.cloud,
+                                 "depth": topics.depth, "camera_info": topics.camera_info},
+                                indexed=reader.indexed)
+        source = BagFrameSource(reader, topics, slop_ns=int(round(job.slop_ms * 1e6)),
+                                queue_size=job.queue_size, depth_scale_m=job.depth_scale_m)
+        storage = job.storage or reader.storage
+        timing = _Timing()
+        bar = tqdm(total=_expected_frames(reader, topics), desc="run", unit="frame",
+                   disable=not progress)
+        writer = BagWriter(job.out, storage=storage, overwrite=job.overwrite)
+        try:
+            with writer, _stop_on_sigint() as stop:
+                out = job.output_topics
+                for name, msgtype in ((out.labels, IMAGE), (out.overlay, IMAGE),
+                                      (out.cloud, CLOUD), (out.objects, MARKER_ARRAY)):
+                    writer.topic(name, msgtype)
+                try:
+                    _replay_frames(source, segment, writer, out, summary, timing, bar, stop)
+                except KeyboardInterrupt:  # the second Ctrl-C
+                    summary.interrupted = True
+                except BagError as err:
+                    summary.error = str(err)
+        finally:
+            bar.close()
+            summary.wall_s = time.perf_counter() - start
+            _finish(summary, source.stats, timing, writer.messages_written)
+            _write_summary(job.out, summary)
+    if summary.error is not None:
+        raise BagError(f"{summary.error}; the output bag {job.out} holds the "
+                       f"{summary.frames_processed} frames processed before it")
+    return summary
+
+
+class _Timing:
+    """Per-frame latencies: the replay's stages and the segmenter's own."""
+
+    def __init__(self) -> None:
+        # input: reading, deserializing, pairing and converting the messages of one frame.
+        # segment: the segmenter call; outputs: the result's on-demand overlay, cloud colours
+        # and objects (runtime work, counted with the segmenter); encode: messages; write.
+        self.stages = {name: LatencyStats()
+                       for name in ("input", "segment", "outputs", "encode", "write")}
+        self.segmenter: dict[str, LatencyStats] = {}
+
+    def add_segmenter(self, timings_ms: dict[str, float]) -> None:
+        for key, ms in timings_ms.items():
+            if key != "total":  # that is the segment stage itself
+                self.segmenter.setdefault(key, LatencyStats()).add(ms)
+
+
+def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagWriter,
+                   out: OutputTopics, summary: ReplaySummary, timing: _Timing, bar: Any,
+                   stop: _StopFlag) -> None:
+    """Segment and record every synchronised frame until the bag ends or ``stop`` trips."""
+    clock = time.perf_counter
+    frames = iter(source)
+    stages = timing.stages
+    while not stop.requested:
+        t_in = clock()
+        synced = next(frames, None)
+        t0 = clock()
+        if synced is None:
+            return
+        stages["input"].add((t0 - t_in) * 1e3)
+        bar.update(1)
+        try:
+            result = segment(synced.frame)
+        except EdgesegError as err:  # e.g. no ground plane in this frame: dropped, counted
+            reason = str(err).split(", got")[0]
+            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+            summary.segment_s += clock() - t0
+            continue
+        t1 = clock()
+        outputs = (result.overlay(), result.colored_cloud(), result.objects())
+        t2 = clock()
+        encode_ms, write_ms = _record(writer, out, synced, result, *outputs)
+        summary.segment_s += t1 - t0
+        summary.outputs_s += t2 - t1
+        stages["segment"].add((t1 - t0) * 1e3)
+        stages["outputs"].add((t2 - t1) * 1e3)
+        stages["encode"].add(encode_ms)
+        stages["write"].add(write_ms)
+        timing.add_segmenter(result.timings_ms)
+        summary.frames_processed += 1
+    summary.interrupted = True
+
+
+def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame,
+            result: SegmentationResult, overlay: np.ndarray,
+            cloud: tuple[np.ndarray, np.ndarray], objects: Sequence[DetectedObject]
+            ) -> tuple[float, float]:
+    """Write one frame's four outputs, stamped like its inputs; (encode ms, write ms)."""
+    t0 = time.perf_counter()
+    kit = writer.kit
+    messages = (
+        (topics.labels, label_message(kit, synced.colour_header, result.labels)),
+        (topics.overlay, overlay_message(kit, synced.colour_header, overlay)),
+        (topics.cloud, coloured_cloud_message(kit, synced.geometry_header, *cloud)),
+        (topics.objects, marker_array_message(kit, synced.geometry_header, objects,
+                                              result.class_colours)))
+    t1 = time.perf_counter()
+    for name, msg in messages:
+        writer.write(name, synced.log_time_ns, msg)
+    return (t1 - t0) * 1e3, (time.perf_counter() - t1) * 1e3
+
+
+def _expected_frames(reader: BagReader, topics: TopicSelection) -> int | None:
+    """The progress bar's total: the colour (or cloud) message count, when the index has it."""
+    return reader.message_counts().get(topics.image or topics.geometry)
+
+
+def _finish(summary: ReplaySummary, stats: SourceStats, timing: _Timing, written: int) -> None:
+    summary.unmatched = stats.unmatched
+    for reason, count in stats.dropped.items():
+        summary.dropped[reason] = summary.dropped.get(reason, 0) + count
+    summary.messages_read = dict(stats.messages)
+    summary.messages_written = written
+    summary.read_s = stats.read_s
+    summary.convert_s = stats.convert_s
+    summary.stages = {
+        **{name: s.to_dict() for name, s in timing.stages.items()},
+        **{f"segment.{name.removesuffix('_ms')}": s.to_dict()
+           for name, s in timing.segmenter.items()},
+    }
+
+
+def _write_summary(out: Path, summary: ReplaySummary) -> None:
+    import json
+
+    from edgeseg.atomic import atomic_write_text
+
+    json_path, md_path = summary_paths(out)
+    atomic_write_text(json_path, json.dumps(summary.to_dict(), indent=2) + "\n")
+    atomic_write_text(md_path, summary.markdown())
+
+
+def replay_bag_with_model(job: ReplayJob, model: str | Path, *, ground: Any = None,
+                          threads: int | None = None, progress: bool = True) -> ReplaySummary:
+    """``replay_bag`` with the ONNX model at ``model`` (the one place the robot code picks its
+    segmenter). ground: a ``GroundConfig`` for the rig (None: the model profile's)."""
+    from edgeseg.robot.segment import onnx_segmenter
+
+    return replay_bag(job, onnx_segmenter(model, ground=ground, threads=threads),
+                      progress=progress)
+
+
+class _StopFlag:
+    requested = False
+
+
+@contextlib.contextmanager
+def _stop_on_sigint() -> Iterator[_StopFlag]:
+    """While active, the first SIGINT asks the loop to stop after the current frame (a frame
+    is written whole); a second one raises ``KeyboardInterrupt`` at once. Outside the main
+    thread signals cannot be caught: the flag then never trips and Ctrl-C raises as usual."""
+    flag = _StopFlag()
+    if threading.current_thread() is not threading.main_thread():
+        yield flag
+        return
+
+    def handle(signum: int, frame: Any) -> None:
+        if flag.requested:
+            raise KeyboardInterrupt
+        flag.requested = True
+
+    previous = signal.signal(signal.SIGINT, handle)
+    try:
+        yield flag
+    finally:
+        signal.signal(signal.SIGINT, previous)
