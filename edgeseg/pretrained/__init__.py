@@ -14,11 +14,15 @@ from typing import Literal
 from edgeseg.errors import InputError
 
 DEFAULT_MODEL = "edge_rgbh_crf"
-_SUFFIX = {"onnx": ".onnx", "checkpoint": ".pt"}
+# "runtime": the same weights exported with ``--crf stage`` (FCN graph + trained CRF in the
+# metadata), what ``edgeseg segment`` / ``edgeseg profile`` and ``default_runtime_model_path``
+# use: the runtime's CRF stage is faster than the in-graph CRF and its iterations adjustable.
+_SUFFIX = {"onnx": ".onnx", "checkpoint": ".pt", "runtime": "_stage.onnx"}
 
 
-def default_model_path(kind: Literal["onnx", "checkpoint"] = "onnx") -> Path:
-    """Path of the bundled default model as ONNX (``kind="onnx"``) or checkpoint."""
+def default_model_path(kind: Literal["onnx", "checkpoint", "runtime"] = "onnx") -> Path:
+    """Path of the bundled default model: ONNX with the CRF in the graph (``"onnx"``), the
+    checkpoint (``"checkpoint"``) or ONNX with the CRF as a runtime stage (``"runtime"``)."""
     if kind not in _SUFFIX:
         raise InputError(f"kind: expected one of {list(_SUFFIX)}, got {kind!r}")
     path = Path(__file__).with_name(DEFAULT_MODEL + _SUFFIX[kind])

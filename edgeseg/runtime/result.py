@@ -112,3 +112,17 @@ class SegmentationResult:
                 "model_size": [self.model_size[1], self.model_size[0]], "engine": self.engine,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
                 "class_pixels": self.class_pixels(), "plane": self.plane.coefficients}
+
+
+def summarize_timings(timings: list[dict[str, float]]) -> dict[str, dict[str, float]]:
+    """Per-stage statistics over frames: {stage: {p50, p90, p99, mean}} in milliseconds, for
+    every key of ``SegmentationResult.timings_ms`` (stages in pipeline order, then total)."""
+    if not timings:
+        return {}
+    out = {}
+    for stage in timings[0]:
+        values = np.asarray([t[stage] for t in timings], np.float64)
+        p50, p90, p99 = np.percentile(values, [50, 90, 99])
+        out[stage] = {"p50": float(p50), "p90": float(p90), "p99": float(p99),
+                      "mean": float(values.mean())}
+    return out
