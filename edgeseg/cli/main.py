@@ -12,10 +12,10 @@ import traceback
 from collections.abc import Sequence
 
 from edgeseg import __version__
-from edgeseg.cli import encode, evaluate, export, segment, synth, train
+from edgeseg.cli import encode, evaluate, export, profiling, segment, synth, train
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode, synth, train, evaluate, export, segment)
+SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling)
 
 
 def build_parser() -> argparse.ArgumentParser:

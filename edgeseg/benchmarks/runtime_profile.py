@@ -1,0 +1,450 @@
+"""``edgeseg profile``: per-stage latency of the edge runtime against the thesis, and accuracy
+against latency over the variants of an export folder.
+
+Latency (``profile_runtime``): realistic synthetic frames (a ray-cast warehouse cloud with a
+drawn aisle image, not zeros; or the frames of a dataset folder), all without a recorded
+plane so the plane cache works as on a robot. After ``warmup`` untimed frames, every frame's
+stage times are recorded: p50/p90/p99 per stage and in total, frames/s, RSS at the start and
+end and its peak, CPU model and flags, threads, library versions, and the speed-up against
+the thesis (§ 4.5: 1170 ms per 960x540 frame, of which the CRF was 690 ms). Baselines in
+the same run: the FCN on ONNX Runtime FP32 at the input size (no scale stage), each engine
+and precision at the model's size, pydensecrf as the CRF and the network in torch eager
+(with a checkpoint), so every claim is a ratio measured side by side.
+
+Accuracy (``profile_accuracy``): each ONNX file of a folder (its variant name from the
+metadata, else the file stem) × CRF settings on a labelled dataset → mIU, trimap mIU and p50
+latency per row, and the Pareto front (no other row is both faster and more accurate).
+
+Reports: ``profile.json`` / ``profile.md`` / ``stages.png`` and ``accuracy.json`` /
+``accuracy.md`` / ``pareto.png``.
+"""
+
+from __future__ import annotations
+
+import resource
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeseg.atomic import atomic_write, atomic_write_text
+from edgeseg.errors import InputError
+from edgeseg.evaluation.metrics import ConfusionAccumulator
+from edgeseg.frame import Frame
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.reports.report import environment_info, markdown_table, write_json
+from edgeseg.runtime.config import RuntimeConfig
+from edgeseg.runtime.engines import OnnxRuntimeEngine, OpenVinoEngine, cpu_flags, openvino_available
+from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, read_pipeline_metadata
+from edgeseg.runtime.result import STAGES, summarize_timings
+from edgeseg.runtime.segmenter import Segmenter
+
+THESIS_TOTAL_MS = 1170.0  # thesis § 4.5: one 960x540 frame on the robot's CPU
+THESIS_CRF_MS = 690.0  # … of which the CRF-RNN
+THESIS_REST_MS = THESIS_TOTAL_MS - THESIS_CRF_MS
+KINECT = Intrinsics(1081.37, 1081.37, 959.5, 539.5, 1920, 1080)
+FLAGS_OF_INTEREST = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "avx_vnni", "amx_bf16",
+                     "amx_int8", "amx_tile", "fma")
+
+
+def rss_mb() -> float:
+    """Resident set size of this process now, MB (Linux /proc), else the peak."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return peak_rss_mb()
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process, MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def synthetic_frames(count: int, width: int, height: int, seed: int = 0) -> list[Frame]:
+    """``count`` realistic frames: a ray-cast warehouse cloud (floor, wall, boxes, ToF-like
+    noise and holes) with a drawn aisle image, Kinect v2 intrinsics scaled to the size; no
+    recorded plane (the runtime fits and caches it)."""
+    from edgeseg.scenes.cloud import render_box_scene, warehouse_boxes
+    from edgeseg.scenes.frames import draw_aisle_frame
+
+    k = KINECT.scaled(width, height)
+    frames = []
+    for i in range(count):
+        scene = render_box_scene(k, camera_height_m=1.3, pitch_deg=12.0 + (i % 3),
+                                 boxes=warehouse_boxes(), depth_noise_m=0.004,
+                                 hole_fraction=0.03, seed=seed + i)
+        rgb, _ = draw_aisle_frame(width=width, height=height, seed=seed + i)
+        frames.append(Frame(points=scene.points, rgb=rgb, intrinsics=k, name=f"synthetic_{i:04d}"))
+    return frames
+
+
+def dataset_frames(root: str | Path, count: int, split: str | None = None) -> list[Frame]:
+    """Up to ``count`` frames of a dataset folder, with their recorded planes removed."""
+    from edgeseg.data.reader import DatasetReader
+
+    reader = DatasetReader(root, split=split)
+    if len(reader) == 0:
+        raise InputError(f"{root}: expected frames in split {split!r}, got none")
+    return [replace(reader[i % len(reader)], ground_plane=None)
+            for i in range(min(count, len(reader)))]
+
+
+def _time(fn: Callable[[], Any], repeats: int) -> float:
+    """Median ms of ``fn`` over ``repeats`` calls after one warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t) * 1e3)
+    return statistics.median(times)
+
+
+def _feed(segmenter: Segmenter, frame: Frame, size: tuple[int, int] | None) -> dict[str, Any]:
+    """The network input of ``frame`` resized to ``size`` (None: the model's scale)."""
+    from edgeseg.runtime.scale import frame_intrinsics, model_scale_size, resize_frame
+
+    k = frame_intrinsics(frame, None)
+    camera = segmenter.metadata.train_camera
+    if size is None:
+        size = model_scale_size(frame.size, k, camera) if camera is not None else frame.size
+    small = resize_frame(frame, size, k)
+    net_input = segmenter.preprocessor.network_input(small)
+    feed = {INPUT_RGB: net_input.rgb[None]}
+    if INPUT_DEPTH in segmenter.engine.input_names:
+        feed[INPUT_DEPTH] = net_input.depth[None]
+    return {"feed": feed, "rgb": small.rgb, "size": size}
+
+
+def baselines(model: Path, frame: Frame, *, threads: int | None, crf_iterations: int,
+              repeats: int = 5, checkpoint: Path | None = None) -> list[dict[str, Any]]:
+    """Side-by-side timings (median ms) of the network and CRF alternatives on one frame."""
+    seg = Segmenter.from_onnx(model, RuntimeConfig(engine="onnxruntime", threads=threads))
+    small = _feed(seg, frame, None)
+    full = _feed(seg, frame, frame.size)
+    rows = []
+
+    def add(name: str, size: tuple[int, int], ms: float, note: str = "") -> None:
+        rows.append({"name": name, "size": f"{size[1]}x{size[0]}", "p50_ms": ms, "note": note})
+
+    ort = OnnxRuntimeEngine(model, threads)
+    add("FCN, ONNX Runtime FP32, input size (no scale stage)", full["size"],
+        _time(lambda: ort.run(full["feed"]), max(2, repeats // 2)))
+    add("FCN, ONNX Runtime FP32, model scale", small["size"],
+        _time(lambda: ort.run(small["feed"]), repeats))
+    if openvino_available():
+        for precision in ("fp32", "bf16"):
+            ov = OpenVinoEngine(model, threads, precision)
+            add(f"FCN, OpenVINO {precision}, model scale", small["size"],
+                _time(lambda ov=ov: ov.run(small["feed"]), repeats),
+                "bf16 is emulated without AMX/AVX512-BF16" if precision == "bf16" and not (
+                    {"amx_bf16", "avx512_bf16"} & cpu_flags()) else "")
+    if seg.metadata.crf.placement == "stage" and crf_iterations > 0:
+        crf = seg._crf(crf_iterations)
+        scores = ort.run(small["feed"])[0]
+        add(f"CRF, SeparableCRF (numpy/OpenCV), {crf_iterations} iterations", small["size"],
+            _time(lambda: crf.refine_labels(scores, small["rgb"]), repeats))
+        try:
+            import pydensecrf.densecrf as dcrf
+        except ImportError:
+            dcrf = None
+        if dcrf is not None:
+            cfg = crf.config
+            h, w = small["size"]
+
+            def dense() -> np.ndarray:
+                d = dcrf.DenseCRF2D(w, h, scores.shape[0])
+                z = scores - scores.max(0, keepdims=True)
+                p = np.exp(z) / np.exp(z).sum(0, keepdims=True)
+                d.setUnaryEnergy(np.ascontiguousarray(-np.log(np.maximum(p, 1e-12)).reshape(
+                    scores.shape[0], -1), np.float32))
+                d.addPairwiseGaussian(sxy=cfg.theta_gamma_px, compat=3)
+                d.addPairwiseBilateral(sxy=cfg.theta_alpha_px, srgb=cfg.theta_beta,
+                                       rgbim=np.ascontiguousarray(small["rgb"]), compat=4)
+                return np.argmax(d.inference(crf_iterations), axis=0)
+
+            add(f"CRF, pydensecrf (permutohedral), {crf_iterations} iterations", small["size"],
+                _time(dense, max(2, repeats // 2)))
+    if checkpoint is not None:
+        import torch
+
+        from edgeseg.train.checkpoint import load_trained_net
+
+        net, _, _ = load_trained_net(checkpoint)
+        net.eval()
+        if threads is not None:
+            torch.set_num_threads(threads)
+        rgb_t = torch.from_numpy(small["feed"][INPUT_RGB])
+        depth_t = torch.from_numpy(small["feed"][INPUT_DEPTH]) if INPUT_DEPTH in small["feed"] \
+            else None
+
+        def eager() -> Any:
+            with torch.no_grad():
+                return net.forward_fcn(rgb_t, depth_t)
+
+        add("FCN, torch eager FP32, model scale", small["size"], _time(eager, repeats))
+    return rows
+
+
+def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 540),
+                    frames: int = 100, warmup: int = 10, crf_iterations: int | None = 10,
+                    threads: int | None = 2, engine: str = "auto", precision: str = "auto",
+                    data: str | Path | None = None, with_baselines: bool = True,
+                    checkpoint: str | Path | None = None,
+                    progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Profile ``model`` on ``frames`` frames of ``resolution`` (width, height); see the module
+    docstring. Returns the report (JSON-ready)."""
+    if frames < 1 or warmup < 0:
+        raise InputError(f"expected frames >= 1 and warmup >= 0, got {frames} and {warmup}")
+    model = Path(model)
+    config = RuntimeConfig(engine=engine, threads=threads, precision=precision,
+                           crf_iterations=crf_iterations)
+    seg = Segmenter.from_onnx(model, config)
+    width, height = resolution
+    distinct = min(frames + warmup, 8)  # a handful of distinct frames, cycled
+    pool = (dataset_frames(data, distinct) if data is not None
+            else synthetic_frames(distinct, width, height))
+    rss_start = rss_mb()
+    timings: list[dict[str, float]] = []
+    rss_trace = []
+    for i in range(warmup + frames):
+        result = seg(pool[i % len(pool)])
+        if i >= warmup:
+            timings.append(result.timings_ms)
+            if (i - warmup) % max(1, frames // 10) == 0:
+                rss_trace.append([i - warmup, round(rss_mb(), 1)])
+        if progress is not None:
+            progress(i)
+    stats = summarize_timings(timings)
+    total = stats["total"]["p50"]
+    crf_ms = stats["crf"]["p50"]
+    rest = total - crf_ms
+    flags = cpu_flags()
+    env = environment_info()
+    env["openvino"] = getattr(seg.engine, "version", None) if seg.engine.name == "openvino" else (
+        __import__("openvino").get_version() if openvino_available() else None)
+    env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    meta = seg.metadata
+    sample = pool[0]
+    report: dict[str, Any] = {
+        "command": "profile", "model": str(model), "variant": meta.variant or model.stem,
+        "engine": seg.engine.name, "engine_reason": seg.engine_reason,
+        "precision": getattr(seg.engine, "precision", "as stored"),
+        "threads": threads, "crf": meta.crf.placement, "crf_iterations": seg.crf_iterations,
+        "input_size": [sample.size[1], sample.size[0]],
+        "model_size": [result.model_size[1], result.model_size[0]],
+        "frames": frames, "warmup": warmup, "source": str(data) if data else "synthetic",
+        "stages_ms": stats, "frames_per_s": 1000.0 / stats["total"]["mean"],
+        "share": {s: stats[s]["p50"] / max(sum(stats[k]["p50"] for k in STAGES), 1e-9)
+                  for s in STAGES},
+        "thesis": {"total_ms": THESIS_TOTAL_MS, "crf_ms": THESIS_CRF_MS,
+                   "speedup_total": THESIS_TOTAL_MS / total,
+                   "speedup_crf": THESIS_CRF_MS / crf_ms if crf_ms > 0.01 else None,
+                   "speedup_rest": THESIS_REST_MS / rest},
+        "rss_mb": {"start": round(rss_start, 1), "end": round(rss_mb(), 1),
+                   "peak": round(peak_rss_mb(), 1), "trace": rss_trace},
+        "environment": env,
+    }
+    if with_baselines:
+        report["baselines"] = baselines(model, sample, threads=threads,
+                                        crf_iterations=seg.crf_iterations or 10,
+                                        checkpoint=Path(checkpoint) if checkpoint else None)
+    return report
+
+
+def profile_markdown(report: dict[str, Any]) -> str:
+    """The profile report as Markdown: stage table with thesis comparison, then baselines."""
+    s, t = report["stages_ms"], report["thesis"]
+    rows = [[stage, s[stage]["p50"], s[stage]["p90"], s[stage]["p99"],
+             f"{100 * report['share'][stage]:.0f} %"] for stage in STAGES]
+    rows.append(["**total**", s["total"]["p50"], s["total"]["p90"], s["total"]["p99"], "100 %"])
+    env = report["environment"]
+    fmt = lambda v: "n/a" if v is None else f"{v:.1f}x"  # noqa: E731
+    text = (f"# edgeseg profile: {report['variant']}\n\n"
+            f"`{report['model']}` on {report['engine_reason']} ({report['precision']}), "
+            f"{report['threads']} thread(s); input {report['input_size'][0]}x"
+            f"{report['input_size'][1]}, net at {report['model_size'][0]}x"
+            f"{report['model_size'][1]}; CRF {report['crf']} "
+            f"({report['crf_iterations']} stage iterations); {report['frames']} frames after "
+            f"{report['warmup']} warm-up ({report['source']}).\n\n"
+            + markdown_table(["stage", "p50 ms", "p90 ms", "p99 ms", "share of p50"], rows)
+            + f"\n{report['frames_per_s']:.1f} frames/s. Against the thesis (1170 ms per 960x540 "
+            f"frame, CRF 690 ms): total {fmt(t['speedup_total'])}, CRF {fmt(t['speedup_crf'])}, "
+            f"the rest {fmt(t['speedup_rest'])}. RSS {report['rss_mb']['start']:.0f} → "
+            f"{report['rss_mb']['end']:.0f} MB (peak {report['rss_mb']['peak']:.0f} MB).\n\n"
+            f"CPU: {env['cpu']} ({env['cpu_count']} cores; flags {', '.join(env['cpu_flags'])}); "
+            f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}, numpy "
+            f"{env['numpy']}, opencv {env['opencv']}.\n")
+    if report.get("baselines"):
+        text += "\n## Baselines (same run, median ms)\n\n" + markdown_table(
+            ["what", "size", "p50 ms", "note"],
+            [[b["name"], b["size"], b["p50_ms"], b["note"]] for b in report["baselines"]])
+    return text
+
+
+def plot_stages(report: dict[str, Any], path: Path) -> Path:
+    """Horizontal bars: p50 per stage (this runtime) beside the thesis's CRF and the rest."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    s = report["stages_ms"]
+    fig, ax = plt.subplots(figsize=(7, 2.8))
+    left = 0.0
+    colours = ("tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:purple")
+    for stage, colour in zip(STAGES, colours):
+        ax.barh(1, s[stage]["p50"], left=left, color=colour, label=f"{stage} {s[stage]['p50']:.1f}")
+        left += s[stage]["p50"]
+    ax.barh(0, THESIS_REST_MS, color="tab:blue", alpha=0.4, label="thesis FCN + rest 480")
+    ax.barh(0, THESIS_CRF_MS, left=THESIS_REST_MS, color="tab:green", alpha=0.4,
+            label="thesis CRF 690")
+    ax.set_yticks([0, 1])
+    ax.set_yticklabels(["thesis (§ 4.5)", f"{report['variant']}\n{report['engine']}"])
+    ax.set_xscale("symlog", linthresh=10)
+    ax.set_xlabel("p50 latency per 960x540 frame [ms] (log scale above 10)")
+    ax.legend(fontsize=7, ncol=2, loc="lower right")
+    ax.grid(alpha=0.3, axis="x")
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    return path
+
+
+def write_profile(out: Path, report: dict[str, Any]) -> list[Path]:
+    """profile.json, profile.md and stages.png (the PNG only where matplotlib is installed)."""
+    paths = [write_json(out / "profile.json", report),
+             atomic_write_text(out / "profile.md", profile_markdown(report))]
+    if "matplotlib" in sys.modules or _has_matplotlib():
+        paths.append(plot_stages(report, out / "stages.png"))
+    return paths
+
+
+def _has_matplotlib() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("matplotlib") is not None
+
+
+def model_files(path: str | Path) -> list[Path]:
+    """The ONNX files of an export folder (sorted), or ``[path]`` for one file."""
+    path = Path(path)
+    if path.is_file():
+        return [path]
+    files = sorted(path.glob("*.onnx")) if path.is_dir() else []
+    if not files:
+        raise InputError(f"--model: expected an ONNX file or a folder of them, got {path}")
+    return files
+
+
+def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | None = "test",
+                     crf_iterations: Sequence[int] = (0, 10), threads: int | None = 2,
+                     engine: str = "auto", max_frames: int = 0,
+                     progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """mIU, trimap mIU and p50 latency of every model × CRF setting on a labelled dataset.
+
+    Models with the CRF as a stage get one row per ``crf_iterations`` entry (0 = CRF off);
+    others one row. Frames are used at their own size (labels compared at that size).
+    """
+    from edgeseg.data.reader import DatasetReader
+
+    reader = DatasetReader(data, split=split)
+    count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))
+    if count == 0:
+        raise InputError(f"{data}: expected labelled frames in split {split!r}, got none")
+    frames = [reader[i] for i in range(count)]
+    rows = []
+    for path in models:
+        meta = read_pipeline_metadata(path)
+        if tuple(reader.info.class_names) != meta.class_names:
+            raise InputError(f"{path}: expected the dataset's classes "
+                             f"{list(reader.info.class_names)}, got {list(meta.class_names)}")
+        settings = list(crf_iterations) if meta.crf.placement == "stage" else [None]
+        for iterations in settings:
+            seg = Segmenter.from_onnx(path, RuntimeConfig(engine=engine, threads=threads,
+                                                          crf_iterations=iterations,
+                                                          plane_policy="per_frame"))
+            accumulator = ConfusionAccumulator(meta.class_names, meta.profile.classes.ignore_index,
+                                               (20.0,))
+            seg(frames[0])  # warm-up
+            totals = []
+            for frame in frames:
+                result = seg(frame)
+                totals.append(result.timings_ms["total"])
+                accumulator.add(frame.labels, result.labels)
+            scores = accumulator.scores()
+            crf_label = {"graph": "in graph", "none": "none"}.get(
+                meta.crf.placement, f"stage, {seg.crf_iterations} it." if seg.crf_iterations
+                else "off")
+            row = {"variant": meta.variant or path.stem, "file": path.name, "crf": crf_label,
+                   "engine": seg.engine.name, "mIU": scores["mIU"],
+                   "trimap_mIU": scores.get("trimap_mIU"), "PA": scores["PA"],
+                   "p50_ms": float(np.median(totals)),
+                   "size_mb": path.stat().st_size / 1e6}
+            rows.append(row)
+            if progress is not None:
+                progress(f"{row['variant']} ({row['crf']}): mIU {row['mIU']:.3f}, p50 "
+                         f"{row['p50_ms']:.1f} ms")
+    for row in rows:
+        row["pareto"] = not any(o["p50_ms"] <= row["p50_ms"] and o["mIU"] >= row["mIU"]
+                                and (o["p50_ms"] < row["p50_ms"] or o["mIU"] > row["mIU"])
+                                for o in rows)
+    size = frames[0].size
+    return {"command": "profile --accuracy", "data": str(data), "split": split, "frames": count,
+            "input_size": [size[1], size[0]], "threads": threads, "rows": rows,
+            "environment": environment_info()}
+
+
+def accuracy_markdown(report: dict[str, Any]) -> str:
+    """The accuracy table (Pareto-optimal rows marked)."""
+    rows = [[r["variant"], r["crf"], r["engine"], f"{r['mIU']:.3f}",
+             "n/a" if r["trimap_mIU"] is None else f"{r['trimap_mIU']:.3f}", r["p50_ms"],
+             r["size_mb"], "yes" if r["pareto"] else ""] for r in report["rows"]]
+    return (f"# edgeseg profile --accuracy\n\n{report['frames']} frames of `{report['data']}` "
+            f"({report['split']}), {report['input_size'][0]}x{report['input_size'][1]} in and "
+            f"out, {report['threads']} thread(s).\n\n"
+            + markdown_table(["variant", "CRF", "engine", "mIU", "trimap mIU", "p50 ms", "MB",
+                              "Pareto"], rows))
+
+
+def plot_pareto(report: dict[str, Any], path: Path) -> Path:
+    """mIU against p50 latency, one point per row, the Pareto front joined."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in report["rows"]:
+        ax.plot(r["p50_ms"], r["mIU"], "o", color="tab:blue" if r["pareto"] else "tab:gray")
+        ax.annotate(f"{r['variant']} ({r['crf']})", (r["p50_ms"], r["mIU"]), fontsize=7,
+                    xytext=(4, 3), textcoords="offset points")
+    front = sorted((r for r in report["rows"] if r["pareto"]), key=lambda r: r["p50_ms"])
+    ax.plot([r["p50_ms"] for r in front], [r["mIU"] for r in front], "-", color="tab:blue",
+            alpha=0.5, label="Pareto front")
+    ax.set_xlabel("p50 latency per frame [ms]")
+    ax.set_ylabel("mIU")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"{report['frames']} frames, {report['input_size'][0]}x{report['input_size'][1]}")
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    return path
+
+
+def write_accuracy(out: Path, report: dict[str, Any]) -> list[Path]:
+    """accuracy.json, accuracy.md and pareto.png (the PNG only where matplotlib is installed)."""
+    paths = [write_json(out / "accuracy.json", report),
+             atomic_write_text(out / "accuracy.md", accuracy_markdown(report))]
+    if _has_matplotlib():
+        paths.append(plot_pareto(report, out / "pareto.png"))
+    return paths
