@@ -30,8 +30,11 @@ demo: $(STAMP)
 	@# The bundled default model (edgeseg/pretrained/MODEL_CARD.md) on six synthetic frames.
 	$(BIN)/edgeseg eval --model edgeseg/pretrained/edge_rgbh_crf.onnx --data tests/data/warehouse \
 		--split test --out demo_out/segment --overlays 6 --no-progress
+	@# The edge runtime (CRF as a stage, objects with 3D distances) on the same frames.
+	$(BIN)/edgeseg segment tests/data/warehouse --split test --out demo_out/runtime --objects
 	@echo "demo: encodings in demo_out/{mosd,esanet}/ (previews, encode.md timings);" \
-		"segmentation overlays and report in demo_out/segment/ (metrics.md, overlays/)"
+		"segmentation overlays and report in demo_out/segment/ (metrics.md, overlays/);" \
+		"runtime labels, clouds, objects, timings in demo_out/runtime/ (segment.md)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
