@@ -41,13 +41,15 @@ def test_profile_accuracy_over_an_export_folder(tmp_path, capsys):
     shutil.copy(default_model_path("onnx"), models / "graph.onnx")
     out = tmp_path / "a"
     assert main(["profile", "--accuracy", "--model", str(models), "--data", str(DATA),
-                 "--max-frames", "2", "--crf-iters", "0,5", "--threads", "1", "--out",
+                 "--max-frames", "3", "--crf-iters", "0,5", "--threads", "1", "--out",
                  str(out)]) == 0, capsys.readouterr().err
     rows = json.loads((out / "accuracy.json").read_text())["rows"]
     assert [(r["file"], r["crf"]) for r in rows] == [
         ("graph.onnx", "in graph"), ("stage.onnx", "off"), ("stage.onnx", "stage, 5 it.")]
     assert rows[1]["variant"] == "fp32" and rows[0]["variant"] == "graph"  # metadata, else stem
     assert all(0.5 < r["mIU"] <= 1.0 for r in rows)
+    # The CRF stage raises trimap mIU (thesis § 4.5), here on three bundled frames.
+    assert rows[2]["trimap_mIU"] > rows[1]["trimap_mIU"] + 0.005, rows
     assert any(r["pareto"] for r in rows)
     assert (out / "pareto.png").is_file()
     assert main(["profile", "--accuracy", "--model", str(models), "--out", str(tmp_path / "b")]) == 2

@@ -352,7 +352,8 @@ def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | N
     """mIU, trimap mIU and p50 latency of every model × CRF setting on a labelled dataset.
 
     Models with the CRF as a stage get one row per ``crf_iterations`` entry (0 = CRF off);
-    others one row. Frames are used at their own size (labels compared at that size).
+    others one row. Frames are used at their own size (labels compared at that size); the
+    trimap band is 20 px wide (thesis § 4.2.1).
     """
     from edgeseg.data.reader import DatasetReader
 
@@ -386,7 +387,7 @@ def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | N
                 else "off")
             row = {"variant": meta.variant or path.stem, "file": path.name, "crf": crf_label,
                    "engine": seg.engine.name, "mIU": scores["mIU"],
-                   "trimap_mIU": scores.get("trimap_mIU"), "PA": scores["PA"],
+                   "trimap_mIU": scores["trimap"]["20"]["mIU"], "PA": scores["PA"],
                    "p50_ms": float(np.median(totals)),
                    "size_mb": path.stat().st_size / 1e6}
             rows.append(row)
