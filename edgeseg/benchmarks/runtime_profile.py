@@ -21,6 +21,7 @@ Reports: ``profile.json`` / ``profile.md`` / ``stages.png`` and ``accuracy.json`
 
 from __future__ import annotations
 
+import os
 import resource
 import statistics
 import sys
@@ -215,7 +216,10 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     rss_start = rss_mb()
     timings: list[dict[str, float]] = []
     rss_trace = []
+    cpu_start = wall_start = 0.0
     for i in range(warmup + frames):
+        if i == warmup:  # CPU time of the timed frames: robust to other processes on the cores
+            cpu_start, wall_start = time.process_time(), time.perf_counter()
         result = seg(pool[i % len(pool)])
         if i >= warmup:
             timings.append(result.timings_ms)
@@ -223,6 +227,8 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
                 rss_trace.append([i - warmup, round(rss_mb(), 1)])
         if progress is not None:
             progress(i)
+    cpu_ms = (time.process_time() - cpu_start) * 1e3 / frames
+    wall_ms = (time.perf_counter() - wall_start) * 1e3 / frames
     stats = summarize_timings(timings)
     total = stats["total"]["p50"]
     crf_ms = stats["crf"]["p50"]
@@ -243,6 +249,11 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         "model_size": [result.model_size[1], result.model_size[0]],
         "frames": frames, "warmup": warmup, "source": str(data) if data else "synthetic",
         "stages_ms": stats, "frames_per_s": 1000.0 / stats["total"]["mean"],
+        # Process CPU time (all threads) per frame against wall time: on cores shared with
+        # other work, wall time inflates and CPU time much less (cpu/threads bounds the wall
+        # time the same work needs on idle cores from below).
+        "cpu_ms_per_frame": cpu_ms, "wall_ms_per_frame": wall_ms,
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
         "share": {s: stats[s]["p50"] / max(sum(stats[k]["p50"] for k in STAGES), 1e-9)
                   for s in STAGES},
         "thesis": {"total_ms": THESIS_TOTAL_MS, "crf_ms": THESIS_CRF_MS,
@@ -276,7 +287,9 @@ def profile_markdown(report: dict[str, Any]) -> str:
             f"({report['crf_iterations']} stage iterations); {report['frames']} frames after "
             f"{report['warmup']} warm-up ({report['source']}).\n\n"
             + markdown_table(["stage", "p50 ms", "p90 ms", "p99 ms", "share of p50"], rows)
-            + f"\n{report['frames_per_s']:.1f} frames/s. Against the thesis (1170 ms per 960x540 "
+            + f"\n{report['frames_per_s']:.1f} frames/s; CPU time {report['cpu_ms_per_frame']:.1f} ms "
+            f"per frame (all threads) against {report['wall_ms_per_frame']:.1f} ms wall, load "
+            f"average {_load(report)}. Against the thesis (1170 ms per 960x540 "
             f"frame, CRF 690 ms): total {fmt(t['speedup_total'])}, CRF {fmt(t['speedup_crf'])}, "
             f"the rest {fmt(t['speedup_rest'])}. RSS {report['rss_mb']['start']:.0f} → "
             f"{report['rss_mb']['end']:.0f} MB (peak {report['rss_mb']['peak']:.0f} MB).\n\n"
@@ -288,6 +301,11 @@ def profile_markdown(report: dict[str, Any]) -> str:
             ["what", "size", "p50 ms", "note"],
             [[b["name"], b["size"], b["p50_ms"], b["note"]] for b in report["baselines"]])
     return text
+
+
+def _load(report: dict[str, Any]) -> str:
+    load = report.get("load_average")
+    return "n/a" if not load else "/".join(f"{v:.1f}" for v in load)
 
 
 def plot_stages(report: dict[str, Any], path: Path) -> Path:
