@@ -7,9 +7,14 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
+
 from edgeseg.benchmarks.runtime_profile import THESIS_TOTAL_MS
 from edgeseg.cli.main import main
 from edgeseg.pretrained import default_model_path
+from edgeseg.runtime.model_file import METADATA_KEY
+
+onnx = pytest.importorskip("onnx")
 
 DATA = Path(__file__).parent / "data" / "warehouse"
 
@@ -38,7 +43,14 @@ def test_profile_accuracy_over_an_export_folder(tmp_path, capsys):
     models = tmp_path / "exports"
     models.mkdir()
     shutil.copy(default_model_path("runtime"), models / "stage.onnx")
-    shutil.copy(default_model_path("onnx"), models / "graph.onnx")
+    # No variant in its metadata: the row is named after the file.
+    graph = onnx.load(str(default_model_path("onnx")))
+    for prop in graph.metadata_props:
+        if prop.key == METADATA_KEY:
+            payload = json.loads(prop.value)
+            payload["variant"] = None
+            prop.value = json.dumps(payload)
+    onnx.save(graph, str(models / "graph.onnx"))
     out = tmp_path / "a"
     assert main(["profile", "--accuracy", "--model", str(models), "--data", str(DATA),
                  "--max-frames", "3", "--crf-iters", "0,5", "--threads", "1", "--out",
@@ -46,7 +58,7 @@ def test_profile_accuracy_over_an_export_folder(tmp_path, capsys):
     rows = json.loads((out / "accuracy.json").read_text())["rows"]
     assert [(r["file"], r["crf"]) for r in rows] == [
         ("graph.onnx", "in graph"), ("stage.onnx", "off"), ("stage.onnx", "stage, 5 it.")]
-    assert rows[1]["variant"] == "fp32" and rows[0]["variant"] == "graph"  # metadata, else stem
+    assert rows[1]["variant"] == "fp32_crf_stage" and rows[0]["variant"] == "graph"  # else stem
     assert all(0.5 < r["mIU"] <= 1.0 for r in rows)
     # The CRF stage raises trimap mIU (thesis § 4.5), here on three bundled frames.
     assert rows[2]["trimap_mIU"] > rows[1]["trimap_mIU"] + 0.005, rows
