@@ -11,12 +11,8 @@ the same run: the FCN on ONNX Runtime FP32 at the input size (no scale stage), e
 and precision at the model's size, pydensecrf as the CRF and the network in torch eager
 (with a checkpoint), so every claim is a ratio measured side by side.
 
-Accuracy (``profile_accuracy``): each ONNX file of a folder (its variant name from the
-metadata, else the file stem) × CRF settings on a labelled dataset → mIU, trimap mIU and p50
-latency per row, and the Pareto front (no other row is both faster and more accurate).
-
-Reports: ``profile.json`` / ``profile.md`` / ``stages.png`` and ``accuracy.json`` /
-``accuracy.md`` / ``pareto.png``.
+Reports: ``profile.json`` / ``profile.md`` / ``stages.png``. Accuracy against latency is
+``runtime_accuracy``.
 """
 
 from __future__ import annotations
@@ -24,9 +20,8 @@ from __future__ import annotations
 import os
 import resource
 import statistics
-import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -35,13 +30,12 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write, atomic_write_text
 from edgeseg.errors import InputError
-from edgeseg.evaluation.metrics import ConfusionAccumulator
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.reports.report import environment_info, markdown_table, write_json
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.engines import OnnxRuntimeEngine, OpenVinoEngine, cpu_flags, openvino_available
-from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, read_pipeline_metadata
+from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB
 from edgeseg.runtime.result import STAGES, summarize_timings
 from edgeseg.runtime.segmenter import Segmenter
 
@@ -235,8 +229,8 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     rest = total - crf_ms
     flags = cpu_flags()
     env = environment_info()
-    env["openvino"] = getattr(seg.engine, "version", None) if seg.engine.name == "openvino" else (
-        __import__("openvino").get_version() if openvino_available() else None)
+    env["openvino"] = _package_version("openvino")  # without importing it (RSS)
+    env["onnxruntime"] = _package_version("onnxruntime")
     env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
     meta = seg.metadata
     sample = pool[0]
@@ -341,129 +335,22 @@ def write_profile(out: Path, report: dict[str, Any]) -> list[Path]:
     """profile.json, profile.md and stages.png (the PNG only where matplotlib is installed)."""
     paths = [write_json(out / "profile.json", report),
              atomic_write_text(out / "profile.md", profile_markdown(report))]
-    if "matplotlib" in sys.modules or _has_matplotlib():
+    if has_matplotlib():
         paths.append(plot_stages(report, out / "stages.png"))
     return paths
 
 
-def _has_matplotlib() -> bool:
+def _package_version(name: str) -> str | None:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(name)
+    except PackageNotFoundError:
+        return None
+
+
+def has_matplotlib() -> bool:
+    """Whether matplotlib (the dev extra) is installed, for the PNGs."""
     import importlib.util
 
     return importlib.util.find_spec("matplotlib") is not None
-
-
-def model_files(path: str | Path) -> list[Path]:
-    """The ONNX files of an export folder (sorted), or ``[path]`` for one file."""
-    path = Path(path)
-    if path.is_file():
-        return [path]
-    files = sorted(path.glob("*.onnx")) if path.is_dir() else []
-    if not files:
-        raise InputError(f"--model: expected an ONNX file or a folder of them, got {path}")
-    return files
-
-
-def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | None = "test",
-                     crf_iterations: Sequence[int] = (0, 10), threads: int | None = 2,
-                     engine: str = "auto", max_frames: int = 0,
-                     progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """mIU, trimap mIU and p50 latency of every model × CRF setting on a labelled dataset.
-
-    Models with the CRF as a stage get one row per ``crf_iterations`` entry (0 = CRF off);
-    others one row. Frames are used at their own size (labels compared at that size); the
-    trimap band is 20 px wide (thesis § 4.2.1).
-    """
-    from edgeseg.data.reader import DatasetReader
-
-    reader = DatasetReader(data, split=split)
-    count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))
-    if count == 0:
-        raise InputError(f"{data}: expected labelled frames in split {split!r}, got none")
-    frames = [reader[i] for i in range(count)]
-    rows = []
-    for path in models:
-        meta = read_pipeline_metadata(path)
-        if tuple(reader.info.class_names) != meta.class_names:
-            raise InputError(f"{path}: expected the dataset's classes "
-                             f"{list(reader.info.class_names)}, got {list(meta.class_names)}")
-        settings = list(crf_iterations) if meta.crf.placement == "stage" else [None]
-        for iterations in settings:
-            seg = Segmenter.from_onnx(path, RuntimeConfig(engine=engine, threads=threads,
-                                                          crf_iterations=iterations,
-                                                          plane_policy="per_frame"))
-            accumulator = ConfusionAccumulator(meta.class_names, meta.profile.classes.ignore_index,
-                                               (20.0,))
-            seg(frames[0])  # warm-up
-            totals = []
-            for frame in frames:
-                result = seg(frame)
-                totals.append(result.timings_ms["total"])
-                accumulator.add(frame.labels, result.labels)
-            scores = accumulator.scores()
-            crf_label = {"graph": "in graph", "none": "none"}.get(
-                meta.crf.placement, f"stage, {seg.crf_iterations} it." if seg.crf_iterations
-                else "off")
-            row = {"variant": meta.variant or path.stem, "file": path.name, "crf": crf_label,
-                   "engine": seg.engine.name, "mIU": scores["mIU"],
-                   "trimap_mIU": scores["trimap"]["20"]["mIU"], "PA": scores["PA"],
-                   "p50_ms": float(np.median(totals)),
-                   "size_mb": path.stat().st_size / 1e6}
-            rows.append(row)
-            if progress is not None:
-                progress(f"{row['variant']} ({row['crf']}): mIU {row['mIU']:.3f}, p50 "
-                         f"{row['p50_ms']:.1f} ms")
-    for row in rows:
-        row["pareto"] = not any(o["p50_ms"] <= row["p50_ms"] and o["mIU"] >= row["mIU"]
-                                and (o["p50_ms"] < row["p50_ms"] or o["mIU"] > row["mIU"])
-                                for o in rows)
-    size = frames[0].size
-    return {"command": "profile --accuracy", "data": str(data), "split": split, "frames": count,
-            "input_size": [size[1], size[0]], "threads": threads, "rows": rows,
-            "environment": environment_info()}
-
-
-def accuracy_markdown(report: dict[str, Any]) -> str:
-    """The accuracy table (Pareto-optimal rows marked)."""
-    rows = [[r["variant"], r["crf"], r["engine"], f"{r['mIU']:.3f}",
-             "n/a" if r["trimap_mIU"] is None else f"{r['trimap_mIU']:.3f}", r["p50_ms"],
-             r["size_mb"], "yes" if r["pareto"] else ""] for r in report["rows"]]
-    return (f"# edgeseg profile --accuracy\n\n{report['frames']} frames of `{report['data']}` "
-            f"({report['split']}), {report['input_size'][0]}x{report['input_size'][1]} in and "
-            f"out, {report['threads']} thread(s).\n\n"
-            + markdown_table(["variant", "CRF", "engine", "mIU", "trimap mIU", "p50 ms", "MB",
-                              "Pareto"], rows))
-
-
-def plot_pareto(report: dict[str, Any], path: Path) -> Path:
-    """mIU against p50 latency, one point per row, the Pareto front joined."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r in report["rows"]:
-        ax.plot(r["p50_ms"], r["mIU"], "o", color="tab:blue" if r["pareto"] else "tab:gray")
-        ax.annotate(f"{r['variant']} ({r['crf']})", (r["p50_ms"], r["mIU"]), fontsize=7,
-                    xytext=(4, 3), textcoords="offset points")
-    front = sorted((r for r in report["rows"] if r["pareto"]), key=lambda r: r["p50_ms"])
-    ax.plot([r["p50_ms"] for r in front], [r["mIU"] for r in front], "-", color="tab:blue",
-            alpha=0.5, label="Pareto front")
-    ax.set_xlabel("p50 latency per frame [ms]")
-    ax.set_ylabel("mIU")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"{report['frames']} frames, {report['input_size'][0]}x{report['input_size'][1]}")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
-    return path
-
-
-def write_accuracy(out: Path, report: dict[str, Any]) -> list[Path]:
-    """accuracy.json, accuracy.md and pareto.png (the PNG only where matplotlib is installed)."""
-    paths = [write_json(out / "accuracy.json", report),
-             atomic_write_text(out / "accuracy.md", accuracy_markdown(report))]
-    if _has_matplotlib():
-        paths.append(plot_pareto(report, out / "pareto.png"))
-    return paths

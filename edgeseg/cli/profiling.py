@@ -61,6 +61,7 @@ def _resolution(text: str) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """Profile and print the summary."""
+    from edgeseg.benchmarks import runtime_accuracy as ra
     from edgeseg.benchmarks import runtime_profile as rp
     from edgeseg.cli.common import parse_floats, prepare_out_dir
     from edgeseg.errors import InputError
@@ -72,13 +73,13 @@ def run(args: argparse.Namespace) -> int:
     if args.accuracy:
         if args.data is None:
             raise InputError("--accuracy: expected --data DIR (a labelled dataset), got none")
-        files = rp.model_files(model)
+        files = ra.model_files(model)
         prepare_out_dir(args.out, args.overwrite)
-        report = rp.profile_accuracy(files, args.data, split=args.split, crf_iterations=iterations,
+        report = ra.profile_accuracy(files, args.data, split=args.split, crf_iterations=iterations,
                                      threads=args.threads, engine=args.engine,
                                      max_frames=args.max_frames, progress=print)
-        rp.write_accuracy(args.out, report)
-        print(rp.accuracy_markdown(report))
+        ra.write_accuracy(args.out, report)
+        print(ra.accuracy_markdown(report))
         print(f"profile: wrote {args.out}/accuracy.json, accuracy.md, pareto.png")
         return 0
     if len(iterations) != 1:
