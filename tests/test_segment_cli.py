@@ -8,6 +8,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 
 from edgeseg.cli.main import main
 from edgeseg.io.depth_png import write_depth_png
@@ -51,3 +52,26 @@ def test_segment_user_mistakes_exit_2(tmp_path, capsys):
     assert main(["segment", str(DATA), "--model", str(DATA / "dataset.yaml"), "--out",
                  str(tmp_path / "o")]) == 2
     assert "expected a valid ONNX model" in capsys.readouterr().err
+
+
+def test_export_crf_stage_reproduces_the_bundled_runtime_model(tmp_path, capsys):
+    pytest.importorskip("torch")
+    from edgeseg.data.reader import DatasetReader
+    from edgeseg.pretrained import default_model_path
+    from edgeseg.runtime import RuntimeConfig, Segmenter
+
+    out = tmp_path / "stage.onnx"
+    assert main(["export", "--model", str(default_model_path("checkpoint")), "--out", str(out),
+                 "--crf", "stage", "--variant", "fp32_crf_stage"]) == 0, capsys.readouterr().err
+    assert "CRF: stage" in capsys.readouterr().out
+    ours = Segmenter.from_onnx(out, RuntimeConfig(threads=1))
+    bundled = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=1))
+    a, b = ours.metadata, bundled.metadata
+    assert a.profile == b.profile and a.train_camera == b.train_camera and a.variant == b.variant
+    assert a.crf.config == b.crf.config
+    np.testing.assert_array_equal(a.crf.parameters.compatibility, b.crf.parameters.compatibility)
+    frame = DatasetReader(DATA, split="test")[0]
+    np.testing.assert_array_equal(ours(frame).labels, bundled(frame).labels)
+    assert main(["export", "--model", str(default_model_path("checkpoint")), "--out",
+                 str(tmp_path / "x.onnx"), "--train-camera", "1,2"]) == 2
+    assert "--train-camera" in capsys.readouterr().err
