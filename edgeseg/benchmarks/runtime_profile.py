@@ -143,7 +143,7 @@ def baselines(model: Path, frame: Frame, *, threads: int | None, crf_iterations:
                 "bf16 is emulated without AMX/AVX512-BF16" if precision == "bf16" and not (
                     {"amx_bf16", "avx512_bf16"} & cpu_flags()) else "")
     if seg.metadata.crf.placement == "stage" and crf_iterations > 0:
-        crf = seg._crf(crf_iterations)
+        crf = seg.crf_stage(crf_iterations)
         scores = ort.run(small["feed"])[0]
         add(f"CRF, SeparableCRF (numpy/OpenCV), {crf_iterations} iterations", small["size"],
             _time(lambda: crf.refine_labels(scores, small["rgb"]), repeats))

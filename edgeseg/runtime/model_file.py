@@ -151,7 +151,7 @@ def _float_array(values: Any, shape: tuple[int, ...], name: str, where: str) -> 
     return array
 
 
-def _parse_crf(entry: Any, profile: Profile, num_classes: int, where: str) -> CRFStage:
+def _parse_crf(entry: Any, num_classes: int, where: str) -> CRFStage:
     if not isinstance(entry, dict):
         raise ModelError(f"{where}: expected 'crf' as an object, got {type(entry).__name__}")
     placement = _need(entry, "placement", str, where + ": crf")
@@ -216,7 +216,7 @@ def parse_metadata_payload(text: str, where: str = "model") -> PipelineMetadata:
                              int(camera_data["width"]), int(camera_data["height"]))
         if not (camera.fx > 0 and camera.fy > 0 and camera.width > 0 and camera.height > 0):
             raise ModelError(f"{where}: expected a positive train_camera, got {camera_data}")
-    crf = _parse_crf(_need(payload, "crf", dict, where), profile, len(names), where)
+    crf = _parse_crf(_need(payload, "crf", dict, where), len(names), where)
     return PipelineMetadata(profile, tuple(names), edgeseg_version, int(version), variant, camera,
                             crf)
 

@@ -145,7 +145,8 @@ class Segmenter:
             raise ModelError(f"{self.path}: expected {len(self.class_names)} score channels for the "
                              f"classes {list(self.class_names)}, got {out}")
 
-    def _crf(self, iterations: int) -> SeparableCRF:
+    def crf_stage(self, iterations: int) -> SeparableCRF:
+        """The CRF stage's ``SeparableCRF`` with ``iterations`` mean-field iterations (cached)."""
         with self._crf_lock:
             crf = self._crfs.get(iterations)
             if crf is None:
@@ -206,7 +207,7 @@ class Segmenter:
         iterations = self.crf_iterations
         logits = scores
         if iterations:
-            crf = self._crf(iterations)
+            crf = self.crf_stage(iterations)
             height = pre.encoded.image_u8[..., 0] if crf.config.use_height else None
             if cfg.probabilities:
                 logits = crf.refine_logits(scores, small.rgb, height)
