@@ -110,6 +110,8 @@ def test_scale_stage_runs_the_net_at_its_training_scale(tiny_models, frames):
     # Without intrinsics they are estimated from the cloud: same result.
     guessed = seg(replace(big, intrinsics=None))
     assert guessed.model_size == (180, 320)
+    zoomed = Segmenter.from_onnx(tiny_models["stage"], RuntimeConfig(zoom=1.25))(big)
+    assert zoomed.model_size == (225, 400) and zoomed.labels.shape == (360, 640)
 
 
 def test_result_outputs_overlay_cloud_probabilities(tiny_models, frames, tmp_path):
@@ -289,7 +291,8 @@ def test_bad_frames_are_input_errors(tiny_models, frames):
 
 def test_runtime_config_checks_its_values():
     for bad in (dict(engine="tensorrt"), dict(threads=0), dict(crf_iterations=-1),
-                dict(upsample="cubic"), dict(precision="fp8"), dict(intrinsics=(1, 2, 3))):
+                dict(upsample="cubic"), dict(precision="fp8"), dict(intrinsics=(1, 2, 3)),
+                dict(zoom=0.0), dict(plane_policy="per_hour")):
         with pytest.raises(ConfigError, match="expected"):
             RuntimeConfig(**bad)
     with pytest.raises(InputError, match="expected a RuntimeConfig"):

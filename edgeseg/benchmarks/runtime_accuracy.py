@@ -38,7 +38,7 @@ def model_files(path: str | Path) -> list[Path]:
 
 def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | None = "test",
                      crf_iterations: Sequence[int] = (0, 10), threads: int | None = 2,
-                     engine: str = "auto", max_frames: int = 0,
+                     engine: str = "auto", max_frames: int = 0, zoom: float = 1.0,
                      progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """mIU, trimap mIU and p50 latency of every model × CRF setting on a labelled dataset.
 
@@ -62,7 +62,7 @@ def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | N
         settings = list(crf_iterations) if meta.crf.placement == "stage" else [None]
         for iterations in settings:
             seg = Segmenter.from_onnx(path, RuntimeConfig(engine=engine, threads=threads,
-                                                          crf_iterations=iterations,
+                                                          crf_iterations=iterations, zoom=zoom,
                                                           plane_policy="per_frame"))
             accumulator = ConfusionAccumulator(meta.class_names, meta.profile.classes.ignore_index,
                                                (20.0,))
@@ -91,7 +91,7 @@ def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | N
                                 for o in rows)
     size = frames[0].size
     return {"command": "profile --accuracy", "data": str(data), "split": split, "frames": count,
-            "input_size": [size[1], size[0]], "threads": threads, "rows": rows,
+            "input_size": [size[1], size[0]], "threads": threads, "zoom": zoom, "rows": rows,
             "environment": environment_info()}
 
 

@@ -193,7 +193,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
                     frames: int = 100, warmup: int = 10, crf_iterations: int | None = 10,
                     threads: int | None = 2, engine: str = "auto", precision: str = "auto",
                     data: str | Path | None = None, with_baselines: bool = True,
-                    checkpoint: str | Path | None = None,
+                    checkpoint: str | Path | None = None, zoom: float = 1.0,
                     progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Profile ``model`` on ``frames`` frames of ``resolution`` (width, height); see the module
     docstring. Returns the report (JSON-ready)."""
@@ -201,7 +201,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         raise InputError(f"expected frames >= 1 and warmup >= 0, got {frames} and {warmup}")
     model = Path(model)
     config = RuntimeConfig(engine=engine, threads=threads, precision=precision,
-                           crf_iterations=crf_iterations)
+                           crf_iterations=crf_iterations, zoom=zoom)
     seg = Segmenter.from_onnx(model, config)
     width, height = resolution
     distinct = min(frames + warmup, 8)  # a handful of distinct frames, cycled
@@ -239,6 +239,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         "engine": seg.engine.name, "engine_reason": seg.engine_reason,
         "precision": getattr(seg.engine, "precision", "as stored"),
         "threads": threads, "crf": meta.crf.placement, "crf_iterations": seg.crf_iterations,
+        "zoom": zoom,
         "input_size": [sample.size[1], sample.size[0]],
         "model_size": [result.model_size[1], result.model_size[0]],
         "frames": frames, "warmup": warmup, "source": str(data) if data else "synthetic",

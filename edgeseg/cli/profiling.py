@@ -38,6 +38,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="dataset folder: frames to time (optional) / labelled frames (--accuracy)")
     p.add_argument("--split", default="test", help="--accuracy: split of --data (default test)")
     p.add_argument("--max-frames", type=int, default=0, help="--accuracy: first N frames (0 = all)")
+    p.add_argument("--zoom", type=float, default=1.0,
+                   help="run the net at this multiple of its training scale (default 1.0)")
     p.add_argument("--accuracy", action="store_true", help="accuracy vs latency over variants")
     p.add_argument("--no-baselines", action="store_true", help="skip the baseline timings")
     p.add_argument("--checkpoint", type=Path, default=None,
@@ -77,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         prepare_out_dir(args.out, args.overwrite)
         report = ra.profile_accuracy(files, args.data, split=args.split, crf_iterations=iterations,
                                      threads=args.threads, engine=args.engine,
-                                     max_frames=args.max_frames, progress=print)
+                                     max_frames=args.max_frames, zoom=args.zoom, progress=print)
         ra.write_accuracy(args.out, report)
         print(ra.accuracy_markdown(report))
         print(f"profile: wrote {args.out}/accuracy.json, accuracy.md, pareto.png")
@@ -89,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     report = rp.profile_runtime(model, resolution=resolution, frames=args.frames,
                                 warmup=args.warmup, crf_iterations=iterations[0],
                                 threads=args.threads, engine=args.engine, precision=args.precision,
-                                data=args.data, with_baselines=not args.no_baselines,
+                                data=args.data, with_baselines=not args.no_baselines, zoom=args.zoom,
                                 checkpoint=args.checkpoint)
     rp.write_profile(args.out, report)
     print(rp.profile_markdown(report))

@@ -43,6 +43,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plane-policy", choices=("per_sequence", "per_frame"), default="per_sequence",
                    help="frames without a recorded plane: one plane per sequence (default, "
                         "re-estimated as the profile says) or a fit per frame")
+    p.add_argument("--zoom", type=float, default=1.0,
+                   help="run the net at this multiple of its training scale (default 1.0)")
     p.add_argument("--no-scale", action="store_true",
                    help="feed frames at their own size (no scale stage)")
     p.add_argument("--overwrite", action="store_true",
@@ -65,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         # The size is taken from each depth image (load_frame); 1x1 is a placeholder.
         intrinsics = Intrinsics(fx, fy, cx, cy, max(1, int(2 * cx + 1)), max(1, int(2 * cy + 1)))
     config = RuntimeConfig(engine=args.engine, threads=args.threads, crf_iterations=args.crf_iters,
-                           scale_to_model=not args.no_scale, plane_policy=args.plane_policy)
+                           scale_to_model=not args.no_scale, zoom=args.zoom,
+                           plane_policy=args.plane_policy)
     segmenter = Segmenter.from_onnx(model, config)
     frames = iter_frames(args.inputs, intrinsics=intrinsics, rgb_paths=args.rgb,
                          depth_scale_m=args.depth_scale, max_valid_raw=args.max_valid_raw,

@@ -31,6 +31,8 @@ class RuntimeConfig:
         ``iterations_infer``; 0 skips the stage). Ignored when the CRF is inside the graph.
     scale_to_model: the scale stage: resize each frame to the pixel scale the net was trained
         at (focal length of the metadata's ``train_camera`` vs the frame's intrinsics).
+    zoom: run the net at ``zoom`` times the training scale (1.0: exactly it). Larger costs
+        zoom² in the network and CRF; docs/results.md measures what it buys.
     upsample: labels back to the input size: "guided" (colour-guided at label boundaries) or
         "nearest".
     probabilities: also return class probabilities float32 (C, H, W) at the input size.
@@ -48,6 +50,7 @@ class RuntimeConfig:
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     crf_iterations: int | None = None
     scale_to_model: bool = True
+    zoom: float = 1.0
     upsample: Literal["guided", "nearest"] = "guided"
     probabilities: bool = False
     intrinsics: Intrinsics | None = None
@@ -69,6 +72,9 @@ class RuntimeConfig:
                 or not 0 <= self.crf_iterations <= 50):
             raise ConfigError(f"crf_iterations: expected None or an int in 0..50, got "
                               f"{self.crf_iterations!r}")
+        if not (isinstance(self.zoom, (int, float)) and not isinstance(self.zoom, bool)
+                and 0.25 <= self.zoom <= 4.0):
+            raise ConfigError(f"zoom: expected a factor in 0.25..4, got {self.zoom!r}")
         if self.upsample not in ("guided", "nearest"):
             raise ConfigError(f"upsample: expected 'guided' or 'nearest', got {self.upsample!r}")
         if self.intrinsics is not None and not isinstance(self.intrinsics, Intrinsics):

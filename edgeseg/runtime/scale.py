@@ -23,6 +23,7 @@ from edgeseg.runtime.model_file import TrainCamera
 SCALE_TOLERANCE = 0.03
 # Beyond these the intrinsics are wrong rather than the camera unusual.
 MIN_SCALE, MAX_SCALE = 1.0 / 32, 32.0
+MAX_MODEL_PIXELS = 4096 * 4096
 MIN_FIT_POINTS = 10
 
 
@@ -63,18 +64,24 @@ def frame_intrinsics(frame: Frame, fallback: Intrinsics | None) -> Intrinsics:
     return estimate_intrinsics(frame.points)
 
 
-def model_scale_size(size: tuple[int, int], intrinsics: Intrinsics, camera: TrainCamera
-                     ) -> tuple[int, int]:
-    """(height, width) of a frame of ``size`` resampled to the training camera's pixel scale."""
+def model_scale_size(size: tuple[int, int], intrinsics: Intrinsics, camera: TrainCamera,
+                     zoom: float = 1.0) -> tuple[int, int]:
+    """(height, width) of a frame of ``size`` resampled to ``zoom`` times the training
+    camera's pixel scale."""
     h, w = size
     scale = 0.5 * (camera.fx / intrinsics.fx + camera.fy / intrinsics.fy)
     if not MIN_SCALE <= scale <= MAX_SCALE:
         raise InputError(f"expected a focal length within {MAX_SCALE:g}x of the training camera's "
                          f"fx = {camera.fx:.1f} px, got fx = {intrinsics.fx:.4g} px (wrong "
                          "intrinsics? pass them with the frame or RuntimeConfig(intrinsics=...))")
+    scale *= zoom
     if abs(scale - 1.0) < SCALE_TOLERANCE:
         return h, w
-    return max(1, int(round(h * scale))), max(1, int(round(w * scale)))
+    out = max(1, int(round(h * scale))), max(1, int(round(w * scale)))
+    if out[0] * out[1] > MAX_MODEL_PIXELS:
+        raise InputError(f"expected at most {MAX_MODEL_PIXELS} pixels at the model's scale, got "
+                         f"{out[1]}x{out[0]} from {w}x{h} (scale {scale:.3g})")
+    return out
 
 
 def resize_frame(frame: Frame, size: tuple[int, int], intrinsics: Intrinsics) -> Frame:

@@ -192,7 +192,8 @@ class Segmenter:
         camera = self.metadata.train_camera
         if cfg.scale_to_model and camera is not None:
             intrinsics = frame_intrinsics(frame, cfg.intrinsics)
-            small = resize_frame(frame, model_scale_size(size, intrinsics, camera), intrinsics)
+            small = resize_frame(frame, model_scale_size(size, intrinsics, camera, cfg.zoom),
+                                 intrinsics)
         model_size = small.size
         if min(model_size) < MIN_MODEL_SIDE_PX:
             raise InputError(f"{frame.name}: expected a frame of at least {MIN_MODEL_SIDE_PX} px a "
