@@ -12,10 +12,21 @@ import traceback
 from collections.abc import Sequence
 
 from edgeseg import __version__
-from edgeseg.cli import bench, encode, evaluate, export, extract, run, synth, train
+from edgeseg.cli import (
+    bench,
+    encode,
+    evaluate,
+    export,
+    extract,
+    profiling,
+    run,
+    segment,
+    synth,
+    train,
+)
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode, synth, train, evaluate, export, run, extract, bench)
+SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

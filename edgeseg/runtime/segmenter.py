@@ -145,7 +145,8 @@ class Segmenter:
             raise ModelError(f"{self.path}: expected {len(self.class_names)} score channels for the "
                              f"classes {list(self.class_names)}, got {out}")
 
-    def _crf(self, iterations: int) -> SeparableCRF:
+    def crf_stage(self, iterations: int) -> SeparableCRF:
+        """The CRF stage's ``SeparableCRF`` with ``iterations`` mean-field iterations (cached)."""
         with self._crf_lock:
             crf = self._crfs.get(iterations)
             if crf is None:
@@ -191,7 +192,8 @@ class Segmenter:
         camera = self.metadata.train_camera
         if cfg.scale_to_model and camera is not None:
             intrinsics = frame_intrinsics(frame, cfg.intrinsics)
-            small = resize_frame(frame, model_scale_size(size, intrinsics, camera), intrinsics)
+            small = resize_frame(frame, model_scale_size(size, intrinsics, camera, cfg.zoom),
+                                 intrinsics)
         model_size = small.size
         if min(model_size) < MIN_MODEL_SIDE_PX:
             raise InputError(f"{frame.name}: expected a frame of at least {MIN_MODEL_SIDE_PX} px a "
@@ -206,7 +208,7 @@ class Segmenter:
         iterations = self.crf_iterations
         logits = scores
         if iterations:
-            crf = self._crf(iterations)
+            crf = self.crf_stage(iterations)
             height = pre.encoded.image_u8[..., 0] if crf.config.use_height else None
             if cfg.probabilities:
                 logits = crf.refine_logits(scores, small.rgb, height)
