@@ -1,6 +1,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -88,3 +89,17 @@ def test_python_dash_m_and_console_script_agree(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "edgeseg", "encode", "x.pcd", "--out",
                           str(tmp_path / "o")], capture_output=True, text=True)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+
+
+def test_bench_commands_print_their_numbers(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``edgeseg bench pcd`` and ``bench crf`` run and print measured times (not asserted:
+    timings are benchmarks), and bad values are one-line errors."""
+    mosd = Path(__file__).parent / "data" / "mosd" / "test0.pcd"
+    assert main(["bench", "pcd", str(mosd), "--repeats", "1"]) == 0
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("test0.pcd (640x480, DATA binary_compressed): ours + python-lzf ")
+    assert main(["bench", "crf", "--out", str(tmp_path / "crf"), "--frames", "1", "--width", "96",
+                 "--height", "54", "--repeats", "1", "--no-torch"]) == 0
+    report = json.loads((tmp_path / "crf" / "crf_benchmark.json").read_text())
+    assert report["frames"] == 1 and (tmp_path / "crf" / "crf_benchmark.md").is_file()
+    assert main(["bench", "thesis-net", "--out", str(tmp_path / "t"), "--repeats", "0"]) == 2

@@ -11,13 +11,12 @@ latency does not depend on them. Rows, all in one run on the same frame:
   issue's quantizer, used inside this benchmark only;
 - OpenVINO bf16 and OpenVINO on the same INT8 QDQ file (with the ``[openvino]`` extra).
 
-``python -m edgeseg.benchmarks.thesis_net --out DIR [--resolution 960x540] [--repeats 3]``
-prints the table and writes ``thesis_net.json`` / ``.md``.
+``edgeseg bench thesis-net --out DIR [--resolution 960x540] [--repeats 3]`` prints the table
+and writes ``thesis_net.json`` / ``.md``.
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 from pathlib import Path
@@ -146,21 +145,3 @@ def thesis_markdown(report: dict[str, Any]) -> str:
             + markdown_table(["variant", "file MB", "p50 ms", "argmax agreement vs FP32"],
                              [[r["name"], r["size_mb"], r["p50_ms"],
                                fmt(r["argmax_agreement_vs_fp32"])] for r in report["rows"]]))
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, required=True, help="folder for the ONNX files")
-    parser.add_argument("--resolution", default="960x540")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=2)
-    args = parser.parse_args(argv)
-    width, height = (int(v) for v in args.resolution.split("x"))
-    report = run_benchmark(args.out, width=width, height=height, repeats=args.repeats,
-                           threads=args.threads)
-    print(thesis_markdown(report))
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""``edgeseg bench encode|crf|ablation|fit-check``: the measuring tools behind docs/results.md.
+"""``edgeseg bench encode|crf|ablation|pcd|thesis-net|fit-check``: the measuring tools behind docs/results.md.
 
 Each parses its arguments, calls one function of ``edgeseg.benchmarks`` and prints its table;
 the reports (JSON, Markdown, PNG) land in ``--out``.
@@ -11,6 +11,7 @@ from pathlib import Path
 
 from edgeseg.cli.common import add_profile_arguments, prepare_out_dir, profile_from_args
 from edgeseg.config import write_resolved_profile
+from edgeseg.errors import InputError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -46,6 +47,22 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     abl.add_argument("--max-frames", type=int, default=0, help="first N frames (0 = all)")
     abl.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
     abl.set_defaults(run=run_ablation)
+
+    pcd = benches.add_parser("pcd", help="binary_compressed PCD reading: compiled vs Python LZF "
+                                          "vs Open3D")
+    pcd.add_argument("files", nargs="+", type=Path, metavar="FILE.pcd",
+                     help="PCD files (e.g. tests/data/mosd/test0.pcd)")
+    pcd.add_argument("--repeats", type=int, default=5, help="timed repeats per reader")
+    pcd.set_defaults(run=run_pcd)
+
+    thesis = benches.add_parser("thesis-net", help="the thesis network (random weights) on each "
+                                                   "engine and precision")
+    thesis.add_argument("--out", type=Path, required=True, help="folder for ONNX files, reports")
+    thesis.add_argument("--resolution", default="960x540", metavar="WxH", help="frame size")
+    thesis.add_argument("--repeats", type=int, default=3, help="timed repeats per row")
+    thesis.add_argument("--threads", type=int, default=2, help="inference threads")
+    thesis.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    thesis.set_defaults(run=run_thesis_net)
 
     fit = benches.add_parser("fit-check", help="can a profile's network fit a few frames")
     fit.add_argument("--data", type=Path, required=True, help="dataset folder")
@@ -96,4 +113,26 @@ def run_fit_check(args: argparse.Namespace) -> int:
     fit_check(profile_from_args(args), args.data, split=args.split, stage=args.stage,
               frames=args.frames, steps=args.steps, batch=args.batch,
               on_point=lambda point: print(point.line(), flush=True))
+    return 0
+
+
+def run_pcd(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.pcd import pcd_report_line
+
+    for path in args.files:
+        print(pcd_report_line(path, args.repeats))
+    return 0
+
+
+def run_thesis_net(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.thesis_net import run_benchmark, thesis_markdown
+    from edgeseg.cli.synth import parse_resolution
+
+    width, height = parse_resolution(args.resolution)
+    for name, value in (("--repeats", args.repeats), ("--threads", args.threads)):
+        if value < 1:
+            raise InputError(f"{name}: expected at least 1, got {value}")
+    prepare_out_dir(args.out, args.overwrite)
+    print(thesis_markdown(run_benchmark(args.out, width=width, height=height,
+                                        repeats=args.repeats, threads=args.threads)))
     return 0

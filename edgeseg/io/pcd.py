@@ -69,16 +69,17 @@ def lzf_backend() -> str:
     return "python-lzf" if _LZF_DECODE is not None else "python"
 
 
-def lzf_decompress(data: bytes, expected_size: int) -> bytes:
+def lzf_decompress(data: bytes, expected_size: int, *, compiled: bool = True) -> bytes:
     """Decode an LZF stream (liblzf format) into exactly ``expected_size`` bytes.
 
-    Uses the compiled decoder when installed, the pure-Python one otherwise; both raise
-    ``InputError`` for a damaged stream or one that decodes to another size.
+    Uses the compiled decoder when installed (and ``compiled``), the pure-Python one
+    otherwise; both raise ``InputError`` for a damaged stream or one that decodes to another
+    size.
     """
     if expected_size < 0 or expected_size > LZF_MAX_RATIO * len(data) + 32:
         raise InputError(f"expected an LZF stream that can hold {expected_size} bytes, got "
                          f"{len(data)} compressed bytes")
-    if _LZF_DECODE is None or expected_size == 0:
+    if not compiled or _LZF_DECODE is None or expected_size == 0:
         return lzf_decompress_python(data, expected_size)
     try:
         # One spare byte: liblzf reports "does not fit" (None) for a stream that is too long.
@@ -174,9 +175,10 @@ def _header_ints(header: dict[str, str], key: str, default: str | None, path: Pa
         raise InputError(f"{path}: {key}: expected integers, got {text!r}") from None
 
 
-def read_pcd(path: str | Path) -> PointCloudFile:
+def read_pcd(path: str | Path, *, compiled_lzf: bool = True) -> PointCloudFile:
     """Read a PCD file keeping every field. Raises ``InputError`` (naming the file and the
-    header line or data section at fault) for malformed, truncated or inconsistent files."""
+    header line or data section at fault) for malformed, truncated or inconsistent files.
+    compiled_lzf: False forces the pure-Python LZF decoder (benchmarks, tests)."""
     path = Path(path)
     try:
         blob = path.read_bytes()
@@ -249,7 +251,7 @@ def read_pcd(path: str | Path) -> PointCloudFile:
             raise InputError(f"{path}: expected {compressed_size} compressed bytes, got "
                              f"{len(body) - 8}")
         try:
-            raw = lzf_decompress(body[8:8 + compressed_size], raw_size)
+            raw = lzf_decompress(body[8:8 + compressed_size], raw_size, compiled=compiled_lzf)
         except InputError as err:
             raise InputError(f"{path}: {err}") from None
         offset = 0
