@@ -16,6 +16,7 @@ from edgeseg.config.data import AugmentConfig
 from edgeseg.data.augment import (
     DonorPool,
     FrameAugmenter,
+    degrade_colour,
     jitter_colour,
     object_masks,
     paste_marker,
@@ -200,3 +201,53 @@ def test_full_augmenter_with_crop_gives_valid_frames(frames: list[Frame]) -> Non
         assert np.array_equal(same.rgb, out.rgb)  # a function of the generator's state
     disabled = FrameAugmenter(replace(config, enabled=False), class_names=CLASS_NAMES)
     assert disabled(frames[0], np.random.default_rng(0)) is frames[0]
+
+
+SHORTCUT_BREAKERS = dict(grayscale_probability=1.0, blur_probability=1.0, noise_probability=1.0,
+                         jpeg_probability=1.0)
+
+
+def test_colour_shortcut_breakers_change_only_rgb_and_keep_labels_aligned(
+        frames: list[Frame]) -> None:
+    """Grayscale, blur, noise and JPEG run after the warp and draw their numbers last: the
+    same generator gives the same labels, points and plane with and without them."""
+    base = AugmentConfig(crop_size=(160, 96), hue_deg=180.0, scale_range=(0.6, 1.6))
+    plain = FrameAugmenter(base, class_names=CLASS_NAMES)
+    strong = FrameAugmenter(replace(base, **SHORTCUT_BREAKERS), class_names=CLASS_NAMES)
+    for i, frame in enumerate(frames[:3]):
+        a, b = plain(frame, np.random.default_rng(i)), strong(frame, np.random.default_rng(i))
+        assert np.array_equal(a.labels, b.labels)
+        assert np.array_equal(a.points, b.points, equal_nan=True)
+        assert a.ground_plane == b.ground_plane and a.intrinsics == b.intrinsics
+        assert b.rgb.shape == a.rgb.shape and b.rgb.dtype == np.uint8
+        assert not np.array_equal(a.rgb, b.rgb)
+        # grayscale first, then blur / noise / JPEG: the channels stay close to each other
+        spread = np.abs(b.rgb.astype(int) - b.rgb.astype(int).mean(axis=2, keepdims=True))
+        assert spread.mean() < np.abs(a.rgb.astype(int) - a.rgb.astype(int).mean(
+            axis=2, keepdims=True)).mean()
+        _check_geometry(b)
+
+
+def test_degrade_colour_steps() -> None:
+    rgb = np.random.default_rng(0).integers(0, 256, (40, 64, 3), dtype=np.uint8)
+    off = AugmentConfig()
+    rng = np.random.default_rng(1)
+    assert np.array_equal(degrade_colour(rgb, rng, off), rgb)
+    assert rng.random() == np.random.default_rng(1).random()  # nothing drawn when off
+    grey = degrade_colour(rgb, np.random.default_rng(1), AugmentConfig(grayscale_probability=1.0))
+    assert np.array_equal(grey[..., 0], grey[..., 1]) and np.array_equal(grey[..., 1], grey[..., 2])
+    dropped = degrade_colour(rgb, np.random.default_rng(1),
+                             AugmentConfig(colour_dropout_probability=1.0))
+    assert (dropped == dropped[0, 0]).all()  # one colour left: only H carries information
+    assert np.allclose(dropped[0, 0], rgb.reshape(-1, 3).mean(0), atol=0.6)
+    blurred = degrade_colour(rgb, np.random.default_rng(1),
+                             AugmentConfig(blur_probability=1.0, blur_sigma_px=(1.5, 1.5)))
+    assert np.abs(np.diff(blurred.astype(int), axis=1)).mean() < 0.5 * np.abs(
+        np.diff(rgb.astype(int), axis=1)).mean()
+    noisy = degrade_colour(np.full_like(rgb, 128), np.random.default_rng(1),
+                           AugmentConfig(noise_probability=1.0, noise_sigma=(8.0, 8.0)))
+    assert 6.0 < noisy.astype(float).std() < 10.0
+    smooth = np.tile(np.linspace(0, 255, 64, dtype=np.uint8)[None, :, None], (40, 1, 3))
+    jpeg = degrade_colour(smooth, np.random.default_rng(1),
+                          AugmentConfig(jpeg_probability=1.0, jpeg_quality=(5, 5)))
+    assert jpeg.shape == smooth.shape and 0 < np.abs(jpeg.astype(int) - smooth).mean() < 30

@@ -84,8 +84,26 @@ class AugmentConfig:
     marker_probability: float = 0.5
     marker_max_count: int = 2
     marker_size_m: tuple[float, float] = (0.3, 0.6)
+    # Against colour shortcuts (issue 14; all off by default), applied after the jitter in
+    # this order, each with its own probability per frame: grayscale; Gaussian blur (sigma
+    # in px); Gaussian noise (sigma in 8-bit units); JPEG re-encoding (quality); colour
+    # dropout — the whole RGB image replaced by its mean colour, so only H is left to use.
+    grayscale_probability: float = 0.0
+    blur_probability: float = 0.0
+    blur_sigma_px: tuple[float, float] = (0.5, 1.5)
+    noise_probability: float = 0.0
+    noise_sigma: tuple[float, float] = (2.0, 10.0)
+    jpeg_probability: float = 0.0
+    jpeg_quality: tuple[int, int] = (20, 80)
+    colour_dropout_probability: float = 0.0
 
     def __post_init__(self) -> None:
+        for name in ("grayscale_probability", "blur_probability", "noise_probability",
+                     "jpeg_probability", "colour_dropout_probability"):
+            check_range(name, getattr(self, name), 0.0, 1.0)
+        check_span("blur_sigma_px", self.blur_sigma_px, 0.0, 20.0)
+        check_span("noise_sigma", self.noise_sigma, 0.0, 100.0)
+        check_span("jpeg_quality", self.jpeg_quality, 1, 100)
         for name in ("mirror_probability", "cut_paste_probability", "void_replace_probability",
                      "marker_probability"):
             check_range(name, getattr(self, name), 0.0, 1.0)

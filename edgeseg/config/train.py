@@ -53,6 +53,7 @@ class TrainConfig:
     val_max_frames: frames of ``val_split`` used per validation; 0 = all.
     height_init_std: the RGB → RGB-H transplant's initial height weights (thesis § 4.5).
     num_workers: DataLoader processes that prepare samples (0 = in the training process).
+    crf_lr_multiplier: the CRF parameters' learning rate relative to the stage's.
     """
 
     stages: tuple[str, ...] = STAGE_ORDER
@@ -79,6 +80,11 @@ class TrainConfig:
     height_init_std: float = 1e-3
     num_workers: int = 0
     seed: int = 0
+    # The CRF-RNN's parameters (kernel weights, compatibility) train with the stage's learning
+    # rate times this. They are a handful of O(1) numbers next to a million small kernels: at
+    # the net's rate (Adam moves a parameter by about lr per step) 600 steps at 2e-4 move
+    # them by < 0.1, so the CRF stays at its Potts initialisation (issue 14).
+    crf_lr_multiplier: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.stages:
@@ -112,6 +118,7 @@ class TrainConfig:
         check_range("height_init_std", self.height_init_std, 0.0, 1.0)
         check_range("num_workers", self.num_workers, 0, 64)
         check_range("seed", self.seed, 0, 2**32 - 1)
+        check_range("crf_lr_multiplier", self.crf_lr_multiplier, 0.0, 1e6)
 
     def stage(self, name: str) -> StageConfig:
         """The ``StageConfig`` of stage ``name`` (rgb, rgbh or crf)."""

@@ -17,7 +17,8 @@ into one affine warp; points and labels are resampled with nearest neighbour (no
 depths between a foreground and a background point), RGB bilinearly. Pixels brought in
 from outside the image get no return (NaN) and the ignore label.
 
-Content augmentations: colour/contrast jitter (RGB only); cut-and-paste of objects from
+Content augmentations: colour/contrast jitter (RGB only); colour-shortcut breakers (grayscale,
+blur, noise, JPEG artefacts, colour dropout: ``degrade_colour``, RGB only); cut-and-paste of objects from
 other frames, preferring under-represented classes — pasted points are put on the target's
 rays at the height they had over the donor's floor, and only where they are in front of
 what the target saw; replacing "void" pixels' colours with another image; generated floor
@@ -108,6 +109,39 @@ def jitter_colour(rgb: np.ndarray, rng: np.random.Generator, *, brightness: floa
         hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + int(round(shift / 2))) % 180).astype(np.uint8)
         out = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
     return out
+
+
+def degrade_colour(rgb: np.ndarray, rng: np.random.Generator, config: AugmentConfig
+                   ) -> np.ndarray:
+    """Colour-shortcut breakers on uint8 RGB (H, W, 3) → uint8 RGB of the same size.
+
+    Each step runs with its own probability from ``config`` (grayscale, Gaussian blur,
+    Gaussian noise, JPEG re-encoding, colour dropout to the mean colour), in that order; a
+    step whose probability is 0 draws no random numbers. Labels and points are untouched:
+    nothing here moves a pixel.
+    """
+    out = rgb
+    if config.grayscale_probability > 0 and rng.random() < config.grayscale_probability:
+        grey = cv2.cvtColor(out, cv2.COLOR_RGB2GRAY)
+        out = np.repeat(grey[..., None], 3, axis=2)
+    if config.blur_probability > 0 and rng.random() < config.blur_probability:
+        sigma = float(rng.uniform(*config.blur_sigma_px))
+        if sigma > 0.05:
+            out = cv2.GaussianBlur(out, (0, 0), sigma)
+    if config.noise_probability > 0 and rng.random() < config.noise_probability:
+        sigma = float(rng.uniform(*config.noise_sigma))
+        noisy = out.astype(np.float32) + rng.normal(0.0, sigma, out.shape).astype(np.float32)
+        out = np.clip(noisy + 0.5, 0, 255).astype(np.uint8)
+    if config.jpeg_probability > 0 and rng.random() < config.jpeg_probability:
+        quality = int(rng.integers(config.jpeg_quality[0], config.jpeg_quality[1] + 1))
+        ok, data = cv2.imencode(".jpg", np.ascontiguousarray(out[..., ::-1]),
+                                [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if ok:
+            out = np.ascontiguousarray(cv2.imdecode(data, cv2.IMREAD_COLOR)[..., ::-1])
+    if config.colour_dropout_probability > 0 and rng.random() < config.colour_dropout_probability:
+        mean = out.reshape(-1, 3).mean(axis=0)
+        out = np.broadcast_to(np.round(mean).astype(np.uint8), out.shape).copy()
+    return np.ascontiguousarray(out)
 
 
 def _pixel_rays(k: Intrinsics) -> np.ndarray:
@@ -278,7 +312,8 @@ class FrameAugmenter:
     """Applies the profile's ``augment`` section to frames (one random draw per call).
 
     Order: content (cut-and-paste, void replacement, markers) on the original camera, then
-    the geometric warp (mirror, scale, crop, rotation), then colour jitter.
+    the geometric warp (mirror, scale, crop, rotation), then colour jitter, then
+    ``degrade_colour``.
     """
 
     def __init__(self, config: AugmentConfig, *, class_names: Sequence[str],
@@ -342,4 +377,4 @@ class FrameAugmenter:
                            ignore_index=self.ignore_index)
         rgb = jitter_colour(frame.rgb, rng, brightness=cfg.brightness, contrast=cfg.contrast,
                             saturation=cfg.saturation, hue_deg=cfg.hue_deg)
-        return replace(frame, rgb=rgb)
+        return replace(frame, rgb=degrade_colour(rgb, rng, cfg))

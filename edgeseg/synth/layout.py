@@ -9,6 +9,7 @@ t = i / fps. World frame: X right, Y along the aisle, Z up, floor at Z = 0, metr
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -38,6 +39,7 @@ from edgeseg.synth.objects import (
     pick_colour,
     sample_person_style,
 )
+from edgeseg.synth.randomize import colour_of_temperature, randomize_colours
 from edgeseg.synth.scene_config import SceneConfig
 
 MARKER_TEXTURE_PX = 96
@@ -104,7 +106,11 @@ class FloorStyle:
 
 @dataclass(frozen=True)
 class Lighting:
-    """Ambient level, key light (direction towards the light, world), exposure and colour."""
+    """Ambient level, key light (direction towards the light, world), exposure and colour.
+
+    key_colour / ambient_colour: linear RGB (3,) of the lights (None = white); extra:
+    (intensity, direction (3,), colour (3,)) of further directional lights without shadows.
+    """
 
     ambient: float
     key: float
@@ -113,6 +119,9 @@ class Lighting:
     white_balance: np.ndarray
     unevenness: float
     specular: float
+    key_colour: np.ndarray | None = None
+    ambient_colour: np.ndarray | None = None
+    extra: tuple[tuple[float, np.ndarray, np.ndarray], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -180,6 +189,11 @@ class SceneLayout:
     marker_paints: list[np.ndarray]
     ceiling_height_m: float
     codes: list[str] = field(default_factory=list)
+    # Per-scene depth-sensor draw (far range limit m, noise factor); None = the config's.
+    depth_range_m: tuple[float, float] | None = None
+    depth_noise_scale: float = 1.0
+    # Seed of the people's colour randomisation (the same in every frame of a sequence).
+    appearance_seed: int | None = None
 
     def geometry_at(self, t_s: float) -> SceneGeometry:
         """The whole scene at time ``t_s`` (static parts + people posed)."""
@@ -190,7 +204,11 @@ class SceneLayout:
             x, y, heading, phase = walker.pose_at(t_s)
             add_person(builder, walker.style, x=x, y=y, heading_rad=heading, phase_rad=phase,
                        stride=walker.stride, instance=walker.instance)
-        return concatenate_geometry(self.static, builder.build())
+        people = builder.build()
+        if self.appearance_seed is not None:
+            people = randomize_colours(people, self.config.appearance,
+                                       np.random.default_rng(self.appearance_seed))
+        return concatenate_geometry(self.static, people)
 
     def camera_at(self, t_s: float, rng: np.random.Generator) -> CameraPose:
         """The trolley camera at ``t_s`` with the per-frame jitter drawn from ``rng``."""
@@ -355,9 +373,62 @@ def sample_layout(config: SceneConfig, rng: np.random.Generator, *,
                               duration_s, scale)
     floor = _sample_floor(rng, config, half, open_hall, start_y, end_y)
     lighting = _sample_lighting(rng, config)
-    return SceneLayout(config=config, static=builder.build(), walkers=walkers,
+    # Domain randomisation (every draw below only when the scene YAML asks for it, so the
+    # default scenes render exactly as before).
+    if hall.column_count[1] > 0:
+        _add_columns(builder, rng, config, place, ceiling, scale)
+    if hall.door_count[1] > 0:
+        _add_doors(builder, rng, config, outer=outer, start_y=start_y, end_y=end_y)
+    static = builder.build()
+    appearance_seed = None
+    if config.appearance.active:
+        static = randomize_colours(static, config.appearance, rng)
+        appearance_seed = int(rng.integers(0, 2**31 - 1))
+    ds = config.depth_sensor
+    depth_range = None
+    if ds.max_range_m is not None:
+        depth_range = (ds.range_m[0], _uniform(rng, ds.max_range_m))
+    noise_scale = _uniform(rng, ds.noise_scale) if ds.noise_scale != (1.0, 1.0) else 1.0
+    return SceneLayout(config=config, static=static, walkers=walkers,
                        trajectory=trajectory, floor=floor, lighting=lighting,
-                       marker_paints=paints, ceiling_height_m=ceiling, codes=codes)
+                       marker_paints=paints, ceiling_height_m=ceiling, codes=codes,
+                       depth_range_m=depth_range, depth_noise_scale=noise_scale,
+                       appearance_seed=appearance_seed)
+
+
+def _add_columns(builder: GeometryBuilder, rng: np.random.Generator, config: SceneConfig,
+                 place, ceiling: float, scale: float) -> None:
+    """Free-standing building columns (void), square or round, floor to ceiling."""
+    hall = config.hall
+    for _ in range(int(round(_integers(rng, hall.column_count) * scale))):
+        width = _uniform(rng, hall.column_width_m)
+        spot = place(0.75 * width + 0.05, (1.5, 14.0))
+        if spot is None:
+            continue
+        kind = CYLINDER if rng.random() < 0.4 else BOX
+        builder.add(kind, centres=(spot[0], spot[1], ceiling / 2), sizes=(width, width, ceiling),
+                    material=Material(albedo=pick_colour(rng, hall.column_colours), contrast=0.08,
+                                      tex_scale_m=1.0, specular=float(rng.uniform(0.0, 0.3))),
+                    class_id=VOID)
+
+
+def _add_doors(builder: GeometryBuilder, rng: np.random.Generator, config: SceneConfig, *,
+               outer: float, start_y: float, end_y: float) -> None:
+    """Doors and roller shutters set into the side and end walls (void, own colours)."""
+    hall = config.hall
+    for _ in range(_integers(rng, hall.door_count)):
+        width, height = _uniform(rng, hall.door_width_m), _uniform(rng, hall.door_height_m)
+        material = Material(albedo=pick_colour(rng, hall.door_colours), contrast=0.1,
+                            tex_scale_m=0.3, specular=float(rng.uniform(0.0, 0.4)))
+        if rng.random() < 0.5:  # end wall, facing the camera
+            x = rng.uniform(-outer + width / 2, max(-outer + width / 2, outer - width / 2))
+            builder.add(BOX, centres=(x, end_y - 0.02, height / 2), sizes=(width, 0.06, height),
+                        material=material, class_id=VOID)
+        else:
+            side = float(rng.choice([-1.0, 1.0]))
+            y = rng.uniform(start_y + width, max(start_y + width, end_y - width))
+            builder.add(BOX, centres=(side * (outer - 0.02), y, height / 2),
+                        sizes=(0.06, width, height), material=material, class_id=VOID)
 
 
 def _add_clutter(builder: GeometryBuilder, rng: np.random.Generator, config: SceneConfig,
@@ -403,7 +474,7 @@ def _add_markers(builder: GeometryBuilder, rng: np.random.Generator, config: Sce
         filled = bool(rng.random() < mk.filled_probability)
         codes.append(code)
         paints.append(draw_marker_paint(code, MARKER_TEXTURE_PX, filled=filled,
-                                        line_fraction=rng.uniform(0.06, 0.12)))
+                                        line_fraction=rng.uniform(*mk.line_fraction)))
         yaw = rng.uniform(-np.pi, np.pi)
         c, s = math.cos(yaw), math.sin(yaw)
         # A 2 mm decal on the floor: its own part, textured by the paint image.
@@ -482,14 +553,34 @@ def _sample_floor(rng: np.random.Generator, config: SceneConfig, half: float, op
 def _sample_lighting(rng: np.random.Generator, config: SceneConfig) -> Lighting:
     lc = config.lighting
     elevation = math.radians(_uniform(rng, lc.key_elevation_deg))
-    azimuth = rng.uniform(-np.pi, np.pi)
-    direction = np.array([math.cos(elevation) * math.sin(azimuth),
-                          math.cos(elevation) * math.cos(azimuth), math.sin(elevation)])
+    # (the default span keeps the original draw, so default scenes are unchanged bit for bit)
+    azimuth = (rng.uniform(-np.pi, np.pi) if lc.key_azimuth_deg == (-180.0, 180.0)
+               else math.radians(_uniform(rng, lc.key_azimuth_deg)))
+    direction = _direction(elevation, azimuth)
     wb = np.clip(1.0 + lc.white_balance * rng.standard_normal(3), 0.5, 1.5)
-    return Lighting(ambient=_uniform(rng, lc.ambient), key=_uniform(rng, lc.key),
-                    key_direction=direction, exposure=_uniform(rng, lc.exposure),
-                    white_balance=wb / wb.mean(), unevenness=_uniform(rng, lc.unevenness),
-                    specular=_uniform(rng, lc.specular))
+    lighting = Lighting(ambient=_uniform(rng, lc.ambient), key=_uniform(rng, lc.key),
+                        key_direction=direction, exposure=_uniform(rng, lc.exposure),
+                        white_balance=wb / wb.mean(), unevenness=_uniform(rng, lc.unevenness),
+                        specular=_uniform(rng, lc.specular))
+    if lc.colour_temperature_k is not None:
+        lighting = dataclasses.replace(
+            lighting, key_colour=colour_of_temperature(_uniform(rng, lc.colour_temperature_k)),
+            ambient_colour=colour_of_temperature(_uniform(rng, lc.colour_temperature_k)))
+    if lc.extra_lights[1] > 0:
+        extra = []
+        for _ in range(_integers(rng, lc.extra_lights)):
+            d = _direction(math.radians(rng.uniform(20.0, 89.0)), rng.uniform(-np.pi, np.pi))
+            colour = (colour_of_temperature(_uniform(rng, lc.colour_temperature_k))
+                      if lc.colour_temperature_k is not None else np.ones(3))
+            extra.append((_uniform(rng, lc.extra_intensity), d, colour))
+        lighting = dataclasses.replace(lighting, extra=tuple(extra))
+    return lighting
+
+
+def _direction(elevation_rad: float, azimuth_rad: float) -> np.ndarray:
+    """Unit vector (3,) towards a light at this elevation over the floor and azimuth about Z."""
+    return np.array([math.cos(elevation_rad) * math.sin(azimuth_rad),
+                     math.cos(elevation_rad) * math.cos(azimuth_rad), math.sin(elevation_rad)])
 
 
 __all__ = ["CameraPose", "SceneLayout", "Walker", "camera_pose", "concatenate_geometry",

@@ -15,7 +15,7 @@ the hit points in the camera frame.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -326,6 +326,13 @@ def render_frame(layout: SceneLayout, *, geometry: SceneGeometry, pose: CameraPo
     gloss, ceiling = np.float32(layout.floor.gloss), layout.ceiling_height_m - 0.6
     luma = np.array([0.3, 0.59, 0.11], np.float32)
     texels = _PartTexels.of(geometry)
+    white = np.ones(3, np.float32)
+    coloured = light.key_colour is not None or bool(light.extra)
+    key_rgb = (white if light.key_colour is None else light.key_colour.astype(np.float32))[None, :]
+    ambient_rgb = (white if light.ambient_colour is None
+                   else light.ambient_colour.astype(np.float32))[None, :]
+    extra = [(float(i), d.astype(np.float32), c.astype(np.float32)[None, :])
+             for i, d, c in light.extra]
 
     labels = np.full(n_px, VOID, np.uint8)
     instances = np.zeros(n_px, np.int32)
@@ -355,8 +362,15 @@ def render_frame(layout: SceneLayout, *, geometry: SceneGeometry, pose: CameraPo
         ndl = np.clip(_dot3(normals, ldir), 0.0, 1.0)
         lit = lit_all[block][rows] * ((~emissive) & (points[:, 2] < ceiling))
         shade = np.float32(light.ambient) * (np.float32(0.55) + np.float32(0.45) * normals[:, 2])
-        shade += np.float32(light.key) * ndl * lit
-        rad = albedo * shade[:, None]
+        if coloured:  # domain randomisation: tinted and extra lights (RGB irradiance)
+            irradiance = shade[:, None] * ambient_rgb + (np.float32(light.key) * ndl * lit)[:, None] * key_rgb
+            for intensity, direction, colour in extra:
+                n_l = np.clip(_dot3(normals, direction), 0.0, 1.0) * (~emissive)
+                irradiance += (np.float32(intensity) * n_l)[:, None] * colour
+            rad = albedo * irradiance
+        else:
+            shade += np.float32(light.key) * ndl * lit
+            rad = albedo * shade[:, None]
         specular = _take(geometry.specular, part)
         specular[texture == TEX_FLOOR] = gloss
         glossy = np.flatnonzero((specular > 0.01) & (lit > 0) & (ndl > 0))
@@ -382,10 +396,16 @@ def render_frame(layout: SceneLayout, *, geometry: SceneGeometry, pose: CameraPo
                              exposure=light.exposure, white_balance=light.white_balance,
                              config=config.colour_sensor, rng=rng)
     depth_clean = np.where(np.isfinite(t_all), t_all, 0.0).astype(np.float32).reshape(h, w)
+    depth_config = config.depth_sensor
+    if layout.depth_range_m is not None or layout.depth_noise_scale != 1.0:
+        depth_config = replace(
+            depth_config, range_m=layout.depth_range_m or depth_config.range_m,
+            noise_floor_m=depth_config.noise_floor_m * layout.depth_noise_scale,
+            noise_at_1m_m=depth_config.noise_at_1m_m * layout.depth_noise_scale)
     depth = apply_tof_model(depth_clean, distance_m=distance.reshape(h, w),
                             cos_incidence=cos_incidence.reshape(h, w),
                             reflectivity=reflectivity.reshape(h, w),
-                            specular=specular_img.reshape(h, w), config=config.depth_sensor,
+                            specular=specular_img.reshape(h, w), config=depth_config,
                             rng=rng)
     return RenderedFrame(rgb=rgb, depth_m=depth, depth_clean_m=depth_clean,
                          labels=labels.reshape(h, w), instances=instances.reshape(h, w),

@@ -101,8 +101,24 @@ class HallConfig:
     wall_colours: tuple[Colour, ...] = ((0.85, 0.85, 0.82), (0.7, 0.72, 0.75), (0.6, 0.65, 0.6),
                                         (0.8, 0.78, 0.7))
     ceiling_colours: tuple[Colour, ...] = ((0.75, 0.75, 0.78), (0.5, 0.52, 0.55))
+    # Void distractors (domain randomisation; 0 = none, the default scene has none):
+    # free-standing columns on the floor and doors/roller shutters set into the walls.
+    column_count: IntSpan = (0, 0)
+    column_width_m: Span = (0.3, 0.6)
+    column_colours: tuple[Colour, ...] = ((0.7, 0.7, 0.7), (0.9, 0.8, 0.1), (0.3, 0.3, 0.35))
+    door_count: IntSpan = (0, 0)
+    door_width_m: Span = (1.0, 4.0)
+    door_height_m: Span = (2.0, 4.5)
+    door_colours: tuple[Colour, ...] = ((0.6, 0.6, 0.62), (0.2, 0.4, 0.7), (0.8, 0.3, 0.1))
 
     def __post_init__(self) -> None:
+        _check_count("column_count", self.column_count, 50)
+        check_span("column_width_m", self.column_width_m, 0.05, 3.0)
+        _check_count("door_count", self.door_count, 50)
+        check_span("door_width_m", self.door_width_m, 0.3, 20.0)
+        check_span("door_height_m", self.door_height_m, 0.5, 20.0)
+        _check_colours("column_colours", self.column_colours)
+        _check_colours("door_colours", self.door_colours)
         check_span("aisle_width_m", self.aisle_width_m, 2.0, 50.0)
         check_range("open_hall_probability", self.open_hall_probability, 0.0, 1.0)
         check_span("open_hall_width_m", self.open_hall_width_m, 2.0, 100.0)
@@ -233,8 +249,11 @@ class MarkerConfig:
     # Share drawn as a filled white square with dark code instead of an outline.
     filled_probability: float = 0.3
     paint_colours: tuple[Colour, ...] = ((0.95, 0.95, 0.93),)
+    # Outline width as a fraction of the marker's side.
+    line_fraction: Span = (0.06, 0.12)
 
     def __post_init__(self) -> None:
+        check_span("line_fraction", self.line_fraction, 0.01, 0.45)
         _check_count("count", self.count)
         check_span("size_m", self.size_m, 0.05, 5.0)
         check_span("distance_m", self.distance_m, 0.5, 100.0)
@@ -272,8 +291,21 @@ class LightingConfig:
     # Amplitude of large-scale brightness variation over the image (relative).
     unevenness: Span = (0.0, 0.3)
     specular: Span = (0.0, 0.5)
+    # Key light azimuth (degrees about Z, 0 = along +Y); the default is any direction.
+    key_azimuth_deg: Span = (-180.0, 180.0)
+    # Colour temperature of the lights in kelvin (None = white light, the default scene).
+    colour_temperature_k: Span | None = None
+    # Extra directional lights without shadows (domain randomisation), their number and
+    # intensity; each gets its own direction and colour temperature.
+    extra_lights: IntSpan = (0, 0)
+    extra_intensity: Span = (0.1, 0.5)
 
     def __post_init__(self) -> None:
+        check_span("key_azimuth_deg", self.key_azimuth_deg, -360.0, 360.0)
+        if self.colour_temperature_k is not None:
+            check_span("colour_temperature_k", self.colour_temperature_k, 1500.0, 12000.0)
+        _check_count("extra_lights", self.extra_lights, 8)
+        check_span("extra_intensity", self.extra_intensity, 0.0, 5.0)
         check_span("ambient", self.ambient, 0.0, 5.0)
         check_span("key", self.key, 0.0, 5.0)
         check_span("key_elevation_deg", self.key_elevation_deg, 5.0, 90.0)
@@ -306,8 +338,15 @@ class DepthSensorConfig:
     flying_pixel_probability: float = 0.6
     # A depth step larger than this fraction of the depth counts as an edge.
     edge_jump_fraction: float = 0.08
+    # Domain randomisation: the far limit of the range drawn per scene from this span (None =
+    # ``range_m[1]``) and a per-scene factor on both noise terms.
+    max_range_m: Span | None = None
+    noise_scale: Span = (1.0, 1.0)
 
     def __post_init__(self) -> None:
+        if self.max_range_m is not None:
+            check_span("max_range_m", self.max_range_m, self.range_m[0], 100.0)
+        check_span("noise_scale", self.noise_scale, 0.0, 20.0)
         check_span("range_m", self.range_m, 0.01, 100.0)
         check_range("noise_floor_m", self.noise_floor_m, 0.0, 1.0)
         check_range("noise_at_1m_m", self.noise_at_1m_m, 0.0, 1.0)
@@ -358,6 +397,57 @@ class SequenceConfig:
 
 
 @dataclass(frozen=True)
+class ClassAppearanceConfig:
+    """Per-object colour randomisation of one class (domain randomisation).
+
+    Every object (instance; for building parts and clutter: every set of parts of one colour)
+    gets one draw: its hue rotated by up to ±``hue_deg``, saturation and value multiplied by
+    1 ± ``saturation`` / ``value``; with ``random_probability`` its colour is instead replaced
+    by a uniformly random one (hue any, saturation and value from ``random_saturation`` /
+    ``random_value``), keeping the variation between its parts. All zero = the listed colours.
+    """
+
+    hue_deg: float = 0.0
+    saturation: float = 0.0
+    value: float = 0.0
+    random_probability: float = 0.0
+    random_saturation: Span = (0.0, 1.0)
+    random_value: Span = (0.1, 1.0)
+
+    def __post_init__(self) -> None:
+        check_range("hue_deg", self.hue_deg, 0.0, 180.0)
+        check_range("saturation", self.saturation, 0.0, 1.0)
+        check_range("value", self.value, 0.0, 1.0)
+        check_range("random_probability", self.random_probability, 0.0, 1.0)
+        check_span("random_saturation", self.random_saturation, 0.0, 1.0)
+        check_span("random_value", self.random_value, 0.0, 1.0)
+
+    @property
+    def active(self) -> bool:
+        """Whether this class's colours are randomised at all."""
+        return (self.hue_deg > 0 or self.saturation > 0 or self.value > 0
+                or self.random_probability > 0)
+
+
+@dataclass(frozen=True)
+class AppearanceConfig:
+    """Colour randomisation per class (``ClassAppearanceConfig``); the default changes nothing."""
+
+    ground: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+    pallet: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+    person: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+    forklift: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+    marker: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+    void: ClassAppearanceConfig = field(default_factory=ClassAppearanceConfig)
+
+    @property
+    def active(self) -> bool:
+        """Whether any class is randomised."""
+        return any(getattr(self, name).active for name in
+                   ("ground", "pallet", "person", "forklift", "marker", "void"))
+
+
+@dataclass(frozen=True)
 class SceneConfig:
     """A whole scene recipe; ``edgeseg synth --scene`` reads one."""
 
@@ -375,6 +465,7 @@ class SceneConfig:
     depth_sensor: DepthSensorConfig = field(default_factory=DepthSensorConfig)
     colour_sensor: ColourSensorConfig = field(default_factory=ColourSensorConfig)
     sequence: SequenceConfig = field(default_factory=SequenceConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
 
     def __post_init__(self) -> None:
         if not self.name:

@@ -2,6 +2,7 @@
 
 Weight decay applies to convolution kernels only: biases, L2-normalisation scales and CRF
 weights are not pulled towards zero (Caffe's FCN recipe sets ``decay_mult: 0`` on biases).
+The CRF's parameters have their own learning rate (``train.crf_lr_multiplier``).
 Frozen tensors (the fixed bilinear 2x upsamplers, thesis § 4.4.2) are not optimised.
 """
 
@@ -15,16 +16,25 @@ from edgeseg.config.train import StageConfig, TrainConfig
 
 def build_optimizer(net: nn.Module, *, train: TrainConfig,
                     stage: StageConfig) -> torch.optim.Optimizer:
-    """``train.optimizer`` over ``net``'s trainable parameters: two groups, with and without
-    weight decay (SGD: L2 added to the gradient; Adam: decoupled, as AdamW)."""
-    decay, no_decay = [], []
+    """``train.optimizer`` over ``net``'s trainable parameters: groups with and without
+    weight decay (SGD: L2 added to the gradient; Adam: decoupled, as AdamW), and, when the
+    net has a CRF, a third group of its parameters (undecayed) at ``stage.learning_rate x
+    train.crf_lr_multiplier``. The schedule scales every group's rate by the same factor."""
+    decay, no_decay, crf = [], [], []
     for name, param in net.named_parameters():
         if not param.requires_grad:
             continue
-        is_kernel = param.dim() > 1 and not name.startswith("crf.")
-        (decay if is_kernel else no_decay).append(param)
+        if name.startswith("crf."):
+            crf.append(param)
+        elif param.dim() > 1:
+            decay.append(param)
+        else:
+            no_decay.append(param)
     groups = [{"params": decay, "weight_decay": train.weight_decay},
               {"params": no_decay, "weight_decay": 0.0}]
+    if crf:
+        groups.append({"params": crf, "weight_decay": 0.0,
+                       "lr": stage.learning_rate * train.crf_lr_multiplier})
     if train.optimizer == "adam":
         return torch.optim.AdamW(groups, lr=stage.learning_rate, betas=(train.momentum, 0.999))
     return torch.optim.SGD(groups, lr=stage.learning_rate, momentum=train.momentum)
