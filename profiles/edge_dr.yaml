@@ -43,7 +43,7 @@ train:
   validate_every: 250
   val_max_frames: 20
   checkpoint_every: 50
-  rgb: {iterations: 3000, learning_rate: 0.002}
-  rgbh: {iterations: 3200, learning_rate: 0.001}
+  rgb: {iterations: 2500, learning_rate: 0.002}
+  rgbh: {iterations: 2400, learning_rate: 0.001}
   crf: {iterations: 700, learning_rate: 0.0002, balance: false}
   crf_lr_multiplier: 50.0

@@ -20,6 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", help="split to evaluate (default test)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--overlays", type=int, default=4, help="frames to draw overlays of (default 4)")
+    p.add_argument("--no-crf", action="store_true",
+                   help="checkpoints: evaluate the same weights without the CRF-RNN (its ablation)")
     p.add_argument("--max-frames", type=int, default=0, help="evaluate the first N frames (0 = all)")
     p.add_argument("--trimap-width", type=float, default=20.0,
                    help="headline trimap band width in px (default 20, thesis § 4.2.1)")
@@ -40,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.evaluation.runner import evaluate_split
 
     widths = parse_floats(args.trimap_widths, len(args.trimap_widths.split(",")), "--trimap-widths")
-    predictor = open_model(args.model, device=args.device, threads=args.threads)
+    predictor = open_model(args.model, device=args.device, threads=args.threads,
+                           without_crf=args.no_crf)
     reader = DatasetReader(args.data, split=args.split, validate=True)
     result = evaluate_split(predictor, reader, trimap_widths_px=widths,
                             trimap_width_px=args.trimap_width, overlay_frames=args.overlays,

@@ -47,12 +47,16 @@ class CheckpointPredictor:
 
     kind = "checkpoint"
 
-    def __init__(self, path: str | Path, device: str = "cpu") -> None:
+    def __init__(self, path: str | Path, device: str = "cpu", *, without_crf: bool = False) -> None:
         import torch
 
         from edgeseg.train.checkpoint import load_trained_net
 
         self.net, self.profile, _ = load_trained_net(path)
+        if without_crf:
+            # The same weights with the CRF-RNN taken off: the FCN's own scores (the CRF
+            # ablation of issue 14: what the CRF adds to exactly this net).
+            self.net.crf = None
         self.device = torch.device(device)
         self.net.to(self.device).eval()
         self.preprocessor = FramePreprocessor(self.profile.ground, self.profile.encoding)
@@ -68,12 +72,19 @@ class CheckpointPredictor:
         return scores[0].argmax(0).to(torch.uint8).cpu().numpy()
 
 
-def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None) -> Predictor:
-    """``.onnx`` → ``OnnxPredictor``; anything else is read as an edgeseg checkpoint."""
+def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None,
+               without_crf: bool = False) -> Predictor:
+    """``.onnx`` → ``OnnxPredictor``; anything else is read as an edgeseg checkpoint.
+
+    without_crf: evaluate a checkpoint's FCN without its CRF-RNN (checkpoints only).
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError(f"--model: expected a checkpoint (.pt) or an ONNX file, got missing path "
                          f"{path}")
     if path.suffix.lower() == ".onnx":
+        if without_crf:
+            raise InputError(f"--no-crf: expected a checkpoint (.pt), got the ONNX file {path} "
+                             "(its CRF is part of the graph)")
         return OnnxPredictor(path, threads=threads)
-    return CheckpointPredictor(path, device=device)
+    return CheckpointPredictor(path, device=device, without_crf=without_crf)
