@@ -73,3 +73,17 @@ def test_bad_multiplier_is_a_config_error() -> None:
         assert "crf_lr_multiplier" in str(err)
     else:
         raise AssertionError("expected a ConfigError")
+
+
+def test_eval_without_crf_takes_the_crf_off_checkpoints_only() -> None:
+    import pytest
+
+    from edgeseg.errors import InputError
+    from edgeseg.evaluation.predictors import open_model
+    from edgeseg.pretrained import default_model_path
+
+    with_crf = open_model(default_model_path("checkpoint"))
+    without = open_model(default_model_path("checkpoint"), without_crf=True)
+    assert with_crf.net.crf is not None and without.net.crf is None
+    with pytest.raises(InputError, match="--no-crf: expected a checkpoint"):
+        open_model(default_model_path("onnx"), without_crf=True)
