@@ -3,7 +3,9 @@
 # (full hue rotation, strong saturation changes, grayscale, blur, noise, JPEG artefacts, colour
 # dropout so the net has to use H) and wider scale augmentation, and a CRF-RNN whose parameters
 # train at 50x the stage's learning rate (they sat at their Potts initialisation before).
-# Stage lengths fit 75 minutes on one core (docs/training.md, edgeseg/pretrained/MODEL_CARD.md).
+# Stage lengths: what fitted 75 minutes on one shared core (1800 + 1450 + 450 steps ran in 61
+# minutes of training time, docs/results.md "issue 14"). The model trained with it was NOT shipped:
+# it lost to the old default on the held-out and camera-shift scenes (docs/results.md).
 # Profiles extend one level only, so edge.yaml's settings are repeated here (thesis.yaml below).
 extends: thesis.yaml
 name: edge_dr
@@ -43,7 +45,7 @@ train:
   validate_every: 250
   val_max_frames: 20
   checkpoint_every: 50
-  rgb: {iterations: 2500, learning_rate: 0.002}
-  rgbh: {iterations: 2400, learning_rate: 0.001}
-  crf: {iterations: 700, learning_rate: 0.0002, balance: false}
+  rgb: {iterations: 1800, learning_rate: 0.002}
+  rgbh: {iterations: 1450, learning_rate: 0.001}
+  crf: {iterations: 450, learning_rate: 0.0002, balance: false}
   crf_lr_multiplier: 50.0
