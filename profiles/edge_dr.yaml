@@ -1,8 +1,9 @@
-# The default model's recipe since issue 14: profiles/edge.yaml trained on the domain-randomised
-# scene family (profiles/scenes/randomized.yaml) with augmentations that break colour shortcuts
-# (full hue rotation, strong saturation changes, grayscale, blur, noise, JPEG artefacts, colour
-# dropout so the net has to use H) and wider scale augmentation, and a CRF-RNN whose parameters
-# train at 50x the stage's learning rate (they sat at their Potts initialisation before).
+# Issue 14's recipe (not the shipped default; docs/results.md): profiles/edge.yaml trained on
+# the domain-randomised scene family (profiles/scenes/randomized.yaml) with augmentations that
+# break colour shortcuts (full hue rotation, strong saturation changes, grayscale, blur, noise,
+# JPEG artefacts, colour dropout so the net has to use H) and wider scale augmentation, and a
+# CRF-RNN whose parameters train at 50x the stage's learning rate (they sat at their Potts
+# initialisation before).
 # Stage lengths: what fitted 75 minutes on one shared core (1800 + 1450 + 450 steps ran in 61
 # minutes of training time, docs/results.md "issue 14"). The model trained with it was NOT shipped:
 # it lost to the old default on the held-out and camera-shift scenes (docs/results.md).

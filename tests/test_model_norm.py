@@ -90,8 +90,10 @@ def test_adam_option_builds_adamw_with_decay_on_kernels_only() -> None:
                                                        weight_decay=1e-4),
                                 stage=StageConfig(10, 2e-3))
     assert isinstance(optimizer, torch.optim.AdamW)
-    decay, no_decay = optimizer.param_groups
+    decay, no_decay, crf = optimizer.param_groups  # the CRF has its own group (issue 14)
     assert decay["weight_decay"] == 1e-4 and no_decay["weight_decay"] == 0.0
+    assert crf["weight_decay"] == 0.0 and crf["lr"] == 2e-3  # crf_lr_multiplier 1 in "edge"
+    assert {id(p) for p in crf["params"]} == {id(p) for p in net.crf.parameters()}
     assert decay["betas"] == (0.8, 0.999) and decay["lr"] == 2e-3
     assert all(p.dim() > 1 for p in decay["params"])  # BatchNorm scales and biases: no decay
     assert any(p is net.fcn.features.bn1_1.weight for p in no_decay["params"])
