@@ -20,6 +20,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default="test", help="split to evaluate (default test)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--overlays", type=int, default=4, help="frames to draw overlays of (default 4)")
+    p.add_argument("--no-crf", action="store_true",
+                   help="checkpoints: evaluate the same weights without the CRF-RNN (its ablation)")
     p.add_argument("--max-frames", type=int, default=0, help="evaluate the first N frames (0 = all)")
     p.add_argument("--trimap-width", type=float, default=20.0,
                    help="headline trimap band width in px (default 20, thesis § 4.2.1)")
@@ -38,11 +40,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate and write the report files."""
     from edgeseg.cli.common import parse_floats, prepare_out_dir
-    from edgeseg.config import write_resolved_profile
-    from edgeseg.data.reader import DatasetReader
-    from edgeseg.evaluation.outputs import eval_report, write_eval_outputs
-    from edgeseg.evaluation.predictors import open_model
-    from edgeseg.evaluation.runner import evaluate_split
+    from edgeseg.evaluation.job import evaluate_model
 
     widths = parse_floats(args.trimap_widths, len(args.trimap_widths.split(",")), "--trimap-widths")
     # Checked first: a bad --out must not cost the whole evaluation. An existing folder is
@@ -54,18 +52,13 @@ def run(args: argparse.Namespace) -> int:
 
         fallback = GroundPlane.from_coefficients(parse_floats(args.fallback_plane, 4,
                                                               "--fallback-plane"))
-    predictor = open_model(args.model, device=args.device, threads=args.threads)
-    reader = DatasetReader(args.data, split=args.split, validate=True)
-    result = evaluate_split(predictor, reader, trimap_widths_px=widths,
-                            trimap_width_px=args.trimap_width, overlay_frames=args.overlays,
-                            max_frames=args.max_frames, progress=not args.no_progress,
-                            fallback_plane=fallback)
-    report = eval_report(result, model=str(args.model), model_kind=predictor.kind,
-                         data=str(args.data), split=args.split)
-    written = write_eval_outputs(args.out, report, result)
-    # The profile the model carries (its preprocessing and classes), as encode/train write it.
-    written.append(write_resolved_profile(predictor.profile, args.out))
-    files = ", ".join(p.name for p in written if p.parent == args.out)
+    done = evaluate_model(args.model, args.data, args.out, split=args.split, device=args.device,
+                          threads=args.threads, without_crf=args.no_crf, trimap_widths_px=widths,
+                          trimap_width_px=args.trimap_width, overlay_frames=args.overlays,
+                          max_frames=args.max_frames, fallback_plane=fallback,
+                          progress=not args.no_progress)
+    result, report = done.result, done.report
+    files = ", ".join(p.name for p in done.files if p.parent == args.out)
     fmt = lambda v: "n/a" if v is None else f"{v:.3f}"  # noqa: E731
     print(f"eval: {result.frames} frame(s) of {args.split!r} in {result.seconds:.1f} s: PA "
           f"{fmt(report['PA'])}, mPA {fmt(report['mPA'])}, mIU {fmt(report['mIU'])}, fwIU "

@@ -70,7 +70,7 @@ class CheckpointPredictor:
 
     kind = "checkpoint"
 
-    def __init__(self, path: str | Path, device: str = "cpu") -> None:
+    def __init__(self, path: str | Path, device: str = "cpu", *, without_crf: bool = False) -> None:
         import torch
 
         from edgeseg.train.checkpoint import load_trained_net
@@ -78,6 +78,10 @@ class CheckpointPredictor:
 
         check_torch_device(device)
         self.net, self.profile, _ = load_trained_net(path)
+        if without_crf:
+            # The same weights with the CRF-RNN taken off: the FCN's own scores (the CRF
+            # ablation of issue 14: what the CRF adds to exactly this net).
+            self.net.crf = None
         self.path = Path(path)
         self.device = torch.device(device)
         self.net.to(self.device).eval()
@@ -110,11 +114,13 @@ def labels_from_scores(scores: np.ndarray, profile: Profile, path: Path) -> np.n
     return scores.argmax(0).astype(np.uint8)
 
 
-def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None) -> Predictor:
+def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = None,
+               without_crf: bool = False) -> Predictor:
     """``.onnx`` → ``OnnxPredictor``; anything else is read as an edgeseg checkpoint.
 
     device: a torch device for checkpoints (``cpu``, ``cuda``, ``cuda:N``); ONNX files run on
     ONNX Runtime's CPU provider, so anything but ``cpu`` is an error for them.
+    without_crf: evaluate a checkpoint's FCN without its CRF-RNN (checkpoints only).
     """
     path = Path(path)
     if not path.is_file():
@@ -124,8 +130,11 @@ def open_model(path: str | Path, *, device: str = "cpu", threads: int | None = N
     if not re.fullmatch(r"cpu|cuda(:\d+)?", device):
         raise InputError(f"--device: expected cpu, cuda or cuda:N, got {device!r}")
     if path.suffix.lower() == ".onnx":
+        if without_crf:
+            raise InputError(f"--no-crf: expected a checkpoint (.pt), got the ONNX file {path} "
+                             "(its CRF is part of the graph)")
         if device != "cpu":
             raise InputError(f"--device: expected cpu for an ONNX model (it runs on ONNX "
                              f"Runtime's CPU provider), got {device!r}")
         return OnnxPredictor(path, threads=threads)
-    return CheckpointPredictor(path, device=device)
+    return CheckpointPredictor(path, device=device, without_crf=without_crf)
