@@ -35,7 +35,7 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
                      "edgeseg.runtime", "edgeseg.evaluation", "edgeseg.benchmarks"),
     "edgeseg.synth": ("edgeseg.model", "edgeseg.train", "edgeseg.export", "edgeseg.compress",
                       "edgeseg.runtime", "edgeseg.evaluation", "edgeseg.benchmarks",
-                      "edgeseg.preprocess"),
+                      "edgeseg.preprocess", "edgeseg.robot"),
     "edgeseg.train": ("edgeseg.export", "edgeseg.compress", "edgeseg.runtime",
                       "edgeseg.evaluation.runner", "edgeseg.evaluation.predictors",
                       "edgeseg.evaluation.outputs", "edgeseg.benchmarks"),

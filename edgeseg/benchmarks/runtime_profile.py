@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import resource
-import statistics
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -29,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from edgeseg.atomic import atomic_write, atomic_write_text
+from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
@@ -94,13 +94,7 @@ def dataset_frames(root: str | Path, count: int, split: str | None = None) -> li
 
 def _time(fn: Callable[[], Any], repeats: int) -> float:
     """Median ms of ``fn`` over ``repeats`` calls after one warm-up call."""
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+    return median_seconds(fn, repeats)[1] * 1e3
 
 
 def _feed(segmenter: Segmenter, frame: Frame, size: tuple[int, int] | None) -> dict[str, Any]:

@@ -17,25 +17,20 @@ and writes ``thesis_net.json`` / ``.md``.
 
 from __future__ import annotations
 
-import statistics
-import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from edgeseg.atomic import atomic_write_text
+from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.reports.report import environment_info, markdown_table, write_json
 
 
-def _time(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t) * 1e3)
-    return statistics.median(times)
+def _time(fn: Callable[[], Any], repeats: int) -> float:
+    """Median ms of ``fn`` over ``repeats`` calls after one warm-up call."""
+    return median_seconds(fn, repeats)[1] * 1e3
 
 
 def _realistic_feed(width: int, height: int, seed: int = 0) -> dict[str, np.ndarray]:
