@@ -28,3 +28,7 @@ def describe_array(array: object) -> str:
     if shape is None:
         return type(array).__name__
     return f"array of shape {tuple(shape)} and dtype {dtype}"
+
+
+class ExportCheckError(EdgesegError):
+    """An exported or compressed graph failed its check against its parent (nothing written)."""

@@ -2,25 +2,36 @@
 
 ``export_onnx`` traces the network in eval mode (CRF with its inference iterations) with
 standard ops only (MatMul, Conv, Resize, AveragePool, Pad, Softmax, …: no custom ops, no
-Unfold/Col2Im), runs ``onnx.checker`` with the full check, attaches the pipeline metadata and
-writes the file atomically. ``verify_onnx`` runs the file in ONNX Runtime and compares with
-torch (max abs difference, argmax agreement).
+Unfold/Col2Im), optionally simplifies it, runs ``onnx.checker`` with the full check, attaches
+the pipeline metadata, writes it to a temporary name, optionally checks it against torch on
+real frames, and only then renames it. ``verify_onnx`` compares a written file with torch on
+one input (max abs difference, argmax agreement).
 """
 
 from __future__ import annotations
 
 import io
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from edgeseg.atomic import atomic_write_bytes
+from edgeseg.atomic import atomic_write
 from edgeseg.config.schema import Profile
-from edgeseg.errors import InputError
+from edgeseg.errors import ExportCheckError, InputError
 from edgeseg.export.metadata import attach_pipeline_metadata
+from edgeseg.export.parity import (
+    NetFrame,
+    ParityReport,
+    compare_scores,
+    onnx_scores,
+    ort_session,
+    torch_scores,
+)
+from edgeseg.export.simplify import simplify_graph
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, OUTPUT_SCORES
 
 
@@ -34,17 +45,33 @@ def _example_inputs(net: Any, height: int, width: int) -> tuple[Any, ...]:
     return rgb, torch.randn(1, net.depth_channels, height, width, generator=generator) * 50.0
 
 
-def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: tuple[int, int] = (64, 96),
-                opset: int = 17) -> Path:
-    """Write ``net`` (a ``SegmentationNet``) as ONNX with dynamic batch, height and width.
+# An export whose ONNX Runtime scores drift further than this from its parent is a failure
+# (FP32 graphs; a quantised graph is held to its accuracy guard instead).
+MAX_ABS_DIFF = 1e-2
+MIN_ARGMAX_AGREEMENT = 0.999
+SUPPORTED_OPSETS = (13, 20)
 
-    Inputs: ``rgb`` (N, 3, H, W) float32 and, for RGB-H / RGB-HHA nets, ``depth``
-    (N, 1|3, H, W) float32 (``prepare_network_input``'s outputs). Output: ``scores``
-    (N, C, H, W) float32 logits (after the CRF when the net has one).
-    """
+
+@dataclass(frozen=True)
+class ExportReport:
+    """What ``export_onnx`` wrote: the file, its parity against torch on real frames (None
+    without ``verify``) and the node counts before and after graph simplification."""
+
+    path: Path
+    parity: ParityReport | None
+    nodes_traced: int
+    nodes: int
+
+
+def trace_onnx(net: Any, *, example_size: tuple[int, int] = (64, 96), opset: int = 17) -> Any:
+    """The ``onnx.ModelProto`` of ``net`` (a ``SegmentationNet``, traced in eval mode) with
+    dynamic batch, height and width and a static class dimension of ``scores``."""
     import onnx
     import torch
 
+    if not SUPPORTED_OPSETS[0] <= opset <= SUPPORTED_OPSETS[1]:
+        raise InputError(f"opset: expected {SUPPORTED_OPSETS[0]}..{SUPPORTED_OPSETS[1]} (the ops of "
+                         f"this graph, the torch exporter), got {opset}")
     net = net.eval()
     inputs = _example_inputs(net, *example_size)
     names = [INPUT_RGB] + ([INPUT_DEPTH] if len(inputs) == 2 else [])
@@ -57,9 +84,81 @@ def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: t
         torch.onnx.export(net, inputs, buffer, input_names=names, output_names=[OUTPUT_SCORES],
                           dynamic_axes=axes, opset_version=opset, dynamo=False)
     model = onnx.load_from_string(buffer.getvalue())
+    # contract: consumers size their buffers by the class count; the tracer leaves it symbolic.
+    dim = model.graph.output[0].type.tensor_type.shape.dim[1]
+    dim.Clear()
+    dim.dim_value = int(net.num_classes)
+    return model
+
+
+def write_checked(model: Any, path: str | Path, *, check: Callable[[Path], ParityReport] | None,
+                  max_abs_diff: float | None = MAX_ABS_DIFF,
+                  min_agreement: float = MIN_ARGMAX_AGREEMENT) -> ParityReport | None:
+    """Write ``model`` to a temporary file beside ``path``, run ``check`` on it, rename.
+
+    check: temporary path → ``ParityReport``; a report outside the limits (``max_abs_diff``
+    None: argmax agreement only) raises ``ExportCheckError`` and, like any exception or Ctrl-C,
+    leaves no file behind. Returns the report (None without a check).
+    """
+    import onnx
+
     onnx.checker.check_model(model, full_check=True)
+    report: list[ParityReport | None] = [None]
+
+    def write(tmp: Path) -> None:
+        tmp.write_bytes(model.SerializeToString())
+        if check is None:
+            return
+        parity = check(tmp)
+        report[0] = parity
+        too_far = max_abs_diff is not None and not parity.max_abs_diff <= max_abs_diff
+        if too_far or not parity.argmax_agreement >= min_agreement:
+            limit = f"|Δ| ≤ {max_abs_diff}, " if max_abs_diff is not None else ""
+            raise ExportCheckError(
+                f"{Path(path).name}: expected ONNX Runtime to match {parity.reference} ({limit}argmax "
+                f"agreement ≥ {min_agreement}), got max |Δ| {parity.max_abs_diff:.3g}, agreement "
+                f"{parity.argmax_agreement:.5f} on {parity.frames} frame(s); nothing written")
+
+    atomic_write(path, write)
+    return report[0]
+
+
+def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: tuple[int, int] = (64, 96),
+                opset: int = 17, verify: bool = False, frames: Sequence[NetFrame] | None = None,
+                simplify: bool = False, transform: Callable[[Any], Any] | None = None,
+                max_abs_diff: float | None = MAX_ABS_DIFF) -> ExportReport:
+    """Write ``net`` (a ``SegmentationNet``) as ONNX with dynamic batch, height and width.
+
+    Inputs: ``rgb`` (N, 3, H, W) float32 and, for RGB-H / RGB-HHA nets, ``depth``
+    (N, 1|3, H, W) float32 (``FramePreprocessor.network_input``'s outputs). Output: ``scores``
+    (N, C, H, W) float32 logits (after the CRF when the net has one), C static.
+
+    verify: run the written graph in ONNX Runtime on ``frames`` (real frames,
+        ``edgeseg.export.parity.load_net_frames``) against ``net`` in torch; a mismatch
+        raises ``ExportCheckError`` and writes nothing (temporary file → check → rename).
+    simplify: run onnxslim on the traced graph (constant folding, shape-op elimination).
+    transform: ModelProto → ModelProto applied last (after simplification), e.g. the
+        in-graph rebuilding of hashed weights (``edgeseg.compress.hashing``).
+    Further export options (``crf=…``) are keyword arguments of this function.
+    """
+    model = trace_onnx(net, example_size=example_size, opset=opset)
+    traced = len(model.graph.node)
+    if simplify:
+        model = simplify_graph(model)
+    if transform is not None:
+        model = transform(model)
     attach_pipeline_metadata(model, profile)
-    return atomic_write_bytes(path, model.SerializeToString())
+    check = None
+    if verify:
+        if not frames:
+            raise InputError("verify: expected real frames to compare on (frames=…), got none")
+        reference = torch_scores(net, list(frames))
+
+        def check(tmp: Path) -> ParityReport:
+            return compare_scores(onnx_scores(ort_session(tmp), list(frames)), reference, "torch")
+
+    parity = write_checked(model, path, check=check, max_abs_diff=max_abs_diff)
+    return ExportReport(Path(path), parity, traced, len(model.graph.node))
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ def test_fcn_plus_crf_exports_and_matches_torch_at_other_sizes(tmp_path: Path) -
     profile = load_profile("net_i", ["model.width_multiplier=0.03125", "crf.iterations_infer=10"])
     torch.manual_seed(0)
     net = build_model_from_profile(profile).eval()
-    path = export_onnx(net, profile, tmp_path / "net_i.onnx", example_size=(64, 96))
+    path = export_onnx(net, profile, tmp_path / "net_i.onnx", example_size=(64, 96)).path
     model = onnx.load(str(path))
     onnx.checker.check_model(model, full_check=True)
     ops = {node.op_type for node in model.graph.node}
@@ -39,6 +39,6 @@ def test_fcn_plus_crf_exports_and_matches_torch_at_other_sizes(tmp_path: Path) -
 def test_two_stream_net_exports(tmp_path: Path) -> None:
     profile = load_profile("net_e", ["model.width_multiplier=0.03125"])
     net = build_model_from_profile(profile).eval()
-    path = export_onnx(net, profile, tmp_path / "net_e.onnx", example_size=(64, 64))
+    path = export_onnx(net, profile, tmp_path / "net_e.onnx", example_size=(64, 64)).path
     parity = verify_onnx(path, net, torch.randn(1, 3, 45, 70) * 50, torch.randn(1, 3, 45, 70) * 50)
     assert parity.max_abs_diff < 1e-3 and parity.argmax_agreement >= 0.999

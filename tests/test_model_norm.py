@@ -54,7 +54,7 @@ def test_batch_norm_net_exports_to_onnx_and_matches_torch(tmp_path: Path) -> Non
     with torch.no_grad():  # non-trivial running statistics
         for _ in range(3):
             net(torch.randn(2, 3, 48, 64, generator=g) * 50, torch.randn(2, 1, 48, 64, generator=g) * 50)
-    path = export_onnx(net.eval(), profile, tmp_path / "bn.onnx")
+    path = export_onnx(net.eval(), profile, tmp_path / "bn.onnx").path
     parity = verify_onnx(path, net, torch.randn(1, 3, 90, 160, generator=g) * 50,
                          torch.randn(1, 1, 90, 160, generator=g) * 50)
     assert parity.max_abs_diff < 1e-3 and parity.argmax_agreement >= 0.999, parity
