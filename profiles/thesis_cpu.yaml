@@ -5,10 +5,10 @@
 # Why 3/8 (measured here, AMD EPYC without AVX-512/AMX, torch 2.13, 1 thread, one Adam step of
 # 4 crops of 256x144, BatchNorm on, stage rgb, an idle core): 1/4 width 0.50 s, 3/8 1.27 s,
 # 1/2 1.9-2.8 s per step; full width is ~4 s on 2 threads. On the shared development VM (2 cores,
-# 6 engineers) the run took ~2.9 s per step at 3/8 including the data pipeline, so 90 minutes
-# hold ~1750 steps: 800 + 800 + 150 here, 20 % of the edge recipe's 8600. At 1/2 width the same
-# 90 minutes hold ~900 steps, too few to train VGG16 from scratch through three stages; full
-# width holds ~300. bf16 autocast does not help on this CPU: without AMX / AVX512-BF16 a bf16
+# 6 engineers, two trainings) the run took 3-4 s per step at 3/8 including the data pipeline,
+# so 90 minutes hold ~1100 steps: 500 + 500 + 100 here, 13 % of the edge recipe's 8600. At 1/2
+# width the same 90 minutes hold ~600 steps, too few to train VGG16 from scratch through three
+# stages; full width holds ~200. bf16 autocast does not help on this CPU: without AMX / AVX512-BF16 a bf16
 # step is ~20x slower than FP32 (docs/export.md). Everything else is the edge recipe
 # (BatchNorm, Adam, 320x180 frames, an unbalanced last stage), with shorter stages.
 # (one level of `extends` only, so edge.yaml's departures are repeated here, each explained there.)
@@ -34,8 +34,8 @@ train:
   accumulate_steps: 1
   crop_size: [256, 144]
   val_max_frames: 20
-  rgb: {iterations: 800, learning_rate: 0.002}
-  rgbh: {iterations: 800, learning_rate: 0.001}
-  crf: {iterations: 150, learning_rate: 0.0002, balance: false}
+  rgb: {iterations: 500, learning_rate: 0.002}
+  rgbh: {iterations: 500, learning_rate: 0.001}
+  crf: {iterations: 100, learning_rate: 0.0002, balance: false}
   validate_every: 200
   checkpoint_every: 100

@@ -1,0 +1,98 @@
+"""INT8: ONNX Runtime static quantization (QDQ, per-channel) with calibration on real frames,
+and the accuracy guard.
+
+Formats chosen by measurement (issue 11, this CPU class): uint8 activations with int8 weights
+ran 1.3-1.4x faster than int8/int8 in ONNX Runtime, and an int8 x int8 MatMulInteger ~50x
+slower, so only the convolutions are quantised (uint8/int8, per output channel, QDQ) and the
+CRF's MatMuls and Softmaxes stay FP32. QDQ files also run in OpenVINO. Calibration frames go
+through the one preprocessing (``edgeseg.export.parity.load_net_frames``). The guard compares
+per-class IU of the INT8 graph with its FP32 parent on a named split and warns when person or
+pallet IU drops by more than 2 points.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from edgeseg.errors import InputError
+from edgeseg.export.parity import NetFrame
+from edgeseg.export.provenance import copy_metadata
+
+GUARDED_CLASSES = ("person", "pallet")
+GUARD_POINTS = 2.0
+
+
+class FrameCalibrationReader:
+    """An ``onnxruntime.quantization.CalibrationDataReader`` over preprocessed frames."""
+
+    def __init__(self, frames: list[NetFrame], input_names: set[str]) -> None:
+        self.frames = list(frames)
+        self.input_names = input_names
+        self.position = 0
+
+    def get_next(self) -> dict[str, Any] | None:
+        if self.position >= len(self.frames):
+            return None
+        frame = self.frames[self.position]
+        self.position += 1
+        feed = {"rgb": frame.rgb[None]}
+        if "depth" in self.input_names and frame.depth is not None:
+            feed["depth"] = frame.depth[None]
+        return feed
+
+    def rewind(self) -> None:
+        self.position = 0
+
+
+def quantize_int8(model: Any, calibration: list[NetFrame]) -> Any:
+    """The QDQ INT8 ``onnx.ModelProto`` of an FP32 ModelProto, calibrated (min/max) on frames.
+
+    Convolutions only: uint8 activations, int8 per-channel weights; metadata kept.
+    """
+    import onnx
+    from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
+
+    if not calibration:
+        raise InputError("--quantize int8: expected calibration frames (--calib DATA), got none")
+    names = {i.name for i in model.graph.input}
+    with tempfile.TemporaryDirectory(prefix="edgeseg-int8-") as tmp:
+        source, target = Path(tmp) / "fp32.onnx", Path(tmp) / "int8.onnx"
+        source.write_bytes(model.SerializeToString())
+        quantize_static(str(source), str(target), FrameCalibrationReader(calibration, names),
+                        quant_format=QuantFormat.QDQ, per_channel=True,
+                        activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                        op_types_to_quantize=["Conv"], calibrate_method=CalibrationMethod.MinMax)
+        quantized = onnx.load(str(target))
+    copy_metadata(model, quantized)
+    for before, after in zip(model.graph.output, quantized.graph.output):
+        after.type.CopyFrom(before.type)
+    return quantized
+
+
+@dataclass(frozen=True)
+class GuardResult:
+    """Per-class IU change (points, child − parent) and the classes over the limit."""
+
+    iu_change_points: dict[str, float]
+    warnings: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return not self.warnings
+
+
+def accuracy_guard(parent_iu: dict[str, float | None], child_iu: dict[str, float | None],
+                   classes: tuple[str, ...] = GUARDED_CLASSES,
+                   limit_points: float = GUARD_POINTS) -> GuardResult:
+    """Compare per-class IU (fractions) of a child graph with its parent."""
+    change = {}
+    for name, before in parent_iu.items():
+        after = child_iu.get(name)
+        if before is not None and after is not None:
+            change[name] = round(100.0 * (after - before), 3)
+    warnings = tuple(f"{name} IU dropped {-change[name]:.2f} points (limit {limit_points})"
+                     for name in classes if name in change and change[name] < -limit_points)
+    return GuardResult(change, warnings)
