@@ -183,7 +183,7 @@ def hashed_graph(model: Any, specs: dict[str, HashSpec], buckets: dict[str, np.n
         graph.initializer.remove(init)
         graph.initializer.extend(numpy_helper.from_array(v, f"{p}_{k}") for k, v in const.items())
 
-        def node(op: str, inputs: list[str], output: str, **attrs: Any) -> Any:
+        def node(op: str, inputs: list[str], output: str, p: str = p, **attrs: Any) -> Any:
             return helper.make_node(op, [f"{p}_{x}" for x in inputs], [output], **attrs)
 
         nodes = [

@@ -4,7 +4,11 @@ and the accuracy guard.
 Formats chosen by measurement (issue 11, this CPU class): uint8 activations with int8 weights
 ran 1.3-1.4x faster than int8/int8 in ONNX Runtime, and an int8 x int8 MatMulInteger ~50x
 slower, so only the convolutions are quantised (uint8/int8, per output channel, QDQ) and the
-CRF's MatMuls and Softmaxes stay FP32. QDQ files also run in OpenVINO. Calibration frames go
+CRF's MatMuls and Softmaxes stay FP32. The classifiers (score_fr, score_pool4, score_pool3: the
+convolutions into the class count) stay FP32 too: their outputs are L2-normalised per pixel
+(thesis eq. 4.9), which turns the rounding of small score vectors into large errors —
+measured on a tiny RGB-H net: argmax agreement with the FP32 parent 0.015 with them quantised,
+0.996 without. QDQ files also run in OpenVINO. Calibration frames go
 through the one preprocessing (``edgeseg.export.parity.load_net_frames``). The guard compares
 per-class IU of the INT8 graph with its FP32 parent on a named split and warns when person or
 pallet IU drops by more than 2 points.
@@ -58,18 +62,36 @@ def quantize_int8(model: Any, calibration: list[NetFrame]) -> Any:
     if not calibration:
         raise InputError("--quantize int8: expected calibration frames (--calib DATA), got none")
     names = {i.name for i in model.graph.input}
+    excluded = fp32_convs(model)
     with tempfile.TemporaryDirectory(prefix="edgeseg-int8-") as tmp:
         source, target = Path(tmp) / "fp32.onnx", Path(tmp) / "int8.onnx"
         source.write_bytes(model.SerializeToString())
         quantize_static(str(source), str(target), FrameCalibrationReader(calibration, names),
                         quant_format=QuantFormat.QDQ, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                        op_types_to_quantize=["Conv"], calibrate_method=CalibrationMethod.MinMax)
+                        op_types_to_quantize=["Conv"], nodes_to_exclude=excluded,
+                        calibrate_method=CalibrationMethod.MinMax)
         quantized = onnx.load(str(target))
     copy_metadata(model, quantized)
     for before, after in zip(model.graph.output, quantized.graph.output):
         after.type.CopyFrom(before.type)
     return quantized
+
+
+def fp32_convs(model: Any) -> list[str]:
+    """Conv nodes that stay FP32: those into the class count (classifiers, CRF compatibility),
+    those outside the FCN (the CRF's filters) and those whose kernel is not an initializer."""
+    out = model.graph.output[0].type.tensor_type.shape.dim
+    classes = out[1].dim_value if len(out) > 1 else 0
+    kernels = {i.name: list(i.dims) for i in model.graph.initializer}
+    keep = []
+    for node in model.graph.node:
+        if node.op_type != "Conv":
+            continue
+        dims = kernels.get(node.input[1])
+        if dims is None or dims[0] == classes or not node.name.startswith("/fcn/"):
+            keep.append(node.name)
+    return keep
 
 
 @dataclass(frozen=True)

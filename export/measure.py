@@ -1,0 +1,144 @@
+"""What the manifest measures about one exported graph: sizes, stored sparsity, latency in
+ONNX Runtime and OpenVINO, OpenCV DNN compatibility, and segmentation scores on a split.
+
+Latency: median of ``repeats`` runs after one warm-up on zero inputs of the given size, batch
+1, ``threads`` intra-op threads, wall clock. Numbers on a shared machine are noisy: compare
+only rows of one run (the manifest is one run).
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+import statistics
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeseg.export.parity import NetFrame, compare_scores, onnx_scores, ort_session
+from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, OUTPUT_SCORES
+
+
+def file_sizes(path: str | Path) -> dict[str, int]:
+    """File size and gzip (level 6) size in bytes: gzip shows what zeros or repeats would save."""
+    data = Path(path).read_bytes()
+    return {"bytes": len(data), "gzip_bytes": len(gzip.compress(data, compresslevel=6))}
+
+
+def stored_zero_fraction(model: Any) -> float:
+    """Fraction of exactly-zero values over the float32 initializers as stored."""
+    from onnx import TensorProto, numpy_helper
+
+    total = zeros = 0
+    for init in model.graph.initializer:
+        if init.data_type == TensorProto.FLOAT:
+            array = numpy_helper.to_array(init)
+            total += array.size
+            zeros += int(np.count_nonzero(array == 0))
+    return zeros / max(total, 1)
+
+
+def op_types(model: Any) -> set[str]:
+    """The op types of a ModelProto's main graph."""
+    return {node.op_type for node in model.graph.node}
+
+
+def _zero_feed(input_names: list[str], depth_channels: int, height: int, width: int
+               ) -> dict[str, np.ndarray]:
+    feed = {INPUT_RGB: np.zeros((1, 3, height, width), np.float32)}
+    if INPUT_DEPTH in input_names:
+        feed[INPUT_DEPTH] = np.zeros((1, depth_channels, height, width), np.float32)
+    return feed
+
+
+def ort_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 1,
+                   repeats: int = 3) -> float:
+    """Median milliseconds of one ONNX Runtime CPU run at (height, width)."""
+    session = ort_session(path, threads)
+    inputs = {i.name: i for i in session.get_inputs()}
+    depth_channels = int(inputs[INPUT_DEPTH].shape[1]) if INPUT_DEPTH in inputs else 0
+    feed = _zero_feed(list(inputs), depth_channels, height, width)
+    session.run([OUTPUT_SCORES], feed)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        session.run([OUTPUT_SCORES], feed)
+        times.append((time.perf_counter() - start) * 1e3)
+    return float(statistics.median(times))
+
+
+def openvino_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 1,
+                        repeats: int = 3) -> float | str:
+    """Median milliseconds of one OpenVINO CPU run, or why it could not run ("not installed",
+    the error's first line). OpenVINO is an optional extra (``pip install edgeseg[openvino]``)."""
+    try:
+        import openvino as ov
+    except ImportError:
+        return "not installed"
+    try:
+        core = ov.Core()
+        model = core.read_model(str(path))
+        shapes = {}
+        for port in model.inputs:
+            name = port.get_any_name()
+            channels = 3 if name == INPUT_RGB else port.get_partial_shape()[1].get_length()
+            shapes[name] = [1, channels, height, width]
+        model.reshape(shapes)
+        compiled = core.compile_model(model, "CPU", {"INFERENCE_NUM_THREADS": threads})
+        feed = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
+        request = compiled.create_infer_request()
+        request.infer(feed)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            request.infer(feed)
+            times.append((time.perf_counter() - start) * 1e3)
+        return float(statistics.median(times))
+    except Exception as err:  # OpenVINO raises RuntimeError subclasses of its own
+        return "error: " + " ".join(str(err).split())[:300]
+
+
+def opencv_check(path: str | Path, frame: NetFrame) -> dict[str, Any]:
+    """Load the graph in OpenCV DNN (``cv2.dnn.readNetFromONNX``), run one frame and compare
+    with ONNX Runtime; or name what OpenCV could not handle (the op types in its error)."""
+    import cv2
+    import onnx
+
+    try:
+        net = cv2.dnn.readNetFromONNX(str(path))
+        net.setInput(frame.rgb[None], INPUT_RGB)
+        if frame.depth is not None:
+            net.setInput(frame.depth[None], INPUT_DEPTH)
+        ours = net.forward(OUTPUT_SCORES)[0]
+    except cv2.error as err:
+        message = str(err).strip().splitlines()
+        text = " ".join(message)
+        model_ops = op_types(onnx.load(str(path), load_external_data=False))
+        named = sorted({op for op in model_ops if re.search(rf"\b{op}\b", text)})
+        return {"loads": False, "missing_ops": named,
+                "error": (message[-1] if message else "cv2.error")[:300]}
+    parity = compare_scores([ours], onnx_scores(ort_session(path), [frame]), "ONNX Runtime")
+    return {"loads": True, "max_abs_diff_vs_ort": parity.max_abs_diff,
+            "argmax_agreement_vs_ort": parity.argmax_agreement}
+
+
+def split_scores(path: str | Path, frames: list[NetFrame], class_names: tuple[str, ...],
+                 ignore_index: int) -> dict[str, Any]:
+    """PA, mIU and per-class IU of an ONNX graph on labelled frames (ONNX Runtime argmax)."""
+    predictions = [s.argmax(0) for s in onnx_scores(ort_session(path), frames)]
+    return scores_of(predictions, frames, class_names, ignore_index)
+
+
+def scores_of(predictions: list[np.ndarray], frames: list[NetFrame], class_names: tuple[str, ...],
+              ignore_index: int) -> dict[str, Any]:
+    """PA, mIU and per-class IU of (H, W) class-index predictions against the frames' labels."""
+    from edgeseg.evaluation.metrics import ConfusionAccumulator
+
+    accumulator = ConfusionAccumulator(class_names, ignore_index, ())
+    for predicted, frame in zip(predictions, frames):
+        accumulator.add(frame.labels, predicted.astype(np.uint8))
+    scores = accumulator.scores()
+    return {"frames": len(frames), "PA": scores["PA"], "mIU": scores["mIU"],
+            "IU": {n: scores["per_class"][n]["IU"] for n in class_names}}

@@ -1,0 +1,472 @@
+"""``edgeseg export --out DIR``: the FP32 graph of a checkpoint and its compressed variants,
+each checked against its parent, measured, and listed in the folder's manifest.
+
+Variants (thesis ch. 5 "Runtime"; issue 11): ``fp32`` (always: the parent of the others),
+``fc6-reduced`` (DeepLab-LargeFOV decimation), ``pruned`` (gradual magnitude pruning, stored
+sparse), ``structured`` (whole filters removed), ``hashed`` (HashedNets fc6/fc7) and ``int8``
+(ORT static QDQ), which combines with the dense FP32 variants: ``int8`` of ``fp32``,
+``fc6-reduced+int8``, ``structured+int8``. Steps that change weights fine-tune in torch with
+the training recipe; INT8 and the sparse storage are graph in, graph out.
+
+The folder is built under a hidden temporary name beside it and renamed when complete, so an
+interrupted or failed export leaves nothing (and never a half-written file).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import platform
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edgeseg.config.schema import Profile
+from edgeseg.errors import InputError
+from edgeseg.export.manifest import MANIFEST_JSON, write_manifest
+from edgeseg.export.measure import (
+    file_sizes,
+    op_types,
+    opencv_check,
+    openvino_latency_ms,
+    ort_latency_ms,
+    scores_of,
+    split_scores,
+    stored_zero_fraction,
+)
+from edgeseg.export.onnx_graph import export_onnx, trace_onnx, write_checked
+from edgeseg.export.parity import (
+    NetFrame,
+    ParityReport,
+    compare_scores,
+    load_net_frames,
+    onnx_scores,
+    ort_session,
+    torch_scores,
+)
+from edgeseg.export.provenance import add_compression_step, file_sha256
+
+VARIANTS = ("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8")
+# INT8 applies to dense FP32 graphs; sparse storage and in-graph hashing are not QDQ material.
+INT8_BASES = ("fp32", "fc6-reduced", "structured")
+# An INT8 graph's argmax must agree with its FP32 parent on at least this fraction of pixels.
+INT8_MIN_AGREEMENT = 0.9
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class ExportOptions:
+    """What to export and how to measure it (the ``edgeseg export`` options).
+
+    prune: target sparsity of the ``pruned`` variant, [0, 1); structured: fraction of filters
+    removed per layer, (0, 1); hash_ratio: dense weights per stored bucket (≥ 1) of the
+    ``hash_layers``; finetune_steps > 0 needs ``data_dir`` (its train split); calibration
+    frames come from ``calib_dir`` (its train split); scores from ``eval_dir`` (default:
+    data_dir or calib_dir) split ``eval_split``; parity on its first ``parity_frames`` frames.
+    latency_sizes: (width, height) pairs.
+    """
+
+    variants: tuple[str, ...] = ("fp32",)
+    prune: float = 0.8
+    prune_scope: str = "layer"
+    structured: float = 0.5
+    hash_ratio: float = 8.0
+    hash_layers: tuple[str, ...] = ("fc6", "fc7")
+    calib_dir: Path | None = None
+    calib_frames: int = 32
+    finetune_steps: int = 0
+    finetune_lr: float | None = None
+    data_dir: Path | None = None
+    eval_dir: Path | None = None
+    eval_split: str = "val"
+    eval_frames: int = 40
+    parity_frames: int = 4
+    opset: int = 17
+    simplify: bool = True
+    latency_sizes: tuple[tuple[int, int], ...] = ((320, 180), (960, 540))
+    threads: int = 1
+    repeats: int = 3
+    opencv: bool = True
+    progress: bool = False
+    command: str = ""
+    extra_export_options: dict[str, Any] = field(default_factory=dict)
+
+    def check(self) -> None:
+        """Raise ``InputError`` naming every bad option."""
+        problems = []
+        unknown = [v for v in self.variants if v not in VARIANTS]
+        if unknown:
+            problems.append(f"--variant: expected names from {list(VARIANTS)}, got {unknown}")
+        if not 0.0 <= self.prune < 1.0:
+            problems.append(f"--prune: expected a sparsity in [0, 1), got {self.prune}")
+        if not 0.0 < self.structured < 1.0:
+            problems.append(f"--structured: expected a filter fraction in (0, 1), got {self.structured}")
+        if not self.hash_ratio >= 1.0:
+            problems.append(f"--hash-ratio: expected a compression ratio ≥ 1, got {self.hash_ratio}")
+        if "int8" in self.variants and self.calib_dir is None:
+            problems.append("--quantize int8: expected calibration data (--calib DATA), got none")
+        if self.finetune_steps < 0:
+            problems.append(f"--finetune-steps: expected ≥ 0, got {self.finetune_steps}")
+        if self.finetune_steps > 0 and self.data_dir is None:
+            problems.append(f"--finetune-steps {self.finetune_steps}: expected training data "
+                            "(--data DATA), got none")
+        for flag, folder in (("--calib", self.calib_dir), ("--data", self.data_dir),
+                             ("--eval-data", self.eval_dir)):
+            if folder is not None and not (Path(folder) / "dataset.yaml").is_file():
+                problems.append(f"{flag}: expected a dataset folder (dataset.yaml), got {folder}")
+        if problems:
+            raise InputError("; ".join(problems))
+
+
+def check_out_dir(out_dir: Path, overwrite: bool) -> None:
+    """Raise ``InputError`` unless ``out_dir`` is new, empty, or (``overwrite``) an export."""
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out: expected a folder for the export, got the file {out_dir}")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        holds_export = (out_dir / MANIFEST_JSON).is_file() or any(out_dir.glob("*.onnx"))
+        if not holds_export:
+            raise InputError(f"--out: expected a new or empty folder, got {out_dir} holding other "
+                             "files")
+        if not overwrite:
+            raise InputError(f"--out: expected a new or empty folder, got {out_dir} holding another "
+                             "export (pass --overwrite to replace it; nothing was changed)")
+
+
+def export_folder(checkpoint: str | Path, out_dir: str | Path, options: ExportOptions, *,
+                  overwrite: bool = False, log: Log = print) -> dict[str, Any]:
+    """Export, check, measure and list every requested variant of ``checkpoint`` in ``out_dir``;
+    returns the manifest. Bad options, data or folders raise ``InputError`` before any work."""
+    from edgeseg.train.checkpoint import load_trained_net
+
+    options.check()
+    out_dir = Path(out_dir)
+    check_out_dir(out_dir, overwrite)
+    net, profile, _ = load_trained_net(checkpoint)
+    run = _Run(net, profile, Path(checkpoint), options, log)
+    partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    try:
+        manifest = run.build(partial)
+        write_manifest(partial, manifest)
+        if out_dir.exists():
+            shutil.rmtree(out_dir)
+        os.replace(partial, out_dir)
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return manifest
+
+
+class _Run:
+    """One export run: the parent net, the frames, and the rows of the manifest."""
+
+    def __init__(self, net: Any, profile: Profile, checkpoint: Path, options: ExportOptions,
+                 log: Log) -> None:
+        self.net, self.profile, self.checkpoint, self.o, self.log = net, profile, checkpoint, options, log
+        self.names = tuple(profile.classes.names)
+        eval_dir = options.eval_dir or options.data_dir or options.calib_dir
+        self.eval_frames: list[NetFrame] = []
+        self.metrics_split = "none (no --data, --calib or --eval-data)"
+        if eval_dir is not None:
+            self.eval_frames = load_net_frames(eval_dir, profile, split=options.eval_split,
+                                               max_frames=options.eval_frames)
+            self.metrics_split = (f"{eval_dir} split {options.eval_split!r}, "
+                                  f"{len(self.eval_frames)} frames")
+        if self.eval_frames:
+            self.parity = self.eval_frames[:options.parity_frames]
+            self.parity_what = f"{len(self.parity)} real frames of {eval_dir} split {options.eval_split!r}"
+        else:
+            self.parity = _noise_frames(net, profile, options.parity_frames)
+            self.parity_what = (f"{len(self.parity)} seeded random inputs (no data given: pass "
+                                "--eval-data for real frames)")
+        self.calib: list[NetFrame] = []
+        if options.calib_dir is not None and "int8" in options.variants:
+            self.calib = load_net_frames(options.calib_dir, profile, split=profile.train.train_split,
+                                         max_frames=options.calib_frames)
+        self.rows: list[dict[str, Any]] = []
+        self.files: dict[str, Path] = {}
+        self.checks: dict[str, dict[str, Any]] = {}
+        self.simplification: dict[str, Any] | None = None
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _finetune(self, net: Any, profile: Profile, after_step: Callable[[int], None] | None = None
+                  ) -> list[float]:
+        from edgeseg.compress.finetune import finetune
+
+        if self.o.finetune_steps <= 0:
+            return []
+        losses = finetune(net, profile, self.o.data_dir, steps=self.o.finetune_steps,
+                          learning_rate=self.o.finetune_lr, after_step=after_step,
+                          progress=self.o.progress)
+        self.log(f"export: fine-tuned {self.o.finetune_steps} steps, loss {losses[0]:.3f} → "
+                 f"{losses[-1]:.3f}")
+        return losses
+
+    def _torch_metrics(self, net: Any) -> dict[str, Any] | None:
+        if not self.eval_frames:
+            return None
+        predictions = [s.argmax(0) for s in torch_scores(net, self.eval_frames)]
+        return scores_of(predictions, self.eval_frames, self.names, self.profile.classes.ignore_index)
+
+    def _export(self, folder: Path, variant: str, net: Any, profile: Profile, parameters: dict[str, Any],
+                transform: Callable[[Any], Any] | None = None) -> Path:
+        parent = self.files.get("fp32")
+        parent_sha = file_sha256(parent) if parent is not None else None
+
+        def with_step(model: Any) -> Any:
+            if transform is not None:
+                model = transform(model)
+            params = dict(parameters)
+            if parent_sha is None:
+                params["checkpoint_sha256"] = file_sha256(self.checkpoint)
+            return add_compression_step(model, variant=variant, parameters=params,
+                                        parent_sha256=parent_sha)
+
+        report = export_onnx(net, profile, folder / f"{variant}.onnx", opset=self.o.opset,
+                             verify=True, frames=self.parity, simplify=self.o.simplify,
+                             transform=with_step, **self.o.extra_export_options)
+        self.log(f"export: {variant}: wrote {report.path.name} "
+                 f"({report.path.stat().st_size / 1e6:.2f} MB), ONNX Runtime vs torch on "
+                 f"{report.parity.frames} frame(s): max |Δ| {report.parity.max_abs_diff:.2e}, "
+                 f"argmax agreement {report.parity.argmax_agreement:.5f}")
+        if variant == "fp32":
+            self.simplification = {"nodes_before": report.nodes_traced, "nodes_after": report.nodes}
+        self.files[variant] = report.path
+        self.checks[variant] = report.parity.as_dict()
+        return report.path
+
+    def _row(self, variant: str, path: Path, parameters: dict[str, Any], *, parent: str | None,
+             macs: int, sparsity: float | None, export_parity: ParityReport | None = None,
+             extra: dict[str, Any] | None = None, notes: list[str] | None = None) -> None:
+        import onnx
+
+        model = onnx.load(str(path))
+        scores = onnx_scores(ort_session(path), self.parity)
+        parity = None
+        if parent is not None:
+            parity = compare_scores(scores, onnx_scores(ort_session(self.files[parent]), self.parity),
+                                    f"parent {parent}").as_dict()
+        metrics = (split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
+                   if self.eval_frames else None)
+        latency: dict[str, dict[str, Any]] = {"ort": {}, "openvino": {}}
+        for width, height in self.o.latency_sizes:
+            key = f"{width}x{height}"
+            latency["ort"][key] = ort_latency_ms(path, height, width, threads=self.o.threads,
+                                                 repeats=self.o.repeats)
+            latency["openvino"][key] = openvino_latency_ms(path, height, width, threads=self.o.threads,
+                                                           repeats=self.o.repeats)
+        is_fp32 = "int8" not in variant
+        cv = opencv_check(path, self.parity[0]) if (self.o.opencv and is_fp32) else None
+        if cv is not None and not cv["loads"]:
+            plain = op_types(onnx.load(str(self.files["fp32"]))) if "fp32" in self.files else set()
+            extra_ops = sorted(op_types(model) - plain)
+            if not cv["missing_ops"] and extra_ops:
+                cv["missing_ops"] = extra_ops
+        row = {"variant": variant, "file": path.name, "parent": parent, "parameters": parameters,
+               **file_sizes(path), "parameters_stored": _stored_parameters(model), "macs": macs,
+               "macs_size": "x".join(str(s) for s in self.o.latency_sizes[0]),
+               "sparsity": sparsity, "stored_zero_fraction": stored_zero_fraction(model),
+               "export_check": self.checks.get(variant), "parity_vs_parent": parity,
+               "metrics": metrics, "latency_ms": latency, "opencv": cv,
+               "notes": notes or []}
+        if extra:
+            row.update(extra)
+        self.rows.append(row)
+        m = "–" if metrics is None else f"{metrics['mIU']:.3f}"
+        self.log(f"export: {variant}: {row['bytes'] / 1e6:.2f} MB, mIU {m}, ORT "
+                 + ", ".join(f"{k} {v:.1f} ms" for k, v in latency["ort"].items()))
+
+    def _macs(self, net: Any) -> int:
+        from edgeseg.compress.structured import fcn_macs
+
+        width, height = self.o.latency_sizes[0]
+        return fcn_macs(net, height, width)
+
+    # -- variants --------------------------------------------------------------------------
+    def build(self, folder: Path) -> dict[str, Any]:
+        from edgeseg.compress.magnitude import sparsity
+
+        o = self.o
+        self._export(folder, "fp32", self.net, self.profile, {})
+        self._measure_simplification()
+        self._row("fp32", self.files["fp32"], {}, parent=None, macs=self._macs(self.net),
+                  sparsity=sparsity(self.net))
+        if "fc6-reduced" in o.variants:
+            self._fc6_reduced(folder)
+        if "structured" in o.variants:
+            self._structured(folder)
+        if "pruned" in o.variants:
+            self._pruned(folder)
+        if "hashed" in o.variants:
+            self._hashed(folder)
+        if "int8" in o.variants:
+            for base in INT8_BASES:
+                if base in self.files:
+                    self._int8(folder, base)
+        return {"context": self._context(), "simplification": self.simplification,
+                "variants": self.rows}
+
+    def _measure_simplification(self) -> None:
+        """Latency of the unsimplified graph next to the simplified one (first size)."""
+        import tempfile
+
+        width, height = self.o.latency_sizes[0]
+        with tempfile.TemporaryDirectory(prefix="edgeseg-unsimplified-") as tmp:
+            raw = Path(tmp) / "raw.onnx"
+            raw.write_bytes(trace_onnx(self.net, opset=self.o.opset).SerializeToString())
+            before = ort_latency_ms(raw, height, width, threads=self.o.threads, repeats=self.o.repeats)
+        after = ort_latency_ms(self.files["fp32"], height, width, threads=self.o.threads,
+                               repeats=self.o.repeats)
+        assert self.simplification is not None
+        self.simplification.update({"size": f"{width}x{height}", "latency_ms_before": before,
+                                    "latency_ms_after": after, "simplified": self.o.simplify})
+
+    def _fc6_reduced(self, folder: Path) -> None:
+        from edgeseg.compress.fc6_reduce import reduce_fc6
+        from edgeseg.compress.magnitude import sparsity
+
+        small, small_profile = reduce_fc6(self.net, self.profile)
+        before = self._torch_metrics(small)
+        self._finetune(small, small_profile)
+        after = self._torch_metrics(small)
+        params = {"fc6": "3x3 dilation 3, every 4th filter (decimated)",
+                  "finetune_steps": self.o.finetune_steps}
+        path = self._export(folder, "fc6-reduced", small, small_profile, params)
+        notes = []
+        if before is not None and after is not None:
+            notes.append(f"mIU before fine-tuning {before['mIU']:.3f}, after {after['mIU']:.3f}")
+        self._row("fc6-reduced", path, params, parent="fp32", macs=self._macs(small),
+                  sparsity=sparsity(small), notes=notes,
+                  extra={"mIU_before_finetune": None if before is None else before["mIU"]})
+
+    def _structured(self, folder: Path) -> None:
+        from edgeseg.compress.magnitude import sparsity
+        from edgeseg.compress.structured import prune_filters
+
+        net = prune_filters(copy.deepcopy(self.net), self.o.structured)
+        before = self._torch_metrics(net)
+        self._finetune(net, self.profile)
+        params = {"filters_removed_per_layer": self.o.structured, "importance": "L1",
+                  "finetune_steps": self.o.finetune_steps}
+        path = self._export(folder, "structured", net, self.profile, params)
+        notes = [] if before is None else [f"mIU before fine-tuning {before['mIU']:.3f}"]
+        self._row("structured", path, params, parent="fp32", macs=self._macs(net),
+                  sparsity=sparsity(net), notes=notes)
+
+    def _pruned(self, folder: Path) -> None:
+        from edgeseg.compress.magnitude import magnitude_prune, store_sparse
+
+        net = copy.deepcopy(self.net)
+
+        def run_finetune(after_step: Callable[[int], None], steps: int) -> None:
+            self._finetune(net, self.profile, after_step)
+
+        achieved = magnitude_prune(net, self.o.prune, scope=self.o.prune_scope,  # type: ignore[arg-type]
+                                   finetune=run_finetune if self.o.finetune_steps > 0 else None,
+                                   steps=self.o.finetune_steps)
+        params = {"sparsity": self.o.prune, "scope": self.o.prune_scope, "schedule": "cubic",
+                  "finetune_steps": self.o.finetune_steps, "storage": "packed keep-bits + values"}
+        path = self._export(folder, "pruned", net, self.profile, params, transform=store_sparse)
+        self._row("pruned", path, params, parent="fp32", macs=self._macs(net), sparsity=achieved,
+                  notes=["saves file size, not time: the convolutions run dense (same MACs)"])
+
+    def _hashed(self, folder: Path) -> None:
+        from edgeseg.compress.hashing import dense_copy, hash_layers, hashed_buckets, hashed_graph
+        from edgeseg.compress.magnitude import sparsity
+
+        net = copy.deepcopy(self.net)
+        specs = hash_layers(net, self.o.hash_ratio, self.o.hash_layers)
+        self._finetune(net, self.profile)
+        buckets = hashed_buckets(net)
+        params = {"ratio": self.o.hash_ratio, "layers": {k: s.as_dict() for k, s in specs.items()},
+                  "finetune_steps": self.o.finetune_steps}
+        dense = dense_copy(net)
+        path = self._export(folder, "hashed", dense, self.profile, params,
+                            transform=lambda m: hashed_graph(m, specs, buckets))
+        layer_bytes = _hashed_layer_bytes(path, specs)
+        self._row("hashed", path, params, parent="fp32", macs=self._macs(net),
+                  sparsity=sparsity(dense), extra={"hashed_layers": layer_bytes},
+                  notes=[f"{k}: {v['dense_bytes'] / 1e6:.2f} → {v['stored_bytes'] / 1e6:.3f} MB "
+                         f"({v['ratio']:.1f}x)" for k, v in layer_bytes.items()])
+
+    def _int8(self, folder: Path, base: str) -> None:
+        import onnx
+
+        from edgeseg.compress.int8 import accuracy_guard, quantize_int8
+
+        name = "int8" if base == "fp32" else f"{base}+int8"
+        parent_path = self.files[base]
+        model = quantize_int8(onnx.load(str(parent_path)), self.calib)
+        params = {"format": "QDQ", "activations": "uint8", "weights": "int8 per channel",
+                  "ops": "Conv of the FCN except the classifiers",
+                  "calibration": f"{len(self.calib)} frames, min/max"}
+        add_compression_step(model, variant="int8", parameters=params,
+                             parent_sha256=file_sha256(parent_path))
+        reference = onnx_scores(ort_session(parent_path), self.parity)
+
+        def check(tmp: Path) -> ParityReport:
+            return compare_scores(onnx_scores(ort_session(tmp), self.parity), reference, f"parent {base}")
+
+        path = folder / f"{name}.onnx"
+        parity = write_checked(model, path, check=check, max_abs_diff=None,
+                               min_agreement=INT8_MIN_AGREEMENT)
+        self.files[name] = path
+        self.checks[name] = parity.as_dict()
+        notes: list[str] = []
+        guard = None
+        if self.eval_frames:
+            parent_scores = next(r["metrics"] for r in self.rows if r["variant"] == base)
+            child = split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
+            result = accuracy_guard(parent_scores["IU"], child["IU"])
+            guard = {"iu_change_points": result.iu_change_points, "warnings": list(result.warnings)}
+            for warning in result.warnings:
+                self.log(f"export: WARNING {name}: {warning}")
+            notes += [f"guard: {w}" for w in result.warnings] or ["guard: person/pallet IU within 2 points"]
+        parent_row = next(r for r in self.rows if r["variant"] == base)
+        self._row(name, path, params, parent=base, macs=parent_row["macs"],
+                  sparsity=parent_row["sparsity"], extra={"accuracy_guard": guard}, notes=notes)
+
+    def _context(self) -> dict[str, Any]:
+        return {"checkpoint": str(self.checkpoint), "checkpoint_sha256": file_sha256(self.checkpoint),
+                "profile": self.profile.name, "metrics_split": self.metrics_split,
+                "parity_frames": self.parity_what, "latency_sizes": [list(s) for s in self.o.latency_sizes],
+                "threads": self.o.threads, "repeats": self.o.repeats,
+                "machine": f"{platform.machine()} {platform.processor() or ''}".strip() +
+                           f", {os.cpu_count()} cores",
+                "command": self.o.command, "macs_note": "FCN convolutions only (CRF excluded)"}
+
+
+def _stored_parameters(model: Any) -> int:
+    """Elements of all initializers as stored (buckets, packed bits and values count as stored)."""
+    return int(sum(int(np.prod(i.dims)) for i in model.graph.initializer))
+
+
+def _hashed_layer_bytes(path: Path, specs: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """Dense FP32 bytes vs stored bytes (buckets, hash constants, per-channel scale) per layer."""
+    import onnx
+
+    model = onnx.load(str(path))
+    out = {}
+    for layer, spec in specs.items():
+        stored = sum(len(i.raw_data) or int(np.prod(i.dims)) * 8 for i in model.graph.initializer
+                     if i.name.startswith(f"{layer}__hash"))
+        dense = spec.size * 4
+        out[layer] = {"dense_bytes": dense, "stored_bytes": stored, "ratio": dense / max(stored, 1)}
+    return out
+
+
+def _noise_frames(net: Any, profile: Profile, count: int) -> list[NetFrame]:
+    """Seeded random inputs at the profile's resolution (only when no dataset is given)."""
+    rng = np.random.default_rng(0)
+    width, height = profile.data.resolution
+    frames = []
+    for k in range(max(1, count)):
+        rgb = (rng.standard_normal((3, height, width)) * 50).astype(np.float32)
+        depth = ((rng.standard_normal((net.depth_channels, height, width)) * 50).astype(np.float32)
+                 if net.depth_channels else None)
+        frames.append(NetFrame(f"noise{k}", rgb, depth, np.full((height, width), 255, np.uint8)))
+    return frames
