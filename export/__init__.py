@@ -1,8 +1,10 @@
 """Export stage (installed as ``edgeseg.export``): trained models → self-describing ONNX files.
 
-``export_onnx`` writes one graph with the pipeline metadata of the model-file contract
-(``edgeseg.runtime.model_file``: profile, preprocessing spec, class names), so the runtime
-rebuilds the whole pipeline from the ONNX file alone.
+``export_onnx`` (``onnx_graph``) writes one graph with the pipeline metadata of the model-file
+contract (``edgeseg.runtime.model_file``: profile, preprocessing spec, class names), checked
+against torch on real frames (``parity``) before it is renamed into place. ``export_folder``
+(``variants``) adds the compressed variants of ``edgeseg.compress``, each with its provenance
+(``provenance``), measured (``measure``) and listed in the folder's manifest (``manifest``).
 """
 
 from edgeseg.export.metadata import attach_pipeline_metadata

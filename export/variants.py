@@ -91,6 +91,7 @@ class ExportOptions:
     threads: int = 1
     repeats: int = 3
     opencv: bool = True
+    openvino: bool = True
     progress: bool = False
     command: str = ""
     extra_export_options: dict[str, Any] = field(default_factory=dict)
@@ -257,8 +258,9 @@ class _Run:
             key = f"{width}x{height}"
             latency["ort"][key] = ort_latency_ms(path, height, width, threads=self.o.threads,
                                                  repeats=self.o.repeats)
-            latency["openvino"][key] = openvino_latency_ms(path, height, width, threads=self.o.threads,
-                                                           repeats=self.o.repeats)
+            latency["openvino"][key] = (openvino_latency_ms(path, height, width, threads=self.o.threads,
+                                                            repeats=self.o.repeats)
+                                        if self.o.openvino else "not measured")
         is_fp32 = "int8" not in variant
         cv = opencv_check(path, self.parity[0]) if (self.o.opencv and is_fp32) else None
         if cv is not None and not cv["loads"]:

@@ -61,7 +61,7 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
     options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
                             prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
                             calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
-                            parity_frames=2, latency_sizes=SIZES, repeats=1)
+                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False)
     manifest = export_folder(model, out, options, log=lambda _: None)
     return out, manifest
 
