@@ -5,11 +5,15 @@ The schedule is Zhu & Gupta's cubic ramp s_t = s · (1 − (1 − t/T_ramp)³), 
 ``T/10`` steps over the first 3/4 of fine-tuning and held at ``s`` for the last quarter; masks
 are re-applied after every optimiser step so pruned weights stay zero. Without fine-tuning
 the net is pruned once. Sparsity counts the prunable weights: every ``Conv2d`` kernel of the
-FCN (not biases, BatchNorm, the upsamplers or the CRF).
+FCN (not biases, BatchNorm, the upsamplers or the CRF). The default scope is global: ranked
+over all layers together, the small early layers lose less than the big late ones (on the
+default model at 80 %: conv1_1 24 %, conv5/fc6 83–84 %), as Han et al. found by sensitivity;
+the same 80 % in every layer took the default model from mIU 0.78 to 0.19 after 30
+fine-tuning steps.
 
 Storage: a dense zero costs 4 bytes in ONNX. ``store_sparse`` replaces each mostly-zero
 initializer by its keep-mask packed 8 per byte and the non-zero float32 values, and rebuilds
-the dense tensor in the graph with standard ops (BitShift, Cast, NonZero, ScatterND); ONNX
+the dense tensor in the graph with standard ops (BitShift, Cast, CumSum, Gather, Where); ONNX
 Runtime folds them once at session start. It saves file size, not time: the convolutions stay
 dense (the manifest measures both).
 """
@@ -64,7 +68,7 @@ class MagnitudePruner:
     pruned weights after an optimiser step.
     """
 
-    def __init__(self, net: torch.nn.Module, scope: Scope = "layer") -> None:
+    def __init__(self, net: torch.nn.Module, scope: Scope = "global") -> None:
         if scope not in ("global", "layer"):
             raise InputError(f"--prune-scope: expected 'global' or 'layer', got {scope!r}")
         self.params = dict(prunable_weights(net))
@@ -84,7 +88,7 @@ class MagnitudePruner:
             self.params[name].mul_(mask.to(self.params[name].dtype))
 
 
-def magnitude_prune(net: torch.nn.Module, target: float, *, scope: Scope = "layer",
+def magnitude_prune(net: torch.nn.Module, target: float, *, scope: Scope = "global",
                     finetune: Callable[[Callable[[int], None], int], Any] | None = None,
                     steps: int = 0) -> float:
     """Prune ``net`` in place to ``target`` sparsity; returns the achieved sparsity.
@@ -136,7 +140,7 @@ def store_sparse(model: Any, *, min_zero_fraction: float = 0.3,
             continue
         dense = numpy_helper.to_array(init)
         keep = dense.reshape(-1) != 0
-        if 1.0 - keep.mean() < min_zero_fraction:
+        if 1.0 - keep.mean() < min_zero_fraction or not keep.any():
             continue
         name, n = init.name, keep.size
         p = f"{name}__sparse"
@@ -161,13 +165,19 @@ def store_sparse(model: Any, *, min_zero_fraction: float = 0.3,
             helper.make_node("Slice", [f"{p}_bitflat", f"{p}_zero", f"{p}_n", f"{p}_axis0"],
                              [f"{p}_bitn"]),
             helper.make_node("Cast", [f"{p}_bitn"], [f"{p}_mask"], to=TensorProto.BOOL),
-            helper.make_node("NonZero", [f"{p}_mask"], [f"{p}_nz"]),
-            helper.make_node("Transpose", [f"{p}_nz"], [f"{p}_idx"], perm=[1, 0]),
-            helper.make_node("ConstantOfShape", [f"{p}_n"], [f"{p}_zeros"],
-                             value=helper.make_tensor("v", TensorProto.FLOAT, [1], [0.0])),
-            helper.make_node("ScatterND", [f"{p}_zeros", f"{p}_idx", f"{p}_values"], [f"{p}_full"]),
+            # The k-th kept element is values[k]: its index is the running count of keep-bits
+            # minus one (CumSum, not NonZero + ScatterND, which ONNX Runtime does not fold).
+            helper.make_node("Cast", [f"{p}_bitn"], [f"{p}_count1"], to=TensorProto.INT64),
+            helper.make_node("CumSum", [f"{p}_count1", f"{p}_zero_scalar"], [f"{p}_cum"]),
+            helper.make_node("Sub", [f"{p}_cum", f"{p}_one"], [f"{p}_pos"]),
+            helper.make_node("Max", [f"{p}_pos", f"{p}_zero"], [f"{p}_pos0"]),
+            helper.make_node("Gather", [f"{p}_values", f"{p}_pos0"], [f"{p}_gathered"], axis=0),
+            helper.make_node("Where", [f"{p}_mask", f"{p}_gathered", f"{p}_zerof"], [f"{p}_full"]),
             helper.make_node("Reshape", [f"{p}_full", f"{p}_shape"], [name]),
         ]
+        added_inits += [numpy_helper.from_array(np.array(0, np.int64), f"{p}_zero_scalar"),
+                        numpy_helper.from_array(np.array([1], np.int64), f"{p}_one"),
+                        numpy_helper.from_array(np.array([0.0], np.float32), f"{p}_zerof")]
         added_inits.append(numpy_helper.from_array(np.array([1], np.int64), f"{p}_zero_axis1"))
         removed.append(init)
     for init in removed:

@@ -72,7 +72,7 @@ class ExportOptions:
 
     variants: tuple[str, ...] = ("fp32",)
     prune: float = 0.8
-    prune_scope: str = "layer"
+    prune_scope: str = "global"
     structured: float = 0.5
     hash_ratio: float = 8.0
     hash_layers: tuple[str, ...] = ("fc6", "fc7")

@@ -6,7 +6,7 @@
 # 4 crops of 256x144, BatchNorm on, stage rgb, an idle core): 1/4 width 0.50 s, 3/8 1.27 s,
 # 1/2 1.9-2.8 s per step; full width is ~4 s on 2 threads. On the shared development VM (2 cores,
 # 6 engineers, two trainings) the run took 3-4 s per step at 3/8 including the data pipeline,
-# so 90 minutes hold ~1100 steps: 500 + 500 + 100 here, 13 % of the edge recipe's 8600. At 1/2
+# so 90 minutes hold ~930 steps: 500 + 350 + 80 here, 11 % of the edge recipe's 8600. At 1/2
 # width the same 90 minutes hold ~600 steps, too few to train VGG16 from scratch through three
 # stages; full width holds ~200. bf16 autocast does not help on this CPU: without AMX / AVX512-BF16 a bf16
 # step is ~20x slower than FP32 (docs/export.md). Everything else is the edge recipe
@@ -35,7 +35,7 @@ train:
   crop_size: [256, 144]
   val_max_frames: 20
   rgb: {iterations: 500, learning_rate: 0.002}
-  rgbh: {iterations: 500, learning_rate: 0.001}
-  crf: {iterations: 100, learning_rate: 0.0002, balance: false}
+  rgbh: {iterations: 350, learning_rate: 0.001}
+  crf: {iterations: 80, learning_rate: 0.0002, balance: false}
   validate_every: 200
   checkpoint_every: 100

@@ -40,8 +40,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help=f"variant(s) to add, repeatable or comma-separated: {', '.join(VARIANT_CHOICES)}")
     g.add_argument("--prune", type=float, metavar="SPARSITY",
                    help="magnitude pruning to this sparsity in [0, 1) (adds 'pruned'; default 0.8)")
-    g.add_argument("--prune-scope", choices=("layer", "global"), default="layer",
-                   help="rank weights per layer (default) or over all layers")
+    g.add_argument("--prune-scope", choices=("global", "layer"), default="global",
+                   help="rank weights over all layers (default: small early layers lose less, as "
+                        "in Han et al.) or per layer")
     g.add_argument("--structured", type=float, metavar="RATIO",
                    help="remove this fraction of each layer's filters (adds 'structured'; default 0.5)")
     g.add_argument("--hash-ratio", type=float, metavar="K",
