@@ -54,9 +54,10 @@ def _zero_feed(input_names: list[str], depth_channels: int, height: int, width: 
 
 
 def ort_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 1,
-                   repeats: int = 3) -> float:
-    """Median milliseconds of one ONNX Runtime CPU run at (height, width)."""
-    session = ort_session(path, threads)
+                   repeats: int = 3, session: Any = None) -> float:
+    """Median milliseconds of one ONNX Runtime CPU run at (height, width) (``session``: an open
+    session of ``path`` with ``threads`` threads, to save opening it again)."""
+    session = session or ort_session(path, threads)
     inputs = {i.name: i for i in session.get_inputs()}
     depth_channels = int(inputs[INPUT_DEPTH].shape[1]) if INPUT_DEPTH in inputs else 0
     feed = _zero_feed(list(inputs), depth_channels, height, width)
@@ -125,9 +126,9 @@ def opencv_check(path: str | Path, frame: NetFrame) -> dict[str, Any]:
 
 
 def split_scores(path: str | Path, frames: list[NetFrame], class_names: tuple[str, ...],
-                 ignore_index: int) -> dict[str, Any]:
+                 ignore_index: int, session: Any = None) -> dict[str, Any]:
     """PA, mIU and per-class IU of an ONNX graph on labelled frames (ONNX Runtime argmax)."""
-    predictions = [s.argmax(0) for s in onnx_scores(ort_session(path), frames)]
+    predictions = [s.argmax(0) for s in onnx_scores(session or ort_session(path), frames)]
     return scores_of(predictions, frames, class_names, ignore_index)
 
 

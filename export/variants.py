@@ -191,6 +191,7 @@ class _Run:
         self.rows: list[dict[str, Any]] = []
         self.files: dict[str, Path] = {}
         self.checks: dict[str, dict[str, Any]] = {}
+        self.scores: dict[str, list[np.ndarray]] = {}
         self.simplification: dict[str, Any] | None = None
 
     # -- helpers ---------------------------------------------------------------------------
@@ -246,18 +247,19 @@ class _Run:
         import onnx
 
         model = onnx.load(str(path))
-        scores = onnx_scores(ort_session(path), self.parity)
+        session = ort_session(path, self.o.threads)
+        scores = onnx_scores(session, self.parity)
+        self.scores[variant] = scores
         parity = None
         if parent is not None:
-            parity = compare_scores(scores, onnx_scores(ort_session(self.files[parent]), self.parity),
-                                    f"parent {parent}").as_dict()
-        metrics = (split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
-                   if self.eval_frames else None)
+            parity = compare_scores(scores, self.scores[parent], f"parent {parent}").as_dict()
+        metrics = (split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index,
+                                session=session) if self.eval_frames else None)
         latency: dict[str, dict[str, Any]] = {"ort": {}, "openvino": {}}
         for width, height in self.o.latency_sizes:
             key = f"{width}x{height}"
             latency["ort"][key] = ort_latency_ms(path, height, width, threads=self.o.threads,
-                                                 repeats=self.o.repeats)
+                                                 repeats=self.o.repeats, session=session)
             latency["openvino"][key] = (openvino_latency_ms(path, height, width, threads=self.o.threads,
                                                             repeats=self.o.repeats)
                                         if self.o.openvino else "not measured")
@@ -408,7 +410,7 @@ class _Run:
                   "calibration": f"{len(self.calib)} frames, min/max"}
         add_compression_step(model, variant="int8", parameters=params,
                              parent_sha256=file_sha256(parent_path))
-        reference = onnx_scores(ort_session(parent_path), self.parity)
+        reference = self.scores[base]
 
         def check(tmp: Path) -> ParityReport:
             return compare_scores(onnx_scores(ort_session(tmp), self.parity), reference, f"parent {base}")

@@ -87,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
     """Single file or folder of variants, by the form of ``--out``."""
     if args.out.suffix.lower() == ".onnx":
         return run_single(args)
+    if args.out.suffix and not args.out.is_dir():
+        raise InputError(f"--out: expected a path ending in .onnx (one graph) or a folder name "
+                         f"without a suffix (variants), got {args.out}")
     from edgeseg.export.variants import ExportOptions, export_folder
 
     options = ExportOptions(
