@@ -38,7 +38,7 @@ from edgeseg.export.measure import (
     split_scores,
     stored_zero_fraction,
 )
-from edgeseg.export.onnx_graph import export_onnx, trace_onnx, write_checked
+from edgeseg.export.onnx_graph import SUPPORTED_OPSETS, export_onnx, trace_onnx, write_checked
 from edgeseg.export.parity import (
     NetFrame,
     ParityReport,
@@ -110,6 +110,9 @@ class ExportOptions:
             problems.append(f"--hash-ratio: expected a compression ratio ≥ 1, got {self.hash_ratio}")
         if "int8" in self.variants and self.calib_dir is None:
             problems.append("--quantize int8: expected calibration data (--calib DATA), got none")
+        low, high = SUPPORTED_OPSETS
+        if not low <= self.opset <= high:
+            problems.append(f"--opset: expected {low}..{high}, got {self.opset}")
         if self.finetune_steps < 0:
             problems.append(f"--finetune-steps: expected ≥ 0, got {self.finetune_steps}")
         if self.finetune_steps > 0 and self.data_dir is None:

@@ -230,8 +230,8 @@ def test_single_file_form_still_works(tmp_path, tiny_trained, capsys):
     (["--quantize", "int8"], "expected calibration data (--calib DATA)"),
     (["--structured", "1.5"], "--structured: expected a filter fraction"),
     (["--finetune-steps", "5"], "expected training data (--data DATA)"),
-    (["--opset", "5"], "opset: expected 13..20"),
-    (["--opset", "99"], "opset: expected 13..20"),
+    (["--opset", "5"], "--opset: expected 13..20"),
+    (["--opset", "99"], "--opset: expected 13..20"),
 ])
 def test_bad_options_one_line_exit_2(tmp_path, tiny_trained, capsys, extra, message):
     model, _ = tiny_trained
