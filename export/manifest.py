@@ -65,7 +65,7 @@ def manifest_markdown(manifest: dict[str, Any]) -> str:
         lines.append(f"- **{row['variant']}** (`{row['file']}`, parent {row['parent'] or 'checkpoint'}): "
                      f"{params}" + ("; " + "; ".join(notes) if notes else ""))
     simp = manifest.get("simplification")
-    if simp:
+    if simp and "latency_ms_before" in simp:
         lines += ["", f"Simplification (onnxslim) of the FP32 graph: {simp['nodes_before']} → "
                       f"{simp['nodes_after']} nodes; ORT latency at {simp['size']} "
                       f"{simp['latency_ms_before']:.1f} → {simp['latency_ms_after']:.1f} ms."]

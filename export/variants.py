@@ -321,6 +321,8 @@ class _Run:
         """Latency of the unsimplified graph next to the simplified one (first size)."""
         import tempfile
 
+        if not self.o.simplify:
+            return
         width, height = self.o.latency_sizes[0]
         with tempfile.TemporaryDirectory(prefix="edgeseg-unsimplified-") as tmp:
             raw = Path(tmp) / "raw.onnx"

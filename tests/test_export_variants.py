@@ -61,7 +61,8 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
     options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
                             prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
                             calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
-                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False)
+                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
+                            simplify=False)  # onnxslim is half the time; the CLI test covers it
     manifest = export_folder(model, out, options, log=lambda _: None)
     return out, manifest
 
@@ -219,7 +220,9 @@ def test_single_file_form_still_works(tmp_path, tiny_trained, capsys):
     model, data = tiny_trained
     out = tmp_path / "net.onnx"
     assert main(["export", "--model", str(model), "--out", str(out), "--data", str(data)]) == 0
-    assert out.is_file() and "real" not in capsys.readouterr().err
+    assert out.is_file() and "2 frame(s) of" in capsys.readouterr().out
+    traced = onnx.load(str(out))
+    assert len(traced.graph.node) < 600  # simplified (the tiny traced graph has ~900 nodes)
     assert main(["export", "--model", str(model), "--out", str(out)]) == 2  # exists
 
 
