@@ -35,8 +35,8 @@ def manifest_markdown(manifest: dict[str, Any]) -> str:
     sizes = [f"{w}x{h}" for w, h in ctx["latency_sizes"]]
     lines = [f"# Export of `{ctx['checkpoint']}`", "",
              f"Profile `{ctx['profile']}`; scores on {ctx['metrics_split']}; parity on "
-             f"{ctx['parity_frames']}; latency: median of {ctx['repeats']} runs, batch 1, "
-             f"{ctx['threads']} thread(s), {ctx['machine']}. Command: `{ctx['command']}`.", ""]
+             f"{ctx['parity_frames']}; latency: batch 1, {ctx['threads']} thread(s), "
+             f"{ctx.get('latency_method', '')}, {ctx['machine']}. Command: `{ctx['command']}`.", ""]
     head = ["variant", "file MB", "gzip MB", "params M", "GMACs", "sparsity", "vs parent |Δ|",
             "vs parent argmax", "mIU", "person IU", "pallet IU"]
     head += [f"ORT ms {s}" for s in sizes] + [f"OpenVINO ms {s}" for s in sizes] + ["OpenCV DNN"]

@@ -2,8 +2,9 @@
 ONNX Runtime and OpenVINO, OpenCV DNN compatibility, and segmentation scores on a split.
 
 Latency: median of ``repeats`` runs after one warm-up on zero inputs of the given size, batch
-1, ``threads`` intra-op threads, wall clock. Numbers on a shared machine are noisy: compare
-only rows of one run (the manifest is one run).
+1, ``threads`` intra-op threads, wall clock. On a shared machine the load changes while a long
+export runs, so the manifest measures all its graphs at the end in interleaved rounds
+(``interleaved_latency``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import gzip
 import re
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -70,37 +72,6 @@ def ort_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 
     return float(statistics.median(times))
 
 
-def openvino_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 1,
-                        repeats: int = 3) -> float | str:
-    """Median milliseconds of one OpenVINO CPU run, or why it could not run ("not installed",
-    the error's first line). OpenVINO is an optional extra (``pip install edgeseg[openvino]``)."""
-    try:
-        import openvino as ov
-    except ImportError:
-        return "not installed"
-    try:
-        core = ov.Core()
-        model = core.read_model(str(path))
-        shapes = {}
-        for port in model.inputs:
-            name = port.get_any_name()
-            channels = 3 if name == INPUT_RGB else port.get_partial_shape()[1].get_length()
-            shapes[name] = [1, channels, height, width]
-        model.reshape(shapes)
-        compiled = core.compile_model(model, "CPU", {"INFERENCE_NUM_THREADS": threads})
-        feed = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
-        request = compiled.create_infer_request()
-        request.infer(feed)
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            request.infer(feed)
-            times.append((time.perf_counter() - start) * 1e3)
-        return float(statistics.median(times))
-    except Exception as err:  # OpenVINO raises RuntimeError subclasses of its own
-        return "error: " + " ".join(str(err).split())[:300]
-
-
 def opencv_check(path: str | Path, frame: NetFrame) -> dict[str, Any]:
     """Load the graph in OpenCV DNN (``cv2.dnn.readNetFromONNX``), run one frame and compare
     with ONNX Runtime; or name what OpenCV could not handle (the op types in its error)."""
@@ -143,3 +114,70 @@ def scores_of(predictions: list[np.ndarray], frames: list[NetFrame], class_names
     scores = accumulator.scores()
     return {"frames": len(frames), "PA": scores["PA"], "mIU": scores["mIU"],
             "IU": {n: scores["per_class"][n]["IU"] for n in class_names}}
+
+
+def interleaved_latency(paths: dict[str, Path], sizes: tuple[tuple[int, int], ...], *,
+                        threads: int = 1, repeats: int = 3, openvino: bool = True
+                        ) -> dict[str, dict[str, dict[str, Any]]]:
+    """Latency of several graphs measured in interleaved rounds (A B C A B C …), so load
+    changes on a shared machine hit every graph alike; {name: {"ort"|"openvino": {"WxH": ms}}}.
+
+    Per graph and size: one warm-up run, then the median of ``repeats`` rounds. OpenVINO
+    entries are the reason instead of a number where it cannot run the graph.
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {n: {"ort": {}, "openvino": {}} for n in paths}
+    for width, height in sizes:
+        key = f"{width}x{height}"
+        runners: dict[tuple[str, str], Callable[[], None]] = {}
+        for name, path in paths.items():
+            runners[(name, "ort")] = _ort_runner(path, height, width, threads)
+            if openvino:
+                runner = _openvino_runner(path, height, width, threads)
+                if isinstance(runner, str):
+                    out[name]["openvino"][key] = runner
+                else:
+                    runners[(name, "openvino")] = runner
+            else:
+                out[name]["openvino"][key] = "not measured"
+        times: dict[tuple[str, str], list[float]] = {k: [] for k in runners}
+        for run in runners.values():
+            run()  # warm-up
+        for _ in range(repeats):
+            for k, run in runners.items():
+                start = time.perf_counter()
+                run()
+                times[k].append((time.perf_counter() - start) * 1e3)
+        for (name, engine), values in times.items():
+            out[name][engine][key] = float(statistics.median(values))
+        runners.clear()
+    return out
+
+
+def _ort_runner(path: Path, height: int, width: int, threads: int) -> Callable[[], None]:
+    session = ort_session(path, threads)
+    inputs = {i.name: i for i in session.get_inputs()}
+    depth_channels = int(inputs[INPUT_DEPTH].shape[1]) if INPUT_DEPTH in inputs else 0
+    feed = _zero_feed(list(inputs), depth_channels, height, width)
+    return lambda: session.run([OUTPUT_SCORES], feed)
+
+
+def _openvino_runner(path: Path, height: int, width: int, threads: int) -> Callable[[], None] | str:
+    try:
+        import openvino as ov
+    except ImportError:
+        return "not installed"
+    try:
+        core = ov.Core()
+        model = core.read_model(str(path))
+        shapes = {}
+        for port in model.inputs:
+            name = port.get_any_name()
+            channels = 3 if name == INPUT_RGB else port.get_partial_shape()[1].get_length()
+            shapes[name] = [1, channels, height, width]
+        model.reshape(shapes)
+        compiled = core.compile_model(model, "CPU", {"INFERENCE_NUM_THREADS": threads})
+        feed = {name: np.zeros(shape, np.float32) for name, shape in shapes.items()}
+        request = compiled.create_infer_request()
+        return lambda: request.infer(feed)
+    except Exception as err:  # OpenVINO raises RuntimeError subclasses of its own
+        return "error: " + " ".join(str(err).split())[:300]

@@ -30,9 +30,9 @@ from edgeseg.errors import InputError
 from edgeseg.export.manifest import MANIFEST_JSON, write_manifest
 from edgeseg.export.measure import (
     file_sizes,
+    interleaved_latency,
     op_types,
     opencv_check,
-    openvino_latency_ms,
     ort_latency_ms,
     scores_of,
     split_scores,
@@ -258,14 +258,6 @@ class _Run:
             parity = compare_scores(scores, self.scores[parent], f"parent {parent}").as_dict()
         metrics = (split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index,
                                 session=session) if self.eval_frames else None)
-        latency: dict[str, dict[str, Any]] = {"ort": {}, "openvino": {}}
-        for width, height in self.o.latency_sizes:
-            key = f"{width}x{height}"
-            latency["ort"][key] = ort_latency_ms(path, height, width, threads=self.o.threads,
-                                                 repeats=self.o.repeats, session=session)
-            latency["openvino"][key] = (openvino_latency_ms(path, height, width, threads=self.o.threads,
-                                                            repeats=self.o.repeats)
-                                        if self.o.openvino else "not measured")
         is_fp32 = "int8" not in variant
         cv = opencv_check(path, self.parity[0]) if (self.o.opencv and is_fp32) else None
         if cv is not None and not cv["loads"]:
@@ -278,14 +270,13 @@ class _Run:
                "macs_size": "x".join(str(s) for s in self.o.latency_sizes[0]),
                "sparsity": sparsity, "stored_zero_fraction": stored_zero_fraction(model),
                "export_check": self.checks.get(variant), "parity_vs_parent": parity,
-               "metrics": metrics, "latency_ms": latency, "opencv": cv,
+               "metrics": metrics, "latency_ms": None, "opencv": cv,
                "notes": notes or []}
         if extra:
             row.update(extra)
         self.rows.append(row)
         m = "–" if metrics is None else f"{metrics['mIU']:.3f}"
-        self.log(f"export: {variant}: {row['bytes'] / 1e6:.2f} MB, mIU {m}, ORT "
-                 + ", ".join(f"{k} {v:.1f} ms" for k, v in latency["ort"].items()))
+        self.log(f"export: {variant}: {row['bytes'] / 1e6:.2f} MB, mIU {m}")
 
     def _macs(self, net: Any) -> int:
         from edgeseg.compress.structured import fcn_macs
@@ -314,8 +305,13 @@ class _Run:
             for base in INT8_BASES:
                 if base in self.files:
                     self._int8(folder, base)
-        return {"context": self._context(), "simplification": self.simplification,
-                "variants": self.rows}
+        manifest = {"context": self._context(), "simplification": self.simplification,
+                    "variants": self.rows}
+        measure_latency(manifest, folder, threads=o.threads, repeats=o.repeats, openvino=o.openvino)
+        for row in self.rows:
+            self.log(f"export: {row['variant']}: ORT " + ", ".join(
+                f"{k} {v:.1f} ms" for k, v in row["latency_ms"]["ort"].items()))
+        return manifest
 
     def _measure_simplification(self) -> None:
         """Latency of the unsimplified graph next to the simplified one (first size)."""
@@ -447,6 +443,20 @@ class _Run:
                 "machine": f"{platform.machine()} {platform.processor() or ''}".strip() +
                            f", {os.cpu_count()} cores",
                 "command": self.o.command, "macs_note": "FCN convolutions only (CRF excluded)"}
+
+
+def measure_latency(manifest: dict[str, Any], folder: Path, *, threads: int, repeats: int,
+                    openvino: bool) -> dict[str, Any]:
+    """Fill every row's ``latency_ms`` (ONNX Runtime, OpenVINO) by ``interleaved_latency`` over
+    the folder's graphs at the manifest's sizes; returns the manifest (changed in place)."""
+    sizes = tuple(tuple(s) for s in manifest["context"]["latency_sizes"])
+    paths = {row["variant"]: Path(folder) / row["file"] for row in manifest["variants"]}
+    latency = interleaved_latency(paths, sizes, threads=threads, repeats=repeats, openvino=openvino)
+    for row in manifest["variants"]:
+        row["latency_ms"] = latency[row["variant"]]
+    manifest["context"]["latency_method"] = (f"interleaved rounds over the {len(paths)} graphs, "
+                                             f"median of {repeats} after a warm-up")
+    return manifest
 
 
 def _stored_parameters(model: Any) -> int:

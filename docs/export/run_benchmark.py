@@ -17,8 +17,10 @@ for name in sys.argv[3].split(","):
         networks["edge"] = (Path("edgeseg/pretrained/edge_rgbh_crf.pt"), ExportOptions(
             variants=("fp32", "pruned", "structured", "hashed", "int8"), command="bench edge", **common))
     if name == "thesis_cpu":
+        # K = 8.5: the per-channel BatchNorm scale and the hash constants cost ~1 % on top of
+        # the buckets, so 8.5 keeps fc6/fc7 >= 8x smaller (the goal).
         networks["thesis_cpu"] = (Path("/work/wt11_runs/thesis_cpu/model.pt"), ExportOptions(
             variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
-            command="bench thesis_cpu", **common))
+            command="bench thesis_cpu", **dict(common, hash_ratio=8.5)))
 benchmark_networks(networks, Path(sys.argv[1]), overwrite=True)
 print((Path(sys.argv[1]) / "export_benchmark.md").read_text())

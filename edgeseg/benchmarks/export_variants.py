@@ -1,9 +1,11 @@
 """The export benchmark: several networks through ``edgeseg export``'s variants in one run,
 one table of size, accuracy and latency (docs/export.md).
 
-Each network gets its own export folder and manifest (``edgeseg.export.variants``); this
-joins the manifests into one JSON + Markdown table with ratios against each network's FP32
-graph, so every number of the table comes from the same process on the same machine.
+Each network gets its own export folder and manifest (``edgeseg.export.variants``); then the
+latency of every graph of every network is measured again in one interleaved pass
+(``remeasure_latency``), so load changes on a shared machine hit all rows alike, and the
+manifests are joined into one JSON + Markdown table with ratios against each network's FP32
+graph.
 """
 
 from __future__ import annotations
@@ -13,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from edgeseg.atomic import atomic_write_text
+from edgeseg.export.manifest import MANIFEST_JSON, write_manifest
+from edgeseg.export.measure import interleaved_latency
 from edgeseg.export.variants import ExportOptions, export_folder
 
 
@@ -21,10 +25,33 @@ def benchmark_networks(networks: dict[str, tuple[Path, ExportOptions]], out_dir:
     """Export every ``name → (checkpoint, options)`` into ``out_dir/name/`` and write
     ``out_dir/export_benchmark.json`` + ``.md``; returns the table dict."""
     out_dir = Path(out_dir)
-    table: dict[str, Any] = {"networks": {}}
+    threads = repeats = 0
     for name, (checkpoint, options) in networks.items():
-        manifest = export_folder(checkpoint, out_dir / name, options, overwrite=overwrite)
-        table["networks"][name] = manifest
+        export_folder(checkpoint, out_dir / name, options, overwrite=overwrite)
+        threads, repeats = options.threads, options.repeats
+    return remeasure_latency(out_dir, tuple(networks), threads=threads, repeats=repeats)
+
+
+def remeasure_latency(out_dir: str | Path, names: tuple[str, ...], *, threads: int = 1,
+                      repeats: int = 3, openvino: bool = True) -> dict[str, Any]:
+    """Measure the latency of every graph of the export folders ``out_dir/<name>/`` in one
+    interleaved pass (all networks, all variants), rewrite their manifests and the joint
+    table ``out_dir/export_benchmark.json`` + ``.md``; returns the table."""
+    out_dir = Path(out_dir)
+    manifests = {n: json.loads((out_dir / n / MANIFEST_JSON).read_text()) for n in names}
+    sizes = tuple(tuple(s) for s in manifests[names[0]]["context"]["latency_sizes"])
+    paths = {f"{n}/{row['variant']}": out_dir / n / row["file"]
+             for n, m in manifests.items() for row in m["variants"]}
+    latency = interleaved_latency(paths, sizes, threads=threads, repeats=repeats, openvino=openvino)
+    for n, manifest in manifests.items():
+        for row in manifest["variants"]:
+            row["latency_ms"] = latency[f"{n}/{row['variant']}"]
+        manifest["context"]["latency_method"] = (
+            f"one interleaved pass over the {len(paths)} graphs of {', '.join(names)}, median of "
+            f"{repeats} after a warm-up")
+        manifest["context"]["threads"], manifest["context"]["repeats"] = threads, repeats
+        write_manifest(out_dir / n, manifest)
+    table = {"networks": manifests}
     atomic_write_text(out_dir / "export_benchmark.json", json.dumps(table, indent=2, sort_keys=True))
     atomic_write_text(out_dir / "export_benchmark.md", benchmark_markdown(table))
     return table
@@ -44,8 +71,8 @@ def benchmark_markdown(table: dict[str, Any]) -> str:
         rows = {r["variant"]: r for r in manifest["variants"]}
         base = rows["fp32"]
         lines += [f"## {name}: `{ctx['checkpoint']}`", "",
-                  f"Scores: {ctx['metrics_split']}. Latency: median of {ctx['repeats']}, batch 1, "
-                  f"{ctx['threads']} thread(s), {ctx['machine']}.", ""]
+                  f"Scores: {ctx['metrics_split']}. Latency: batch 1, {ctx['threads']} thread(s), "
+                  f"{ctx.get('latency_method', '')}; {ctx['machine']}.", ""]
         head = ["variant", "MB", "x smaller", "mIU", "Δ mIU pts", "person IU", "pallet IU", "GMACs"]
         for s in sizes:
             head += [f"ORT ms {s}", f"ORT speed-up {s}", f"OpenVINO ms {s}"]
