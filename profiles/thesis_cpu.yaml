@@ -6,11 +6,12 @@
 # 4 crops of 256x144, BatchNorm on, stage rgb, an idle core): 1/4 width 0.50 s, 3/8 1.27 s,
 # 1/2 1.9-2.8 s per step; full width is ~4 s on 2 threads. On the shared development VM (2 cores,
 # 6 engineers, two trainings) the run took 3-4 s per step at 3/8 including the data pipeline,
-# so 90 minutes hold ~930 steps: 500 + 350 + 80 here, 11 % of the edge recipe's 8600. At 1/2
-# width the same 90 minutes hold ~600 steps, too few to train VGG16 from scratch through three
-# stages; full width holds ~200. bf16 autocast does not help on this CPU: without AMX / AVX512-BF16 a bf16
-# step is ~20x slower than FP32 (docs/export.md). Everything else is the edge recipe
-# (BatchNorm, Adam, 320x180 frames, an unbalanced last stage), with shorter stages.
+# so 90 minutes held 500 + 350 + 80 steps (11 % of the edge recipe's 8600; 66 minutes, val mIU
+# 0.647, test 0.676). At 1/2 width (about twice the step time) they hold under 500 steps, too
+# few to train VGG16 from scratch through three stages; full width under 150. bf16 autocast
+# does not help on this CPU: without AMX / AVX512-BF16 a bf16 step is ~20x slower than FP32
+# (docs/export.md). Everything else is the edge recipe (BatchNorm, Adam, 320x180 frames, an
+# unbalanced last stage), with shorter stages.
 # (one level of `extends` only, so edge.yaml's departures are repeated here, each explained there.)
 extends: thesis.yaml
 name: thesis_cpu
