@@ -44,7 +44,7 @@ def tiny_models(tmp_path_factory) -> dict[str, Path]:
     with torch.no_grad():  # distinct CRF weights per class, so parameter mix-ups show
         net.crf.spatial_weight.copy_(torch.linspace(2.0, 4.0, 6))
     root = tmp_path_factory.mktemp("models")
-    return {crf: export_onnx(net, profile, root / f"tiny_{crf}.onnx", crf=crf, variant=crf)
+    return {crf: export_onnx(net, profile, root / f"tiny_{crf}.onnx", crf=crf, variant=crf).path
             for crf in ("graph", "stage", "none")}
 
 

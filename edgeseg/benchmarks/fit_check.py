@@ -65,6 +65,7 @@ def fit_check(profile: Profile, data: Path, *, split: str = "train", stage: str 
     net = build_model_from_profile(profile, seed=profile.train.seed).train()
     optimizer = build_optimizer(net, train=profile.train, stage=profile.train.stage(stage))
     generator = torch.Generator().manual_seed(0)
+    torch.manual_seed(0)  # dropout masks: the same fit in any process, whatever ran before
     started = time.perf_counter()
     points = []
     for step in range(1, steps + 1):
