@@ -44,7 +44,8 @@ def test_intrinsics_matrix_and_scaling():
     assert Intrinsics.from_matrix(k.matrix, 1920, 1080) == k
     half = k.scaled(960, 540)
     assert half.fx == pytest.approx(540.685) and half.cx == pytest.approx(479.5)
-    assert Intrinsics.from_dict(half.to_dict()) == half
+    assert half.to_dict() == {"fx": half.fx, "fy": half.fy, "cx": half.cx, "cy": half.cy,
+                              "width": 960, "height": 540}
 
 
 @pytest.mark.parametrize("matrix", [np.eye(4), np.ones((3, 2)), [[1, 2, 3]]])

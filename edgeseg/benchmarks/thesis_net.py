@@ -6,9 +6,8 @@ original 7x7 x 4096 fc6; FCN alone (the CRF is the runtime's stage). Weights are
 latency does not depend on them. Rows, all in one run on the same frame:
 
 - ONNX Runtime FP32 (reduced fc6, and original fc6);
-- ONNX Runtime INT8 QDQ: quantized here with ``onnxruntime.quantization.quantize_static``
-  (per-channel weights, calibration on a few realistic inputs) — a stand-in for the export
-  issue's quantizer, used inside this benchmark only;
+- ONNX Runtime INT8 QDQ: the export's quantizer (``edgeseg.compress.int8``: uint8
+  activations, int8 per-channel weights), calibrated on a few realistic inputs;
 - OpenVINO bf16 and OpenVINO on the same INT8 QDQ file (with the ``[openvino]`` extra).
 
 ``edgeseg bench thesis-net --out DIR [--resolution 960x540] [--repeats 3]`` prints the table
@@ -23,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.atomic import atomic_write_text
+from edgeseg.atomic import atomic_write_bytes, atomic_write_text
 from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.reports.report import environment_info, markdown_table, write_json
 
@@ -68,26 +67,21 @@ def export_thesis_nets(out: Path) -> dict[str, Path]:
 
 
 def quantize_int8(fp32: Path, out: Path, width: int, height: int) -> Path:
-    """INT8 QDQ (per-channel weights, static activations) calibrated on 4 realistic inputs."""
-    from onnxruntime.quantization import (
-        CalibrationDataReader,
-        QuantFormat,
-        QuantType,
-        quantize_static,
-    )
+    """The export's INT8 QDQ graph (``edgeseg.compress.int8``: uint8 activations, int8
+    per-channel weights) of ``fp32``, calibrated on 4 realistic inputs of width x height."""
+    import onnx
 
-    class Frames(CalibrationDataReader):
-        def __init__(self) -> None:
-            self.feeds = iter([_realistic_feed(width, height, seed) for seed in range(4)])
-
-        def get_next(self) -> dict[str, np.ndarray] | None:
-            return next(self.feeds, None)
+    from edgeseg.compress.int8 import quantize_int8 as quantize
+    from edgeseg.export.parity import NetFrame
 
     path = out / fp32.name.replace("_fp32", "_int8")
     if not path.is_file():
-        quantize_static(str(fp32), str(path), Frames(), quant_format=QuantFormat.QDQ,
-                        per_channel=True, activation_type=QuantType.QInt8,
-                        weight_type=QuantType.QInt8)
+        frames = []
+        for seed in range(4):
+            feed = _realistic_feed(width, height, seed)
+            frames.append(NetFrame(f"calib_{seed}", feed["rgb"][0], feed["depth"][0],
+                                   np.zeros((height, width), np.uint8)))
+        atomic_write_bytes(path, quantize(onnx.load(str(fp32)), frames).SerializeToString())
     return path
 
 
@@ -124,7 +118,7 @@ def run_benchmark(out: Path, *, width: int = 960, height: int = 540, repeats: in
                                            if row["file"] != nets["original"].name else None)
     report = {"benchmark": "thesis_net", "resolution": [width, height], "threads": threads,
               "repeats": repeats, "weights": "random (seed 0)",
-              "int8": "onnxruntime.quantization.quantize_static, QDQ, per-channel, 4 frames",
+              "int8": "edgeseg.compress.int8 (QDQ, uint8 activations, int8 per-channel weights), 4 frames",
               "rows": rows, "environment": environment_info()}
     write_json(out / "thesis_net.json", report)
     atomic_write_text(out / "thesis_net.md", thesis_markdown(report))

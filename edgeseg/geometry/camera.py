@@ -57,15 +57,6 @@ class Intrinsics:
         return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy,
                 "width": self.width, "height": self.height}
 
-    @classmethod
-    def from_dict(cls, data: dict) -> Intrinsics:
-        """Inverse of ``to_dict``."""
-        keys = ("fx", "fy", "cx", "cy", "width", "height")
-        missing = [k for k in keys if k not in data]
-        if missing:
-            raise InputError(f"expected intrinsics with keys {list(keys)}, missing {missing}")
-        return cls(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
-                   int(data["width"]), int(data["height"]))
 
 
 def check_points(points: np.ndarray, name: str = "points") -> np.ndarray:
