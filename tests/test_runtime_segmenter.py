@@ -401,3 +401,19 @@ def test_fuzzed_frames_give_labels_or_project_errors(tiny_models):
         assert result.labels.shape == (h, w) and result.labels.max() < 6
         outcomes["labels"] += 1
     assert outcomes["labels"] > 20 and outcomes["error"] > 20, outcomes
+
+
+def test_non_finite_scores_are_a_model_error(tiny_models: dict, tmp_path: Path) -> None:
+    """A graph whose scores come out NaN (here: its classifier bias set to NaN) is refused
+    instead of labelling every pixel class 0."""
+    damaged = onnx.load(str(tiny_models["none"]))
+    bias = next(t for t in damaged.graph.initializer if t.name.endswith("score_fr.bias"))
+    values = onnx.numpy_helper.to_array(bias).copy()
+    values[:] = np.nan
+    bias.CopyFrom(onnx.numpy_helper.from_array(values, bias.name))
+    path = tmp_path / "nan.onnx"
+    onnx.save(damaged, str(path))
+    segmenter = Segmenter.from_onnx(path)
+    frame = DatasetReader(DATA, split="test")[0]
+    with pytest.raises(ModelError, match="expected finite scores"):
+        segmenter(frame)

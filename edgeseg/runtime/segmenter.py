@@ -168,6 +168,11 @@ class Segmenter:
         if scores.ndim != 4 or scores.shape[:2] != (1, c) or scores.shape[2:] != rgb.shape[1:]:
             raise ModelError(f"{self.path}: expected scores (1, {c}, {rgb.shape[1]}, {rgb.shape[2]}) "
                              f"for the classes {list(self.class_names)}, got {scores.shape}")
+        # NaN argmaxes to class 0 everywhere: a damaged model must not pass as "all ground".
+        if not np.isfinite(scores).all():
+            bad = int(np.count_nonzero(~np.isfinite(scores)))
+            raise ModelError(f"{self.path}: expected finite scores, got {bad} NaN/inf values (a "
+                             "damaged model, or NaN/inf in its input)")
         return scores[0]
 
     def segment_arrays(self, points: np.ndarray, rgb: np.ndarray, *,
