@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
+from typing import Any
 
 from edgeseg.config import load_profile
 from edgeseg.config.schema import Profile
@@ -65,3 +66,12 @@ def check_positive(value: int, flag: str, minimum: int = 1) -> int:
     if value < minimum:
         raise InputError(f"{flag}: expected an integer of at least {minimum}, got {value}")
     return value
+
+
+def parse_intrinsics(text: str) -> Any:
+    """``--intrinsics FX,FY,CX,CY`` (pixels) → ``Intrinsics``. Its size is nominal: reading a
+    depth image (``load_frame``) sets the image's own width and height."""
+    from edgeseg.geometry.camera import Intrinsics
+
+    fx, fy, cx, cy = parse_floats(text, 4, "--intrinsics")
+    return Intrinsics(fx, fy, cx, cy, 1, 1)

@@ -5,10 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from edgeseg.cli.common import add_profile_arguments, check_positive, parse_floats, prepare_out_dir
+from edgeseg.cli.common import (
+    add_profile_arguments,
+    check_positive,
+    parse_floats,
+    parse_intrinsics,
+    prepare_out_dir,
+)
 from edgeseg.config import load_profile, write_resolved_profile
 from edgeseg.errors import InputError
-from edgeseg.geometry.camera import Intrinsics
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.encode_files import FrameSource, check_inputs, encode_files
 from edgeseg.preprocess.ground_plane import check_plane_prior
@@ -62,8 +67,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("expected at least one input file (or --benchmark), got none")
     intrinsics = None
     if args.intrinsics:
-        fx, fy, cx, cy = parse_floats(args.intrinsics, 4, "--intrinsics")
-        intrinsics = Intrinsics(fx, fy, cx, cy, 1, 1)  # size taken from each depth image
+        intrinsics = parse_intrinsics(args.intrinsics)
     plane = None
     if args.plane:
         plane = GroundPlane.from_coefficients(parse_floats(args.plane, 4, "--plane"))

@@ -54,18 +54,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Segment the inputs and print one line per frame and the stage summary."""
-    from edgeseg.cli.common import parse_floats, prepare_out_dir
+    from edgeseg.cli.common import parse_intrinsics, prepare_out_dir
     from edgeseg.evaluation.segment_files import iter_frames, segment_files
-    from edgeseg.geometry.camera import Intrinsics
     from edgeseg.pretrained import default_model_path
     from edgeseg.runtime import RuntimeConfig, Segmenter
 
     model = args.model or default_model_path("runtime")
     intrinsics = None
     if args.intrinsics:
-        fx, fy, cx, cy = parse_floats(args.intrinsics, 4, "--intrinsics")
-        # The size is taken from each depth image (load_frame); 1x1 is a placeholder.
-        intrinsics = Intrinsics(fx, fy, cx, cy, max(1, int(2 * cx + 1)), max(1, int(2 * cy + 1)))
+        intrinsics = parse_intrinsics(args.intrinsics)
     config = RuntimeConfig(engine=args.engine, threads=args.threads, crf_iterations=args.crf_iters,
                            scale_to_model=not args.no_scale, zoom=args.zoom,
                            plane_policy=args.plane_policy)
