@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from edgeseg.benchmarks.timing import median_seconds
 from edgeseg.export.parity import NetFrame, compare_scores, onnx_scores, ort_session
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, OUTPUT_SCORES
 
@@ -59,17 +60,8 @@ def ort_latency_ms(path: str | Path, height: int, width: int, *, threads: int = 
                    repeats: int = 3, session: Any = None) -> float:
     """Median milliseconds of one ONNX Runtime CPU run at (height, width) (``session``: an open
     session of ``path`` with ``threads`` threads, to save opening it again)."""
-    session = session or ort_session(path, threads)
-    inputs = {i.name: i for i in session.get_inputs()}
-    depth_channels = int(inputs[INPUT_DEPTH].shape[1]) if INPUT_DEPTH in inputs else 0
-    feed = _zero_feed(list(inputs), depth_channels, height, width)
-    session.run([OUTPUT_SCORES], feed)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        session.run([OUTPUT_SCORES], feed)
-        times.append((time.perf_counter() - start) * 1e3)
-    return float(statistics.median(times))
+    run = _ort_runner(Path(path), height, width, threads, session)
+    return median_seconds(run, repeats)[1] * 1e3
 
 
 def opencv_check(path: str | Path, frame: NetFrame) -> dict[str, Any]:
@@ -153,8 +145,9 @@ def interleaved_latency(paths: dict[str, Path], sizes: tuple[tuple[int, int], ..
     return out
 
 
-def _ort_runner(path: Path, height: int, width: int, threads: int) -> Callable[[], None]:
-    session = ort_session(path, threads)
+def _ort_runner(path: Path, height: int, width: int, threads: int,
+                session: Any = None) -> Callable[[], None]:
+    session = session or ort_session(path, threads)
     inputs = {i.name: i for i in session.get_inputs()}
     depth_channels = int(inputs[INPUT_DEPTH].shape[1]) if INPUT_DEPTH in inputs else 0
     feed = _zero_feed(list(inputs), depth_channels, height, width)

@@ -227,23 +227,16 @@ class OnnxParity:
 
 def verify_onnx(path: str | Path, net: Any, rgb: Any, depth: Any = None,
                 threads: int = 2, crf: CRFPlacement = "graph") -> OnnxParity:
-    """Run ``path`` in ONNX Runtime on (rgb, depth) torch tensors and compare with ``net``
+    """Run ``path`` in ONNX Runtime on (rgb, depth) torch tensors of one frame (batch of 1)
+    and compare with ``net``
     (its full forward for ``crf="graph"``, its FCN alone otherwise)."""
-    import onnxruntime as ort
-    import torch
-
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-    feed = {INPUT_RGB: rgb.numpy().astype(np.float32)}
-    if depth is not None:
-        feed[INPUT_DEPTH] = depth.numpy().astype(np.float32)
-    expected_inputs = {i.name for i in session.get_inputs()}
-    if set(feed) != expected_inputs:
-        raise InputError(f"{path}: expected inputs {sorted(expected_inputs)}, got {sorted(feed)}")
-    ours = session.run([OUTPUT_SCORES], feed)[0]
-    with torch.no_grad():
-        net = net.eval()
-        reference = (net(rgb, depth) if crf == "graph" else net.forward_fcn(rgb, depth)).numpy()
-    return OnnxParity(float(np.abs(ours - reference).max()),
-                      float((ours.argmax(1) == reference.argmax(1)).mean()))
+    frame = NetFrame("input", rgb[0].numpy().astype(np.float32),
+                     None if depth is None else depth[0].numpy().astype(np.float32),
+                     np.zeros(rgb.shape[2:], np.uint8))
+    try:
+        ours = onnx_scores(ort_session(path, threads), [frame])
+    except InputError as err:
+        raise InputError(f"{path}: {err}") from None
+    module = net.eval() if crf == "graph" else fcn_only(net)
+    parity = compare_scores(ours, torch_scores(module, [frame]), "torch")
+    return OnnxParity(parity.max_abs_diff, parity.argmax_agreement)

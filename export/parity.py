@@ -74,11 +74,13 @@ def ort_session(path: str | Path, threads: int = 1) -> Any:
     """An ONNX Runtime CPU session with ``threads`` intra-op threads."""
     import onnxruntime as ort
 
+    from edgeseg.runtime.model_file import open_session
+
     options = ort.SessionOptions()
     options.intra_op_num_threads = threads
     options.inter_op_num_threads = 1
     options.log_severity_level = 3
-    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return open_session(path, options)
 
 
 def feed_of(session: Any, frame: NetFrame) -> dict[str, np.ndarray]:

@@ -75,3 +75,15 @@ def parse_intrinsics(text: str) -> Any:
 
     fx, fy, cx, cy = parse_floats(text, 4, "--intrinsics")
     return Intrinsics(fx, fy, cx, cy, 1, 1)
+
+
+def add_depth_image_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--intrinsics``, ``--depth-scale`` and ``--max-valid-raw``: how to read 16-bit depth
+    images (``load_frame``)."""
+    parser.add_argument("--intrinsics", metavar="FX,FY,CX,CY",
+                        help="pinhole intrinsics in pixels (required for depth images)")
+    parser.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
+                        help="metres per raw depth unit (default 0.001 = mm; ESANet: 0.0001)")
+    parser.add_argument("--max-valid-raw", type=int, default=None,
+                        help="raw depth values above this are invalid (e.g. 65534: 65535 = "
+                             "saturated)")

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from edgeseg.cli.common import (
+    add_depth_image_arguments,
     add_profile_arguments,
     check_positive,
     parse_floats,
@@ -32,12 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_profile_arguments(p)
     p.add_argument("--channels", choices=("h", "hha"),
                    help="shortcut for --set encoding.channels=…")
-    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY",
-                   help="pinhole intrinsics in pixels (required for depth images)")
-    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per raw depth unit (default 0.001 = mm; ESANet: 0.0001)")
-    p.add_argument("--max-valid-raw", type=int, default=None,
-                   help="raw depth values above this are invalid (e.g. 65534: 65535 = saturated)")
+    add_depth_image_arguments(p)
     p.add_argument("--rgb", type=Path, help="colour image of a single depth input")
     p.add_argument("--plane", metavar="A,B,C,D",
                    help="use this ground plane (a x + b y + c z + d = 0) instead of fitting")

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from edgeseg.cli.common import add_depth_image_arguments
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``segment``."""
@@ -31,14 +33,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "centroid, extent, nearest point and distances")
     p.add_argument("--cloud", choices=("pcd", "ply", "none"), default="pcd",
                    help="coloured point cloud format (default pcd, organized)")
-    p.add_argument("--intrinsics", metavar="FX,FY,CX,CY",
-                   help="pinhole intrinsics in pixels (required for depth images)")
+    add_depth_image_arguments(p)
     p.add_argument("--rgb", type=Path, nargs="+", default=[],
                    help="colour images, one per depth-image input, in the same order")
-    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per raw depth unit (default 0.001)")
-    p.add_argument("--max-valid-raw", type=int, default=None,
-                   help="raw depth values above this are invalid")
     p.add_argument("--split", default=None, help="dataset folders: only this split")
     p.add_argument("--plane-policy", choices=("per_sequence", "per_frame"), default="per_sequence",
                    help="frames without a recorded plane: one plane per sequence (default, "
