@@ -1,4 +1,5 @@
-"""``edgeseg bench encode|crf|ablation|pcd|thesis-net|fit-check``: the measuring tools behind docs/results.md.
+"""``edgeseg bench encode|crf|ablation|pcd|thesis-net|fit-check|train-step``: the measuring tools
+behind docs/results.md.
 
 Each parses its arguments, calls one function of ``edgeseg.benchmarks`` and prints its table;
 the reports (JSON, Markdown, PNG) land in ``--out``.
@@ -74,6 +75,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_profile_arguments(fit, default="edge")
     fit.set_defaults(run=run_fit_check)
 
+    step = benches.add_parser("train-step", help="seconds per training step with each speed "
+                                                  "lever on and off, interleaved")
+    step.add_argument("--data", type=Path, required=True, help="dataset folder (its train split)")
+    step.add_argument("--out", type=Path, required=True, help="output folder")
+    step.add_argument("--stage", default="rgbh", choices=("rgb", "rgbh", "crf"))
+    step.add_argument("--rounds", type=int, default=4, help="interleaved rounds")
+    step.add_argument("--warmup", type=int, default=2, help="untimed steps per block")
+    step.add_argument("--steps", type=int, default=4, help="timed steps per block")
+    step.add_argument("--compile", action="store_true",
+                      help="also time torch.compile (compiling takes minutes on a CPU)")
+    step.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    step.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_profile_arguments(step, default="edge")
+    step.set_defaults(run=run_train_step)
+
 
 def run_encode(args: argparse.Namespace) -> int:
     from edgeseg.benchmarks.encoding import run_encoding_benchmark
@@ -113,6 +129,19 @@ def run_fit_check(args: argparse.Namespace) -> int:
     fit_check(profile_from_args(args), args.data, split=args.split, stage=args.stage,
               frames=args.frames, steps=args.steps, batch=args.batch,
               on_point=lambda point: print(point.line(), flush=True))
+    return 0
+
+
+def run_train_step(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.train_step import bench_train_step, train_step_markdown
+
+    profile = profile_from_args(args)
+    prepare_out_dir(args.out, args.overwrite)
+    write_resolved_profile(profile, args.out)
+    report = bench_train_step(profile, args.data, args.out, stage=args.stage, rounds=args.rounds,
+                              warmup=args.warmup, steps=args.steps, with_compile=args.compile,
+                              progress=not args.no_progress)
+    print(train_step_markdown(report))
     return 0
 
 

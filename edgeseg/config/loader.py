@@ -43,7 +43,17 @@ def _convert(value: Any, hint: Any, where: str) -> Any:
         if value is None and type(None) in args:
             return None
         non_none = [a for a in args if a is not type(None)]
-        return _convert(value, non_none[0], where)
+        # Alternatives in order (e.g. ``bool | Literal["auto"]``): the first that takes the value.
+        errors = []
+        for alternative in non_none:
+            try:
+                return _convert(value, alternative, where)
+            except ConfigError as err:
+                errors.append(str(err).removeprefix(f"{where}: "))
+        if len(errors) == 1:
+            raise ConfigError(f"{where}: {errors[0]}")
+        wanted = " or ".join(e.split(", got ")[0].removeprefix("expected ") for e in errors)
+        raise ConfigError(f"{where}: expected {wanted}, got {value!r}")
     if origin is Literal:
         if value not in args:
             raise ConfigError(f"{where}: expected one of {list(args)}, got {value!r}"

@@ -18,6 +18,10 @@ from edgeseg.errors import ConfigError
 # contract: the stage names, in the only order they chain (edgeseg.train.stages relies on it).
 STAGE_ORDER = ("rgb", "rgbh", "crf")
 
+# A speed lever of the training loop: on, off, or "auto" (measured at the start of a stage and
+# kept only where it is faster on the CPU at hand: edgeseg.train.levers).
+Lever = bool | Literal["auto"]
+
 
 @dataclass(frozen=True)
 class StageConfig:
@@ -47,12 +51,27 @@ class TrainConfig:
         thin nets trained from scratch without ImageNet weights converge far faster with it
         (docs/training.md has the comparison).
     lr_schedule: "poly" (lr · (1 − step/iterations)^lr_power), "step" (× lr_gamma every
-        lr_step_every steps) or "constant".
+        lr_step_every steps), "cosine" (half a cosine from lr to 0 over the stage) or "constant".
+    warmup_steps: a linear ramp from 0 to the schedule's rate over the first steps (any schedule;
+        with "cosine" it is the one-cycle shape: warm-up, then cosine decay).
     crop_size: (width, height) random training crop in pixels; None = whole frames.
+    crop_schedule: progressive crops, ((until_fraction, width, height), ...): steps before
+        until_fraction x iterations use that crop (the first matching entry), later steps use
+        ``crop_size``. Small crops early make early steps cheap; the net ends at the full crop.
+    ema_decay: an exponential moving average of the weights (and BatchNorm statistics) with this
+        decay per step, used for validation and written as the stage's model; 0 = off.
     validate_every / checkpoint_every: in optimiser steps; 0 = only at the end of a stage.
     val_max_frames: frames of ``val_split`` used per validation; 0 = all.
     height_init_std: the RGB → RGB-H transplant's initial height weights (thesis § 4.5).
-    num_workers: DataLoader processes that prepare samples (0 = in the training process).
+    num_workers: DataLoader processes that prepare samples (0 = in the training process);
+        "auto" measures 0 and 1 on the first steps and keeps the faster.
+    data_cache: keep each decoded frame (with its ground plane) in memory after its first read,
+        so later epochs skip PNG decoding and plane fitting; "auto" = on when the split fits
+        in ``data_cache_max_gb`` per process.
+    channels_last / bf16 / compile: channels-last memory format; bfloat16 autocast of the FCN
+        (FP32 master weights, loss and CRF; "auto" only on CPUs with native bf16, AVX512_BF16
+        or AMX, and only if measured faster); ``torch.compile`` of the FCN ("auto": measured,
+        with a fallback to eager when compiling fails). edgeseg.train.levers measures them.
     crf_lr_multiplier: the CRF parameters' learning rate relative to the stage's.
     """
 
@@ -65,11 +84,14 @@ class TrainConfig:
     weight_decay: float = 5e-4
     batch_size: int = 1
     accumulate_steps: int = 10
-    lr_schedule: Literal["poly", "step", "constant"] = "poly"
+    lr_schedule: Literal["poly", "step", "cosine", "constant"] = "poly"
+    warmup_steps: int = 0
     lr_power: float = 0.9
     lr_step_every: int = 1000
     lr_gamma: float = 0.1
     crop_size: tuple[int, int] | None = (768, 432)
+    crop_schedule: tuple[tuple[float, int, int], ...] = ()
+    ema_decay: float = 0.0
     augment: bool = True
     train_split: str = "train"
     val_split: str = "val"
@@ -78,7 +100,12 @@ class TrainConfig:
     checkpoint_every: int = 100
     trimap_width_px: float = 20.0
     height_init_std: float = 1e-3
-    num_workers: int = 0
+    num_workers: int | Literal["auto"] = 0
+    data_cache: Lever = False
+    data_cache_max_gb: float = 4.0
+    channels_last: Lever = False
+    bf16: Lever = False
+    compile: Lever = False
     seed: int = 0
     # The CRF-RNN's parameters (kernel weights, compatibility) train with the stage's learning
     # rate times this. They are a handful of O(1) numbers next to a million small kernels: at
@@ -98,8 +125,16 @@ class TrainConfig:
         check_range("weight_decay", self.weight_decay, 0.0, 1.0)
         check_range("batch_size", self.batch_size, 1, 1024)
         check_range("accumulate_steps", self.accumulate_steps, 1, 10_000)
-        if self.lr_schedule not in ("poly", "step", "constant"):
-            raise ConfigError(f"lr_schedule: expected poly, step or constant, got {self.lr_schedule!r}")
+        if self.lr_schedule not in ("poly", "step", "cosine", "constant"):
+            raise ConfigError(f"lr_schedule: expected poly, step, cosine or constant, got "
+                              f"{self.lr_schedule!r}")
+        check_range("warmup_steps", self.warmup_steps, 0, 100_000_000)
+        self._check_crop_schedule()
+        check_range("ema_decay", self.ema_decay, 0.0, 0.99999)
+        for name in ("data_cache", "channels_last", "bf16", "compile"):
+            if getattr(self, name) not in (True, False, "auto"):
+                raise ConfigError(f"{name}: expected true, false or auto, got {getattr(self, name)!r}")
+        check_range("data_cache_max_gb", self.data_cache_max_gb, 0.0, 1e6)
         check_range("lr_power", self.lr_power, 0.0, 10.0)
         check_range("lr_step_every", self.lr_step_every, 1, 100_000_000)
         check_range("lr_gamma", self.lr_gamma, 0.0, 1.0)
@@ -116,9 +151,27 @@ class TrainConfig:
         check_range("checkpoint_every", self.checkpoint_every, 0, 100_000_000)
         check_range("trimap_width_px", self.trimap_width_px, 1.0, 1000.0)
         check_range("height_init_std", self.height_init_std, 0.0, 1.0)
-        check_range("num_workers", self.num_workers, 0, 64)
+        if self.num_workers != "auto":
+            check_range("num_workers", self.num_workers, 0, 64)
         check_range("seed", self.seed, 0, 2**32 - 1)
         check_range("crf_lr_multiplier", self.crf_lr_multiplier, 0.0, 1e6)
+
+    def _check_crop_schedule(self) -> None:
+        previous = 0.0
+        for i, entry in enumerate(self.crop_schedule):
+            until, w, h = entry
+            if not previous < until <= 1.0:
+                raise ConfigError(f"crop_schedule[{i}]: expected until_fraction rising in (0, 1], "
+                                  f"got {until} after {previous}")
+            if not (16 <= w <= 8192 and 16 <= h <= 8192):
+                raise ConfigError(f"crop_schedule[{i}]: expected width and height in 16..8192, "
+                                  f"got {[w, h]}")
+            if self.crop_size is not None and (w > self.crop_size[0] or h > self.crop_size[1]):
+                raise ConfigError(f"crop_schedule[{i}]: expected crops no larger than crop_size "
+                                  f"{list(self.crop_size)}, got {[w, h]}")
+            previous = until
+        if self.crop_schedule and self.crop_size is None:
+            raise ConfigError("crop_schedule: expected a crop_size to end at, got crop_size null")
 
     def stage(self, name: str) -> StageConfig:
         """The ``StageConfig`` of stage ``name`` (rgb, rgbh or crf)."""

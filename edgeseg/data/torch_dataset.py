@@ -43,6 +43,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.preprocessor = FramePreprocessor(profile.ground, profile.encoding,
                                               plane_policy="per_frame")
         self.balance_labels = balance_labels and profile.balance.method == "ignore_subsample"
+        # Decoded frames with their ground planes, kept after the first read when set (the
+        # training loop's ``data_cache`` lever): later epochs skip PNG decoding and plane fits.
+        self.cache_frames = False
+        self._cache: dict[int, Frame] = {}
         self.augmenter = None
         if augment and profile.augment.enabled:
             donors = DonorPool(load=self.load_frame, class_pixels=reader.class_pixels())
@@ -59,7 +63,13 @@ class SegmentationDataset(torch.utils.data.Dataset):
 
     def load_frame(self, index: int) -> Frame:
         """Frame ``index`` as read, with a ground plane (fitted if the folder has none)."""
-        return self.preprocessor.with_ground_plane(self.reader[index])
+        cached = self._cache.get(index)
+        if cached is not None:
+            return cached
+        frame = self.preprocessor.with_ground_plane(self.reader[index])
+        if self.cache_frames:
+            self._cache[index] = frame
+        return frame
 
     def frame(self, index: int) -> Frame:
         """The (augmented) frame behind sample ``index``."""

@@ -35,6 +35,9 @@ class SegmentationNet(nn.Module):
         self.crf_config = crf_config
         self.num_classes = num_classes
         self.depth_channels = DEPTH_CHANNELS[model_config.input]
+        # Training may run the FCN under autocast (torch.bfloat16 on CPUs with native bf16,
+        # edgeseg.train.levers); the CRF and everything after it stay float32.
+        self.fcn_autocast: torch.dtype | None = None
 
     def check_inputs(self, rgb: torch.Tensor, depth: torch.Tensor | None) -> None:
         """Raise ``InputError`` unless rgb/depth have the shapes this configuration expects."""
@@ -70,7 +73,12 @@ class SegmentationNet(nn.Module):
         return self.fcn(rgb, depth)
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
-        scores = self.forward_fcn(rgb, depth)
+        if self.fcn_autocast is None:
+            scores = self.forward_fcn(rgb, depth)
+        else:
+            with torch.autocast(rgb.device.type, dtype=self.fcn_autocast):
+                scores = self.forward_fcn(rgb, depth)
+            scores = scores.float()
         if self.crf is None:
             return scores
         height = depth[:, :1] if self.crf_config.use_height and depth is not None else None

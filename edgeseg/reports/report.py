@@ -25,6 +25,19 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def cpu_flags(path: str | Path = "/proc/cpuinfo") -> frozenset[str]:
+    """The CPU's feature flags (the first ``flags`` line of Linux's /proc/cpuinfo), empty
+    elsewhere. Speed choices (bf16, INT8, engines) probe with these, then measure."""
+    try:
+        with open(path, encoding="utf-8", errors="replace") as handle:
+            for line in handle:
+                if line.startswith("flags") and ":" in line:
+                    return frozenset(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return frozenset()
+
+
 def environment_info() -> dict[str, Any]:
     """Versions of the libraries already imported, CPU and thread settings, for a report."""
     import cv2

@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from edgeseg.errors import InputError, ModelError
+from edgeseg.reports.report import cpu_flags
 from edgeseg.runtime.model_file import OUTPUT_SCORES, open_session
 
 
@@ -28,18 +29,6 @@ class Engine(Protocol):
     def run(self, feed: dict[str, np.ndarray]) -> np.ndarray:
         """scores float32 (1, C, h, w) for float32 inputs (1, 3|c, h, w) named as the graph's."""
         ...
-
-
-def cpu_flags() -> frozenset[str]:
-    """The CPU's feature flags (Linux /proc/cpuinfo), empty elsewhere."""
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if line.startswith("flags"):
-                    return frozenset(line.split(":", 1)[1].split())
-    except OSError:
-        pass
-    return frozenset()
 
 
 def has_fast_low_precision(flags: frozenset[str] | None = None) -> bool:

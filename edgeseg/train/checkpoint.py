@@ -50,11 +50,13 @@ def restore_rng_state(state: dict[str, Any]) -> None:
 def save_checkpoint(path: str | Path, *, profile: Profile, model: dict[str, torch.Tensor],
                     step: int, optimizer: dict[str, Any] | None = None,
                     scheduler: dict[str, Any] | None = None, extra: dict[str, Any] | None = None,
-                    rng: dict[str, Any] | None = None) -> Path:
+                    rng: dict[str, Any] | None = None,
+                    ema: dict[str, torch.Tensor] | None = None) -> Path:
     """Write a checkpoint atomically: a reader or a Ctrl-C never sees a partial file.
 
     model / optimizer / scheduler: their ``state_dict()``s. rng: ``capture_rng_state()``
     (taken now when omitted). extra: small builtins (stage, metrics, data seeds, …).
+    ema: the weight average of a run with ``train.ema_decay`` (what eval and export load).
     """
     payload = {
         "format": CHECKPOINT_FORMAT,
@@ -67,6 +69,8 @@ def save_checkpoint(path: str | Path, *, profile: Profile, model: dict[str, torc
         "rng": capture_rng_state() if rng is None else rng,
         "extra": extra or {},
     }
+    if ema is not None:
+        payload["ema"] = ema
     return atomic_write(path, lambda tmp: torch.save(payload, tmp))
 
 
@@ -110,5 +114,6 @@ def load_trained_net(path: str | Path) -> tuple[Any, Profile, dict[str, Any]]:
     payload = load_checkpoint(path)
     profile = payload["profile"]
     net = build_model_from_profile(profile, seed=0)
-    load_weights(net, payload["model"], what=f"checkpoint {path}")
+    # A stage trained with a weight average is represented by the average (docs/training.md).
+    load_weights(net, payload.get("ema") or payload["model"], what=f"checkpoint {path}")
     return net.eval(), profile, payload

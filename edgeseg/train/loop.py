@@ -18,6 +18,7 @@ summation order across processes).
 
 from __future__ import annotations
 
+import copy
 import json
 import signal
 import threading
@@ -41,6 +42,17 @@ from edgeseg.model import build_model_from_profile
 from edgeseg.model.weights import load_state_dict_file, load_weights
 from edgeseg.train.checkpoint import load_checkpoint, restore_rng_state, save_checkpoint
 from edgeseg.train.distributed import DistContext, setup_distributed, teardown_distributed
+from edgeseg.train.ema import WeightEMA
+from edgeseg.train.levers import (
+    LeverChoice,
+    autocast_fcn,
+    choose_compute_levers,
+    choose_num_workers,
+    data_cache_choice,
+    make_step_timer,
+    resolved,
+    to_device,
+)
 from edgeseg.train.logs import TrainLog, validation_row
 from edgeseg.train.loss import segmentation_loss
 from edgeseg.train.optim import build_optimizer, build_scheduler
@@ -170,7 +182,8 @@ def _train_run(spec: RunSpec, ctx: DistContext, flag: threading.Event,
         if checkpoint.is_file():
             payload = load_checkpoint(checkpoint)
             if payload["extra"].get("complete"):
-                previous = StageResult(stage, payload["model"], payload["step"])
+                state = payload.get("ema") or payload["model"]  # a stage's model is its average
+                previous = StageResult(stage, state, payload["step"])
                 continue
         previous = train_stage(spec, ctx, data, stage=stage, previous=previous,
                                init_state=init_state if previous is None else None,
@@ -223,16 +236,19 @@ class StageRun:
         self.names = tuple(self.profile.classes.names)
         resume = load_checkpoint(self.checkpoint_path) if self.checkpoint_path.is_file() else None
         self.net, self.how = self._build_net(resume, previous, init_state)
-        self.model = self._wrap(self.net)
         self.optimizer = build_optimizer(self.net, train=self.cfg, stage=self.stage_cfg)
         self.scheduler = build_scheduler(self.optimizer, train=self.cfg, iterations=self.iterations)
         self.step, self.seconds_before = 0, 0.0
         self.log = TrainLog(self.names)
+        self.ema: WeightEMA | None = None
         if resume is not None:
             self._restore(resume)
+        elif self.cfg.ema_decay > 0:
+            self.ema = WeightEMA(self.net, self.cfg.ema_decay)
         self.last_validation: dict[str, Any] | None = (self.log.val_rows[-1] if self.log.val_rows
                                                        else None)
-        self._data(data)
+        self._data(data, resume)
+        self.model = self._wrap(self.net)
         self.started = time.perf_counter()
 
     # --- setup -------------------------------------------------------------------------------
@@ -264,6 +280,9 @@ class StageRun:
             net, device_ids=[self.ctx.local_rank] if self.ctx.device.type == "cuda" else None)
 
     def _restore(self, resume: dict[str, Any]) -> None:
+        if self.cfg.ema_decay > 0:
+            self.ema = WeightEMA(self.net, self.cfg.ema_decay, state=resume.get("ema"),
+                                 updates=int(resume["extra"].get("ema_updates", 0)))
         self.optimizer.load_state_dict(resume["optimizer"])
         self.scheduler.load_state_dict(resume["scheduler"])
         self.step = int(resume["step"])
@@ -272,26 +291,75 @@ class StageRun:
         self.log = TrainLog(self.names, rows.get("train"), rows.get("val"))
         restore_rng_state(resume["rng"])
 
-    def _data(self, data: TrainingData) -> None:
+    def _data(self, data: TrainingData, resume: dict[str, Any] | None) -> None:
         profile, cfg, stage_cfg = self.profile, self.cfg, self.stage_cfg
         # A stage with ``balance: false`` sees the natural class frequencies (loss and labels).
         self.balance = (profile.balance if stage_cfg.balance
                         else replace(profile.balance, method="none"))
-        frames = SegmentationDataset(data.train, profile, augment=cfg.augment,
-                                     balance_labels=stage_cfg.balance, seed=cfg.seed)
+        self.frames = SegmentationDataset(data.train, profile, augment=cfg.augment,
+                                          balance_labels=stage_cfg.balance, seed=cfg.seed)
         self.val_frames = (None if data.val is None
                            else SegmentationDataset(data.val, profile, seed=cfg.seed))
         self.class_pixels = (data.train.class_pixels()
                              if self.balance.method == "median_frequency" else None)
-        stream = SampleStream(frames, seed=cfg.seed, stage_index=self.stage_index,
-                              crop_size=cfg.crop_size, ignore_index=profile.classes.ignore_index)
-        sampler = PositionSampler(start_step=self.step, end_step=self.iterations,
-                                  batch_size=cfg.batch_size, accumulate_steps=cfg.accumulate_steps,
-                                  rank=self.ctx.rank, world_size=self.ctx.world_size)
-        self.loader = torch.utils.data.DataLoader(stream, batch_size=cfg.batch_size,
-                                                  sampler=sampler, num_workers=cfg.num_workers)
+        self.stream = SampleStream(self.frames, seed=cfg.seed, stage_index=self.stage_index,
+                                   crop_size=cfg.crop_size, ignore_index=profile.classes.ignore_index,
+                                   crop_schedule=cfg.crop_schedule, iterations=self.iterations,
+                                   positions_per_step=cfg.batch_size * cfg.accumulate_steps)
         self.micro_steps = cfg.accumulate_steps // self.ctx.world_size
         self.loss_scale = self.ctx.world_size / cfg.accumulate_steps
+        saved = resume["extra"].get("levers") if resume is not None else None
+        # A resumed stage keeps the levers it started with: the same arithmetic, bit for bit.
+        self.levers = LeverChoice.from_state(saved) if saved else self._choose_levers()
+        self.frames.cache_frames = self.levers.data_cache
+        self.net.fcn_autocast = torch.bfloat16 if self.levers.bf16 else None
+        if self.levers.channels_last:
+            self.net.to(memory_format=torch.channels_last)
+        if self.levers.compile:
+            self.net.fcn.compile()
+        self.loader = self._loader(self.step, self.iterations, self.levers.num_workers)
+
+    def _loader(self, start_step: int, end_step: int, workers: int) -> torch.utils.data.DataLoader:
+        cfg = self.cfg
+        sampler = PositionSampler(start_step=start_step, end_step=end_step,
+                                  batch_size=cfg.batch_size, accumulate_steps=cfg.accumulate_steps,
+                                  rank=self.ctx.rank, world_size=self.ctx.world_size)
+        return torch.utils.data.DataLoader(self.stream, batch_size=cfg.batch_size, sampler=sampler,
+                                           num_workers=workers)
+
+    def _loss(self, scores: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        return segmentation_loss(scores, labels, balance=self.balance,
+                                 ignore_index=self.profile.classes.ignore_index,
+                                 dataset_class_pixels=self.class_pixels)
+
+    def _choose_levers(self) -> LeverChoice:
+        """Resolve the profile's levers, measuring the ``auto`` ones (edgeseg.train.levers)."""
+        cfg, device = self.cfg, self.ctx.device
+        frame = self.frames.load_frame(0)
+        bytes_per_frame = sum(a.nbytes for a in (frame.points, frame.rgb, frame.labels)
+                              if a is not None)
+        cache, cache_reason = data_cache_choice(cfg, len(self.frames), bytes_per_frame)
+        # The probe times the stage's next step (its crop size), or its last when it is done.
+        step = min(self.step, self.iterations - 1)
+        batch = next(iter(self._loader(step, step + 1, 0)))
+        choice = choose_compute_levers(cfg, self.net, make_step_timer(batch, self._loss, device),
+                                       device, remaining_steps=self.iterations - self.step)
+
+        timer = make_step_timer(batch, self._loss, device)
+        net = copy.deepcopy(self.net)  # the probe's passes must not move the net's BN statistics
+        if choice.channels_last:
+            net = net.to(memory_format=torch.channels_last)
+
+        def run_steps(workers: int) -> float:
+            start = time.perf_counter()
+            for _ in self._loader(step, step + 4, workers):  # read a batch, then compute, as the
+                timer(net, choice.channels_last, choice.bf16)  # loop does
+            return time.perf_counter() - start
+
+        workers, reason, seconds = choose_num_workers(cfg, run_steps, steps=4 * self.micro_steps)
+        return resolved(choice, num_workers=workers, data_cache=cache,
+                        reasons={"num_workers": reason, "data_cache": cache_reason},
+                        seconds=seconds)
 
     def batches(self) -> Iterator[dict[str, Any]]:
         """The stage's remaining batches, in stream order."""
@@ -307,6 +375,7 @@ class StageRun:
               f"{' + CRF' if net.crf is not None else ''}, {self.how}; steps {self.step}/"
               f"{self.iterations}, {cfg.batch_size}x{cfg.accumulate_steps} crops per step, "
               f"{self.ctx.world_size} process(es) on {self.ctx.device}", flush=True)
+        print(f"train: {self.levers.summary()}", flush=True)
 
     @contextmanager
     def progress_bar(self) -> Iterator[Any]:
@@ -335,15 +404,11 @@ class StageRun:
                 return None
             batch = next(batches)
             torch.manual_seed(dropout_seed(cfg.seed, self.stage_index, int(batch["position"][0])))
-            rgb = batch["rgb"].to(ctx.device)
-            depth = batch["depth"].to(ctx.device) if net.depth_channels else None
-            labels = batch["labels"].to(ctx.device)
+            rgb, depth, labels = to_device(batch, ctx.device, self.levers.channels_last)
             sync = micro == self.micro_steps - 1 or not ctx.distributed
             with nullcontext() if sync else self.model.no_sync():
-                scores = self.model(rgb, depth)
-                loss = segmentation_loss(scores, labels, balance=self.balance,
-                                         ignore_index=self.profile.classes.ignore_index,
-                                         dataset_class_pixels=self.class_pixels)
+                scores = self.model(rgb, depth if net.depth_channels else None)
+                loss = self._loss(scores, labels)  # float32 scores: the loss is never bf16
                 (loss * self.loss_scale).backward()
             losses.append(float(loss.detach()))
         return losses
@@ -351,6 +416,8 @@ class StageRun:
     def optimizer_step(self, losses: list[float], bar: Any) -> None:
         """Apply the accumulated gradients; log the step; a non-finite loss stops the run."""
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update(self.net)
         lr = self.optimizer.param_groups[0]["lr"]
         self.scheduler.step()
         self.step += 1
@@ -385,10 +452,13 @@ class StageRun:
     def _validate(self) -> None:
         if self.ctx.is_main and self.val_frames is not None:
             cfg = self.cfg
-            scores = validate(self.net, self.val_frames, class_names=self.names,
-                              ignore_index=self.profile.classes.ignore_index,
-                              trimap_widths_px=(cfg.trimap_width_px,),
-                              max_frames=cfg.val_max_frames, device=self.ctx.device)
+            # The average is what the stage exports, so it is what validation scores.
+            with (self.ema.applied(self.net) if self.ema is not None else nullcontext()), \
+                    autocast_fcn(self.net, False):
+                scores = validate(self.net, self.val_frames, class_names=self.names,
+                                  ignore_index=self.profile.classes.ignore_index,
+                                  trimap_widths_px=(cfg.trimap_width_px,),
+                                  max_frames=cfg.val_max_frames, device=self.ctx.device)
             self.last_validation = validation_row(self.step, scores, self.names,
                                                   cfg.trimap_width_px)
             self.log.val_rows.append(self.last_validation)
@@ -402,12 +472,16 @@ class StageRun:
         """Write ``RUN/<stage>/last.pt`` and the logs (main process only)."""
         if not self.ctx.is_main:
             return
-        save_checkpoint(self.checkpoint_path, profile=self.profile, model=self.net.state_dict(),
+        extra = {"stage": self.stage, "complete": complete, "init": self.how,
+                 "seconds": self._seconds(), "log": self.log.state(),
+                 "world_size": self.ctx.world_size, "iterations": self.iterations,
+                 "levers": self.levers.state()}
+        if self.ema is not None:
+            extra["ema_updates"] = self.ema.updates
+        save_checkpoint(self.checkpoint_path, profile=self.profile, model=self._plain_state(),
                         step=self.step, optimizer=self.optimizer.state_dict(),
-                        scheduler=self.scheduler.state_dict(),
-                        extra={"stage": self.stage, "complete": complete, "init": self.how,
-                               "seconds": self._seconds(), "log": self.log.state(),
-                               "world_size": self.ctx.world_size, "iterations": self.iterations})
+                        scheduler=self.scheduler.state_dict(), extra=extra,
+                        ema=self.ema.state_dict() if self.ema is not None else None)
         self.log.write(self.folder)
         if plot:  # matplotlib costs a fraction of a second: at validations and at the end
             self.log.plot(self.folder / "curves.png", f"{self.profile.name}: stage {self.stage}")
@@ -421,9 +495,16 @@ class StageRun:
                   f"{self.checkpoint_path} (continue with --resume {self.spec.out_dir})",
                   flush=True)
 
+    def _plain_state(self) -> dict[str, torch.Tensor]:
+        """The net's weights on the CPU in the default memory format (what export expects)."""
+        return {k: v.detach().cpu().contiguous().clone() for k, v in self.net.state_dict().items()}
+
     def result(self) -> StageResult:
-        """The stage's trained weights (on the CPU) and its last validation."""
-        state = {k: v.detach().cpu().clone() for k, v in self.net.state_dict().items()}
+        """The stage's trained weights (its EMA when configured, on the CPU) and last validation."""
+        if self.ema is not None:
+            state = {k: v.contiguous() for k, v in self.ema.state_dict().items()}
+        else:
+            state = self._plain_state()
         return StageResult(self.stage, state, self.step, self.last_validation)
 
 

@@ -8,6 +8,8 @@ Frozen tensors (the fixed bilinear 2x upsamplers, thesis § 4.4.2) are not optim
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
@@ -41,11 +43,21 @@ def build_optimizer(net: nn.Module, *, train: TrainConfig,
 
 
 def learning_rate_factor(step: int, *, train: TrainConfig, iterations: int) -> float:
-    """The schedule's multiplier of the base learning rate at optimiser step ``step``."""
+    """The schedule's multiplier of the base learning rate at optimiser step ``step``.
+
+    A warm-up (``train.warmup_steps``) ramps linearly from 1/warmup to 1 over its steps; the
+    schedule then runs over the remaining steps (warm-up + cosine = the one-cycle shape).
+    """
+    warmup = min(train.warmup_steps, max(iterations - 1, 0))
+    if step < warmup:
+        return (step + 1) / warmup
+    step, iterations = step - warmup, iterations - warmup
     if train.lr_schedule == "poly":
         return max(0.0, 1.0 - step / iterations) ** train.lr_power
     if train.lr_schedule == "step":
         return train.lr_gamma ** (step // train.lr_step_every)
+    if train.lr_schedule == "cosine":
+        return 0.5 * (1.0 + math.cos(math.pi * min(step / iterations, 1.0)))
     return 1.0
 
 

@@ -33,12 +33,17 @@ class SampleStream(torch.utils.data.Dataset):
     """Dataset over stream positions: ``stream[p]`` is the sample at position ``p``.
 
     frames: the split's ``SegmentationDataset`` (augmenting and balancing as configured);
-    crop_size: (width, height) or None. Samples are those of ``SegmentationDataset`` plus
-    ``"position"``.
+    crop_size: (width, height) or None. crop_schedule: progressive crops
+    ((until_fraction, width, height), ...) of ``train.crop_schedule``: position p belongs to
+    optimiser step p // positions_per_step of ``iterations``, and steps before until_fraction x
+    iterations take that crop (so every crop of one batch has one size). Samples are those of
+    ``SegmentationDataset`` plus ``"position"``.
     """
 
     def __init__(self, frames: SegmentationDataset, *, seed: int, stage_index: int,
-                 crop_size: tuple[int, int] | None, ignore_index: int = 255) -> None:
+                 crop_size: tuple[int, int] | None, ignore_index: int = 255,
+                 crop_schedule: tuple[tuple[float, int, int], ...] = (), iterations: int = 1,
+                 positions_per_step: int = 1) -> None:
         if len(frames) == 0:
             raise InputError("training split: expected at least one frame, got none")
         self.frames = frames
@@ -46,7 +51,18 @@ class SampleStream(torch.utils.data.Dataset):
         self.stage_index = stage_index
         self.crop_size = crop_size
         self.ignore_index = ignore_index
+        self.crop_schedule = crop_schedule
+        self.iterations = iterations
+        self.positions_per_step = positions_per_step
         self._orders: dict[int, np.ndarray] = {}
+
+    def crop_of(self, position: int) -> tuple[int, int] | None:
+        """The (width, height) crop of stream position ``position`` (None: whole frames)."""
+        step = position // self.positions_per_step
+        for until, width, height in self.crop_schedule:
+            if step < until * self.iterations:
+                return (width, height)
+        return self.crop_size
 
     def __len__(self) -> int:
         return 2**62  # positions are unbounded; samplers say which ones to read
@@ -65,9 +81,10 @@ class SampleStream(torch.utils.data.Dataset):
         self.frames.set_epoch(epoch)
         sample = dict(self.frames[index])
         sample["position"] = position
-        if self.crop_size is None:
+        crop = self.crop_of(position)
+        if crop is None:
             return sample
-        width, height = self.crop_size
+        width, height = crop
         h, w = sample["labels"].shape
         if w < width or h < height:
             raise InputError(f"train.crop_size: expected frames of at least {width}x{height}, got "

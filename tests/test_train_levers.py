@@ -1,0 +1,283 @@
+"""Training-throughput levers: the auto rules (never slower than off), bf16 vs FP32 agreement,
+the data cache, progressive crops, the one-cycle schedule, the weight average, and resume with
+every deterministic lever on."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from edgeseg.config import load_profile
+from edgeseg.config.train import TrainConfig
+from edgeseg.data.reader import DatasetReader
+from edgeseg.data.torch_dataset import SegmentationDataset
+from edgeseg.errors import ConfigError
+from edgeseg.model import build_model_from_profile
+from edgeseg.reports.report import cpu_flags
+from edgeseg.train.checkpoint import load_checkpoint, load_trained_net
+from edgeseg.train.ema import WeightEMA
+from edgeseg.train.levers import (
+    autocast_fcn,
+    choose_compute_levers,
+    choose_num_workers,
+    data_cache_choice,
+    native_bf16,
+)
+from edgeseg.train.loop import RunSpec, TrainingInterrupted, read_run_spec, train_run
+from edgeseg.train.optim import learning_rate_factor
+from edgeseg.train.samples import SampleStream
+from tests.train_data import make_dataset, tiny_rgbh_profile
+
+CPU = torch.device("cpu")
+AVX2_ONLY = frozenset({"avx", "avx2", "fma"})
+WITH_BF16 = AVX2_ONLY | {"avx512f", "avx512_bf16"}
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_dataset(tmp_path_factory.mktemp("levers") / "ds")
+
+
+def _tiny_net(*overrides: str) -> torch.nn.Module:
+    profile = tiny_rgbh_profile("train.stages=[rgbh]", *overrides)
+    return build_model_from_profile(profile, seed=0).train()
+
+
+def _fake_timer(seconds: dict[tuple[bool, bool], float]):
+    """A step timer whose answer is a table of (channels_last, bf16) → seconds."""
+    calls: list[tuple[bool, bool]] = []
+
+    def timer(net: torch.nn.Module, channels_last: bool, bf16: bool) -> float:
+        calls.append((channels_last, bf16))
+        return seconds[(channels_last, bf16)]
+    return timer, calls
+
+
+# --- auto rules ---------------------------------------------------------------------------------
+def test_cpu_flags_reads_the_flags_line(tmp_path: Path) -> None:
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nmodel name\t: X\nflags\t\t: fpu avx2 avx512_bf16\n\n"
+                    "processor\t: 1\nflags\t\t: fpu\n")
+    assert cpu_flags(info) == {"fpu", "avx2", "avx512_bf16"}
+    assert cpu_flags(tmp_path / "missing") == frozenset()
+    assert native_bf16(CPU, WITH_BF16) and not native_bf16(CPU, AVX2_ONLY)
+    assert native_bf16(CPU, frozenset({"amx_bf16"}))
+
+
+def test_bf16_auto_stays_off_without_native_bf16_even_if_it_measured_faster() -> None:
+    cfg = replace(TrainConfig(), bf16="auto", channels_last=False)
+    timer, calls = _fake_timer({(False, False): 1.0, (False, True): 0.1})
+    choice = choose_compute_levers(cfg, _tiny_net(), timer, CPU, remaining_steps=10,
+                                   flags=AVX2_ONLY)
+    assert choice.bf16 is False and "no AVX512_BF16" in choice.reasons["bf16"]
+    assert (False, True) not in calls  # not even probed
+
+
+@pytest.mark.parametrize("bf16_seconds, expected", [(0.5, True), (0.97, False), (2.0, False)])
+def test_bf16_auto_keeps_bf16_only_when_clearly_faster(bf16_seconds: float, expected: bool) -> None:
+    cfg = replace(TrainConfig(), bf16="auto", channels_last=False)
+    timer, _ = _fake_timer({(False, False): 1.0, (False, True): bf16_seconds})
+    choice = choose_compute_levers(cfg, _tiny_net(), timer, CPU, remaining_steps=10,
+                                   flags=WITH_BF16)
+    assert choice.bf16 is expected
+    assert choice.seconds["channels_last=False, bf16=True"] == bf16_seconds
+
+
+def test_auto_levers_pick_the_fastest_combination_and_explicit_values_win() -> None:
+    table = {(False, False): 1.0, (True, False): 0.8, (False, True): 0.7, (True, True): 0.5}
+    auto = replace(TrainConfig(), bf16="auto", channels_last="auto")
+    timer, _ = _fake_timer(table)
+    choice = choose_compute_levers(auto, _tiny_net(), timer, CPU, remaining_steps=10,
+                                   flags=WITH_BF16)
+    assert (choice.channels_last, choice.bf16) == (True, True)
+    fixed = replace(auto, channels_last=False)
+    timer, calls = _fake_timer(table)
+    choice = choose_compute_levers(fixed, _tiny_net(), timer, CPU, remaining_steps=10,
+                                   flags=WITH_BF16)
+    assert (choice.channels_last, choice.bf16) == (False, True)
+    assert {c[0] for c in calls} == {False}
+    assert choice.reasons["channels_last"] == "profile: false"
+
+
+def test_compile_auto_is_not_tried_when_off_and_the_probe_keeps_the_rng() -> None:
+    cfg = replace(TrainConfig(), bf16="auto", channels_last="auto")
+    timer, _ = _fake_timer({k: 1.0 for k in [(a, b) for a in (0, 1) for b in (0, 1)]})
+    net = _tiny_net()
+    torch.manual_seed(5)
+    expected = torch.rand(3)
+    torch.manual_seed(5)
+    choice = choose_compute_levers(cfg, net, timer, CPU, remaining_steps=10, flags=WITH_BF16)
+    assert torch.equal(torch.rand(3), expected)
+    # A tie keeps every lever off: nothing is switched on for no measured gain.
+    assert (choice.channels_last, choice.bf16, choice.compile) == (False, False, False)
+    assert choice.reasons["compile"] == "profile: false"
+
+
+def test_num_workers_auto_keeps_a_worker_only_when_faster() -> None:
+    cfg = replace(TrainConfig(), num_workers="auto")
+    assert choose_num_workers(cfg, {0: 4.0, 1: 2.0}.__getitem__, steps=4)[0] == 1
+    assert choose_num_workers(cfg, {0: 2.0, 1: 2.0}.__getitem__, steps=4)[0] == 0
+    assert choose_num_workers(cfg, {0: 2.0, 1: 3.0}.__getitem__, steps=4)[0] == 0
+    assert choose_num_workers(replace(cfg, num_workers=2), {}.__getitem__)[:2] == (2, "profile: 2")
+
+
+def test_data_cache_auto_follows_the_memory_budget() -> None:
+    cfg = replace(TrainConfig(), data_cache="auto", data_cache_max_gb=1.0)
+    assert data_cache_choice(cfg, 1000, 900_000)[0] is True     # 0.9 GB
+    assert data_cache_choice(cfg, 1000, 1_100_000)[0] is False  # 1.1 GB
+    assert data_cache_choice(replace(cfg, data_cache=False), 1, 1)[0] is False
+
+
+def test_lever_keys_take_true_false_or_auto_only() -> None:
+    assert load_profile("tiny", ["train.bf16=auto"]).train.bf16 == "auto"
+    assert load_profile("tiny", ["train.num_workers=auto"]).train.num_workers == "auto"
+    with pytest.raises(ConfigError, match=r"train\.bf16: expected true or false or one of"):
+        load_profile("tiny", ["train.bf16=maybe"])
+    with pytest.raises(ConfigError, match="crop_schedule"):
+        load_profile("tiny", ["train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 96, 48]]"])
+    with pytest.raises(ConfigError, match="until_fraction rising"):
+        load_profile("tiny", ["train.crop_size=[64, 48]",
+                              "train.crop_schedule=[[0.5, 32, 32], [0.4, 48, 32]]"])
+
+
+# --- bf16 numerics ------------------------------------------------------------------------------
+@pytest.mark.skipif(not native_bf16(CPU), reason="the CPU has no native bf16 (AVX512_BF16/AMX)")
+def test_a_bf16_step_agrees_with_an_fp32_step() -> None:
+    """Same weights, same batch: loss within 2 %, gradients within 0.98 cosine similarity.
+
+    bf16 keeps 8 bits of mantissa (relative rounding 2^-9 ≈ 0.2 % per operation); over a dozen
+    layers the scores drift by about a per cent, the loss by less."""
+    net = _tiny_net("train.crop_size=null")
+    generator = torch.Generator().manual_seed(0)
+    rgb = torch.randn(2, 3, 64, 96, generator=generator) * 50
+    depth = torch.randn(2, 1, 64, 96, generator=generator)
+    labels = torch.randint(0, 6, (2, 64, 96), generator=generator)
+    results = {}
+    for bf16 in (False, True):
+        net.zero_grad()
+        torch.manual_seed(1)  # the same dropout masks
+        with autocast_fcn(net, bf16):
+            scores = net(rgb, depth)
+        assert scores.dtype == torch.float32  # the loss never sees bf16
+        loss = torch.nn.functional.cross_entropy(scores, labels)
+        loss.backward()
+        grad = torch.cat([p.grad.flatten() for p in net.parameters() if p.grad is not None])
+        results[bf16] = (float(loss.detach()), grad.clone())
+    assert results[True][0] == pytest.approx(results[False][0], rel=0.02)
+    cosine = torch.nn.functional.cosine_similarity(results[True][1], results[False][1], dim=0)
+    assert float(cosine) > 0.98
+    assert all(p.dtype == torch.float32 for p in net.parameters())  # master weights stay FP32
+
+
+# --- data ---------------------------------------------------------------------------------------
+def test_cached_frames_give_the_same_samples_over_epochs(data_dir: Path) -> None:
+    profile = tiny_rgbh_profile("train.augment=true")
+    reader = DatasetReader(data_dir, split="train")
+    plain = SegmentationDataset(reader, profile, augment=True, balance_labels=True, seed=0)
+    cached = SegmentationDataset(reader, profile, augment=True, balance_labels=True, seed=0)
+    cached.cache_frames = True
+    for epoch in (0, 1, 2):
+        plain.set_epoch(epoch)
+        cached.set_epoch(epoch)
+        for index in range(len(reader)):
+            a, b = plain[index], cached[index]
+            for key in ("rgb", "depth", "labels"):
+                assert torch.equal(a[key], b[key]), (epoch, index, key)
+    assert len(cached._cache) == len(reader) and not plain._cache
+
+
+def test_progressive_crops_follow_the_schedule(data_dir: Path) -> None:
+    profile = tiny_rgbh_profile()
+    frames = SegmentationDataset(DatasetReader(data_dir, split="train"), profile, seed=0)
+    # 10 steps of 2 x 3 crops: steps 0-2 (< 0.3 x 10) 32x16, steps 3-5 48x32, then 64x48.
+    stream = SampleStream(frames, seed=0, stage_index=1, crop_size=(64, 48),
+                          crop_schedule=((0.3, 32, 16), (0.6, 48, 32)), iterations=10,
+                          positions_per_step=6)
+    expected = {0: (32, 16), 17: (32, 16), 18: (48, 32), 35: (48, 32), 36: (64, 48), 59: (64, 48)}
+    for position, (w, h) in expected.items():
+        sample = stream[position]
+        assert tuple(sample["rgb"].shape) == (3, h, w), position
+        assert tuple(sample["labels"].shape) == (h, w)
+
+
+# --- schedule and weight average ----------------------------------------------------------------
+def test_warmup_then_cosine_schedule_values() -> None:
+    cfg = replace(TrainConfig(), lr_schedule="cosine", warmup_steps=4)
+    factors = [learning_rate_factor(s, train=cfg, iterations=12) for s in range(13)]
+    # warm-up 1/4, 2/4, 3/4, 4/4; then cos over the 8 remaining steps: 0.5 (1 + cos(pi k / 8)).
+    assert factors[:4] == pytest.approx([0.25, 0.5, 0.75, 1.0])
+    assert factors[4] == pytest.approx(1.0)
+    assert factors[6] == pytest.approx(0.5 * (1 + math.cos(math.pi / 4)))
+    assert factors[8] == pytest.approx(0.5)
+    assert factors[12] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_weight_average_matches_the_recurrence_by_hand() -> None:
+    net = torch.nn.Linear(1, 1, bias=False)
+    with torch.no_grad():
+        net.weight.fill_(0.0)
+    ema = WeightEMA(net, decay=0.5)
+    expected = 0.0
+    for t, value in enumerate([1.0, 2.0, 3.0, 4.0]):
+        with torch.no_grad():
+            net.weight.fill_(value)
+        ema.update(net)
+        decay = min(0.5, (1 + t) / (10 + t))  # 0.1, 0.1818, 0.25, 0.3077
+        expected = decay * expected + (1 - decay) * value
+        assert float(ema.state["weight"]) == pytest.approx(expected)
+    with ema.applied(net):
+        assert float(net.weight) == pytest.approx(expected)
+    assert float(net.weight) == 4.0
+
+
+# --- the loop with levers -----------------------------------------------------------------------
+LEVERS = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=4", "train.crf.iterations=2",
+          "train.accumulate_steps=1", "train.checkpoint_every=1", "train.validate_every=2",
+          "train.lr_schedule=cosine", "train.warmup_steps=1", "train.ema_decay=0.9",
+          "train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 48, 32]]",
+          "train.channels_last=true", "train.data_cache=true", "train.num_workers=1")
+
+
+def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_path: Path) -> None:
+    profile = tiny_rgbh_profile(*LEVERS)
+
+    def spec(out: Path) -> RunSpec:
+        return RunSpec(profile=profile, data_dir=data_dir, out_dir=out, stages=("rgbh", "crf"),
+                       progress=False)
+    reference = train_run(spec(tmp_path / "a"))
+    with pytest.raises(TrainingInterrupted):
+        train_run(spec(tmp_path / "b"), should_stop=lambda stage, step: (stage, step) == ("rgbh", 3))
+    resumed = train_run(read_run_spec(tmp_path / "b", progress=False))
+    a, b = load_checkpoint(reference), load_checkpoint(resumed)
+    for key, value in a["model"].items():
+        assert torch.equal(value, b["model"][key]), key
+    stage = load_checkpoint(tmp_path / "a/rgbh/last.pt")
+    assert stage["extra"]["levers"]["channels_last"] is True
+    assert stage["extra"]["levers"]["num_workers"] == 1
+    # The stage's model is its weight average, which differs from the last iterate.
+    assert "ema" in stage and any(not torch.equal(stage["ema"][k], v)
+                                  for k, v in stage["model"].items() if v.is_floating_point())
+    net, _, _ = load_trained_net(tmp_path / "a/rgbh/last.pt")
+    for key, value in net.state_dict().items():
+        assert torch.equal(value, stage["ema"][key]), key
+    # Learning rates of the logged steps follow warm-up + cosine over the stage's 4 steps.
+    lrs = [r["lr"] for r in stage["extra"]["log"]["train"]]
+    base = profile.train.rgbh.learning_rate
+    assert lrs == pytest.approx([base * f for f in (1.0, 1.0, 0.75, 0.25)])
+
+
+def test_rgbh_from_the_start_trains_without_an_rgb_stage(data_dir: Path, tmp_path: Path) -> None:
+    profile = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=2",
+                                "train.accumulate_steps=1")
+    model = train_run(RunSpec(profile=profile, data_dir=data_dir, out_dir=tmp_path / "r",
+                              stages=("rgbh",), progress=False))
+    payload = load_checkpoint(model)
+    assert payload["profile"].model.input == "rgb_h" and payload["step"] == 2
+    assert payload["extra"]["stages"] == ["rgbh"]
+    log = load_checkpoint(tmp_path / "r/rgbh/last.pt")["extra"]["log"]["train"]
+    assert len(log) == 2 and np.isfinite([r["loss"] for r in log]).all()
