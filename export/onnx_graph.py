@@ -79,9 +79,13 @@ def fcn_only(net: Any) -> Any:
     return FCNOnly().eval()
 
 
-# An export whose ONNX Runtime scores drift further than this from its parent is a failure
-# (FP32 graphs; a quantised graph is held to its accuracy guard instead).
-MAX_ABS_DIFF = 1e-2
+# An FP32 export whose ONNX Runtime scores drift further than this from its parent, relative
+# to the scores' own scale (max |reference logit|), is a failure; a quantised graph is held to
+# its accuracy guard instead. Relative, because an in-graph CRF's 10 mean-field iterations end
+# on logits of ~20 whose float32 rounding differs by up to 0.023 (1.3e-3 of the scale) at a
+# near-tied pixel of the shipped model's own test frames, where labels still agree on every
+# pixel; a graph with 2 % noise on its convolutions drifts by 5e-2 of the scale.
+MAX_REL_DIFF = 1e-2
 MIN_ARGMAX_AGREEMENT = 0.999
 SUPPORTED_OPSETS = (13, 20)
 
@@ -126,13 +130,14 @@ def trace_onnx(net: Any, *, example_size: tuple[int, int] = (64, 96), opset: int
 
 
 def write_checked(model: Any, path: str | Path, *, check: Callable[[Path], ParityReport] | None,
-                  max_abs_diff: float | None = MAX_ABS_DIFF,
+                  max_rel_diff: float | None = MAX_REL_DIFF,
                   min_agreement: float = MIN_ARGMAX_AGREEMENT) -> ParityReport | None:
     """Write ``model`` to a temporary file beside ``path``, run ``check`` on it, rename.
 
-    check: temporary path → ``ParityReport``; a report outside the limits (``max_abs_diff``
-    None: argmax agreement only) raises ``ExportCheckError`` and, like any exception or Ctrl-C,
-    leaves no file behind. Returns the report (None without a check).
+    check: temporary path → ``ParityReport``; a report outside the limits (argmax agreement
+    ≥ ``min_agreement`` and ``ParityReport.max_rel_diff`` ≤ ``max_rel_diff``; None: argmax
+    agreement only) raises ``ExportCheckError`` and, like any exception or Ctrl-C, leaves no
+    file behind. Returns the report (None without a check).
     """
     import onnx
 
@@ -145,12 +150,13 @@ def write_checked(model: Any, path: str | Path, *, check: Callable[[Path], Parit
             return
         parity = check(tmp)
         report[0] = parity
-        too_far = max_abs_diff is not None and not parity.max_abs_diff <= max_abs_diff
+        too_far = max_rel_diff is not None and not parity.max_rel_diff <= max_rel_diff
         if too_far or not parity.argmax_agreement >= min_agreement:
-            limit = f"|Δ| ≤ {max_abs_diff}, " if max_abs_diff is not None else ""
+            limit = f"|Δ| ≤ {max_rel_diff:g} of the score scale, " if max_rel_diff is not None else ""
             raise ExportCheckError(
                 f"{Path(path).name}: expected ONNX Runtime to match {parity.reference} ({limit}argmax "
-                f"agreement ≥ {min_agreement}), got max |Δ| {parity.max_abs_diff:.3g}, agreement "
+                f"agreement ≥ {min_agreement}), got max |Δ| {parity.max_abs_diff:.3g} = "
+                f"{parity.max_rel_diff:.2e} of the scale {parity.score_scale:.3g}, agreement "
                 f"{parity.argmax_agreement:.5f} on {parity.frames} frame(s); nothing written")
 
     atomic_write(path, write)
@@ -160,7 +166,7 @@ def write_checked(model: Any, path: str | Path, *, check: Callable[[Path], Parit
 def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: tuple[int, int] = (64, 96),
                 opset: int = 17, verify: bool = False, frames: Sequence[NetFrame] | None = None,
                 simplify: bool = False, transform: Callable[[Any], Any] | None = None,
-                max_abs_diff: float | None = MAX_ABS_DIFF, crf: CRFPlacement = "graph",
+                max_rel_diff: float | None = MAX_REL_DIFF, crf: CRFPlacement = "graph",
                 variant: str | None = None, train_camera: TrainCamera | None = None,
                 scale_stage: bool = True) -> ExportReport:
     """Write ``net`` (a ``SegmentationNet``) as ONNX with dynamic batch, height and width.
@@ -171,6 +177,7 @@ def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: t
 
     verify: run the written graph in ONNX Runtime on ``frames`` (real frames,
         ``edgeseg.export.parity.load_net_frames``) against ``net`` in torch; a mismatch
+        (argmax agreement < 0.999, or max |Δscores| > ``max_rel_diff`` of the scores' scale)
         raises ``ExportCheckError`` and writes nothing (temporary file → check → rename).
     simplify: run onnxslim on the traced graph (constant folding, shape-op elimination).
     transform: ModelProto → ModelProto applied last (after simplification), e.g. the
@@ -213,7 +220,7 @@ def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: t
         def check(tmp: Path) -> ParityReport:
             return compare_scores(onnx_scores(ort_session(tmp), list(frames)), reference, "torch")
 
-    parity = write_checked(model, path, check=check, max_abs_diff=max_abs_diff)
+    parity = write_checked(model, path, check=check, max_rel_diff=max_rel_diff)
     return ExportReport(Path(path), parity, traced, len(model.graph.node))
 
 

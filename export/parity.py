@@ -32,17 +32,32 @@ class NetFrame:
 
 @dataclass(frozen=True)
 class ParityReport:
-    """A graph against its parent on ``frames`` real frames: max |Δscores| over all pixels and
-    classes, the fraction of pixels whose argmax class agrees, and what it was compared with."""
+    """A graph against its parent on ``frames`` real frames.
+
+    max_abs_diff: max |Δscores| over all pixels and classes; argmax_agreement: the fraction of
+    pixels whose argmax class agrees; score_scale: max |reference score| over the frames (the
+    scale the logits live on: ~20 after an in-graph CRF's mean-field iterations, ~5 for a
+    tiny FCN); max_prob_diff: max |Δ softmax probability|; reference: what it was compared with.
+    """
 
     max_abs_diff: float
     argmax_agreement: float
     frames: int
     reference: str
+    score_scale: float
+    max_prob_diff: float
+
+    @property
+    def max_rel_diff(self) -> float:
+        """max |Δscores| / score_scale (a scale below 1 counts as 1: near-zero logits are
+        compared absolutely, so an all-zero reference is not divided by zero)."""
+        return self.max_abs_diff / max(self.score_scale, 1.0)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"max_abs_diff": self.max_abs_diff, "argmax_agreement": self.argmax_agreement,
-                "frames": self.frames, "reference": self.reference}
+        return {"max_abs_diff": self.max_abs_diff, "max_rel_diff": self.max_rel_diff,
+                "score_scale": self.score_scale, "max_prob_diff": self.max_prob_diff,
+                "argmax_agreement": self.argmax_agreement, "frames": self.frames,
+                "reference": self.reference}
 
 
 def load_net_frames(data_dir: str | Path, profile: Profile, *, split: str | None,
@@ -112,12 +127,21 @@ def torch_scores(net: Any, frames: list[NetFrame]) -> list[np.ndarray]:
     return out
 
 
+def _softmax(scores: np.ndarray) -> np.ndarray:
+    z = np.exp(scores - scores.max(axis=0, keepdims=True))
+    return z / z.sum(axis=0, keepdims=True)
+
+
 def compare_scores(ours: list[np.ndarray], reference: list[np.ndarray], what: str) -> ParityReport:
-    """Max |Δ| and argmax agreement of two lists of (C, H, W) scores."""
+    """Max |Δ| (absolute, relative to the reference's scale, on softmax probabilities) and
+    argmax agreement of two lists of (C, H, W) float32 scores."""
     if not ours or len(ours) != len(reference):
         raise InputError(f"expected equally many score maps (≥ 1), got {len(ours)} and "
                          f"{len(reference)}")
     diff = max(float(np.abs(a - b).max()) for a, b in zip(ours, reference))
+    scale = max(float(np.abs(b).max()) for b in reference)
+    prob_diff = max(float(np.abs(_softmax(a) - _softmax(b)).max()) for a, b in zip(ours, reference))
     agree = sum(int((a.argmax(0) == b.argmax(0)).sum()) for a, b in zip(ours, reference))
     pixels = sum(a.shape[1] * a.shape[2] for a in ours)
-    return ParityReport(diff, agree / pixels, len(ours), what)
+    return ParityReport(diff, agree / pixels, len(ours), what, score_scale=scale,
+                        max_prob_diff=prob_diff)

@@ -236,7 +236,8 @@ class _Run:
                              transform=with_step, **self.o.extra_export_options)
         self.log(f"export: {variant}: wrote {report.path.name} "
                  f"({report.path.stat().st_size / 1e6:.2f} MB), ONNX Runtime vs torch on "
-                 f"{report.parity.frames} frame(s): max |Δ| {report.parity.max_abs_diff:.2e}, "
+                 f"{report.parity.frames} frame(s): max |Δ| {report.parity.max_abs_diff:.2e} "
+                 f"({report.parity.max_rel_diff:.1e} of the score scale), "
                  f"argmax agreement {report.parity.argmax_agreement:.5f}")
         if variant == "fp32":
             self.simplification = {"nodes_before": report.nodes_traced, "nodes_after": report.nodes}
@@ -417,7 +418,7 @@ class _Run:
             return compare_scores(onnx_scores(ort_session(tmp), self.parity), reference, f"parent {base}")
 
         path = folder / f"{name}.onnx"
-        parity = write_checked(model, path, check=check, max_abs_diff=None,
+        parity = write_checked(model, path, check=check, max_rel_diff=None,
                                min_agreement=INT8_MIN_AGREEMENT)
         self.files[name] = path
         self.checks[name] = parity.as_dict()

@@ -293,7 +293,24 @@ CLI_CASES: dict[str, Callable[[Path], tuple[list[str], str]]] = {
     "onnx_score_channels_differ_from_classes": lambda t: (_eval(
         _onnx_with_payload(t, _seven_class_payload), t, data=_seven_class_data(t)),
         "for the classes"),
+    # --- issue 22: depth-image options, export's --out --------------------------------------
+    "encode_depth_scale_inf": lambda t: (_encode_esanet(t, "--depth-scale", "inf"),
+                                         "--depth-scale"),
+    "encode_max_valid_raw_negative": lambda t: (_encode_esanet(
+        t, "--depth-scale", "0.0001", "--max-valid-raw", "-1"), "--max-valid-raw"),
+    "segment_depth_scale_zero": lambda t: (["segment", str(DATA / "esanet" / "sample_depth.png"),
+                                            "--intrinsics", ESANET_INTRINSICS, "--depth-scale", "0",
+                                            "--out", str(t / "o")], "--depth-scale"),
+    "export_out_read_only": lambda t: (["export", "--model", str(default_model_path("checkpoint")),
+                                        "--out", str(_read_only(t) / "m.onnx")], "--out"),
 }
+
+ESANET_INTRINSICS = "365.5,365.5,255.5,211.5"
+
+
+def _encode_esanet(t: Path, *options: str) -> list[str]:
+    return ["encode", str(DATA / "esanet" / "sample_depth.png"), "--intrinsics", ESANET_INTRINSICS,
+            *options, "--profile", "esanet", "--out", str(t / "o")]
 
 
 def _latin1_run(t: Path) -> Path:
@@ -351,6 +368,37 @@ def _nan_scores() -> np.ndarray:
     return scores
 
 
+def _segmenter() -> object:
+    from edgeseg.runtime import Segmenter
+
+    return Segmenter.from_onnx(default_model_path("runtime"))
+
+
+def _empty_frame(t: Path) -> object:
+    from edgeseg.frame import Frame
+
+    return _segmenter()(Frame(points=np.zeros((0, 0, 3), np.float32),
+                              rgb=np.zeros((0, 0, 3), np.uint8)))
+
+
+def _encode_without_plane(t: Path) -> object:
+    from edgeseg.config import load_profile
+    from edgeseg.preprocess.depth_encoding import encode_depth
+
+    cloud = np.ones((4, 5, 3), np.float32)
+    return encode_depth(cloud, None, load_profile("edge").encoding)
+
+
+def _crf_on_nan(t: Path) -> object:
+    from edgeseg.config import load_profile
+    from edgeseg.runtime.crf import CRFParameters, SeparableCRF
+
+    crf = load_profile("edge").crf
+    unary = np.full((6, 8, 10), np.nan, np.float32)
+    return SeparableCRF(crf, CRFParameters.initial(crf, 6)).refine_labels(
+        unary, np.zeros((8, 10, 3), np.uint8))
+
+
 LIBRARY_CASES: dict[str, tuple[Callable[[Path], object], type[EdgesegError], str]] = {
     "read_pcd_ascii_garbage": (_read_pcd_case("pcd_ascii_garbage"), InputError, "bad.pcd"),
     "read_pcd_huge_declared_cloud": (_read_pcd_case("pcd_compressed_huge_declared_cloud"),
@@ -369,6 +417,14 @@ LIBRARY_CASES: dict[str, tuple[Callable[[Path], object], type[EdgesegError], str
                         __import__("edgeseg.geometry.plane").geometry.plane.GroundPlane.from_coefficients(
                             [0, -1, 0, 100]), __import__("edgeseg.config.schema").config.schema
                         .GroundConfig(), "--plane"), InputError, "--plane"),
+    # --- issue 22: the runtime API and the preprocessing it exposes -------------------------
+    "segmenter_from_onnx_none": (lambda t: __import__("edgeseg.runtime").runtime.Segmenter
+                                 .from_onnx(None), InputError, "path: expected an ONNX file path"),
+    "segmenter_empty_frame": (_empty_frame, InputError, "points: expected a frame of at least"),
+    "segmenter_run_network_strings": (lambda t: _segmenter().run_network("abc", "def"), InputError,
+                                      "rgb: expected a float32 array"),
+    "encode_depth_plane_none": (_encode_without_plane, InputError, "plane: expected a GroundPlane"),
+    "crf_unary_nan": (_crf_on_nan, InputError, "unary: expected finite scores"),
 }
 
 

@@ -203,7 +203,8 @@ def test_failed_check_leaves_nothing(tmp_path, tiny_trained):
     graph = trace_onnx(net)
     target = tmp_path / "bad.onnx"
     with pytest.raises(ExportCheckError, match="nothing written"):
-        write_checked(graph, target, check=lambda tmp: ParityReport(1.0, 0.5, 1, "torch"))
+        report = ParityReport(1.0, 0.5, 1, "torch", score_scale=20.0, max_prob_diff=0.5)
+        write_checked(graph, target, check=lambda tmp: report)
     assert list(tmp_path.iterdir()) == []
 
 

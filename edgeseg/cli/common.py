@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -59,6 +60,20 @@ def prepare_out_dir(out: Path, overwrite: bool, *, require_empty: bool = True,
     except OSError as err:
         raise InputError(f"--out: expected a writable folder, got {out} "
                          f"({err.strerror or err})") from None
+
+
+def check_depth_image_arguments(args: argparse.Namespace) -> None:
+    """``--depth-scale`` (finite, in (0, 1] m per unit) and ``--max-valid-raw`` (1..65535) of
+    ``add_depth_image_arguments``, checked before any file is read so the message names them."""
+    from edgeseg.io.depth_png import MAX_RAW
+
+    if not (math.isfinite(args.depth_scale) and 0 < args.depth_scale <= 1):
+        raise InputError(f"--depth-scale: expected metres per raw depth unit, a finite number in "
+                         f"(0, 1] (0.001 = mm), got {args.depth_scale}")
+    max_valid_raw = getattr(args, "max_valid_raw", None)  # extract and run have no such option
+    if max_valid_raw is not None and not 1 <= max_valid_raw <= MAX_RAW:
+        raise InputError(f"--max-valid-raw: expected a raw depth value in 1..{MAX_RAW} (0 already "
+                         f"means no return), got {max_valid_raw}")
 
 
 def check_positive(value: int, flag: str, minimum: int = 1) -> int:

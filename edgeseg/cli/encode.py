@@ -8,6 +8,7 @@ from pathlib import Path
 from edgeseg.cli.common import (
     add_depth_image_arguments,
     add_profile_arguments,
+    check_depth_image_arguments,
     check_positive,
     parse_floats,
     parse_intrinsics,
@@ -52,6 +53,7 @@ def run(args: argparse.Namespace) -> int:
                                         else [])
     profile = load_profile(args.profile, overrides)
     check_positive(args.repeats, "--repeats")
+    check_depth_image_arguments(args)
     if args.benchmark:
         from edgeseg.benchmarks.encoding import run_encoding_benchmark
 

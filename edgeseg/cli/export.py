@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from edgeseg.cli.common import prepare_out_dir
 from edgeseg.errors import InputError
 
 VARIANT_CHOICES = ("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8")
@@ -134,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
         command="edgeseg " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
     if not args.model.is_file():
         raise InputError(f"--model: expected an edgeseg checkpoint, got missing path {args.model}")
+    # The folder is built beside --out and renamed: its parent must take files, checked before
+    # the tracing and fine-tuning rather than after.
+    prepare_out_dir(args.out.parent, overwrite=True, require_empty=False)
     manifest = export_folder(args.model, args.out, options, overwrite=args.overwrite)
     print(f"export: wrote {len(manifest['variants'])} graph(s) and manifest.json / manifest.md "
           f"to {args.out}")
@@ -156,6 +160,7 @@ def run_single(args: argparse.Namespace) -> int:
         raise InputError(f"--opset: expected {SUPPORTED_OPSETS[0]}..{SUPPORTED_OPSETS[1]}, got {args.opset}")
     if not args.model.is_file():
         raise InputError(f"--model: expected an edgeseg checkpoint, got missing path {args.model}")
+    prepare_out_dir(args.out.parent, overwrite=True, require_empty=False)  # before the tracing
     net, profile, _ = load_trained_net(args.model)
     data = args.eval_data or args.data or args.calib
     if data is not None:
@@ -164,12 +169,12 @@ def run_single(args: argparse.Namespace) -> int:
     else:
         frames = _noise_frames(net, profile, 1)
         what = "a seeded random input (pass --data DIR for real frames)"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     report = export_onnx(net, profile, args.out, opset=args.opset, verify=True, frames=frames,
                          simplify=not args.no_simplify, variant=f"fp32_crf_{args.crf}",
                          **_export_options(args))
     parity = report.parity
     print(f"export: wrote {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, {report.nodes} nodes, "
           f"CRF: {args.crf}); ONNX Runtime vs torch on {what}: max |Δscores| "
-          f"{parity.max_abs_diff:.2e}, argmax agreement {parity.argmax_agreement:.5f}")
+          f"{parity.max_abs_diff:.2e} ({parity.max_rel_diff:.1e} of the score scale "
+          f"{parity.score_scale:.3g}), argmax agreement {parity.argmax_agreement:.5f}")
     return 0

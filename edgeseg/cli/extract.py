@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from edgeseg.cli.common import prepare_out_dir
+from edgeseg.cli.common import check_depth_image_arguments, prepare_out_dir
 from edgeseg.errors import InputError
 
 
@@ -46,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.bag.exists():
         raise InputError(f"--bag: expected an existing bag, got {args.bag} (no such file)")
+    check_depth_image_arguments(args)
     job = ExtractJob(bag=args.bag, out=args.out,
                      topics=TopicSelection(args.image_topic, args.cloud_topic, args.depth_topic,
                                            args.camera_info_topic),

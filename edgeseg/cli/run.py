@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from edgeseg.cli.common import check_depth_image_arguments
 from edgeseg.errors import InputError
 
 
@@ -55,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.model.is_file():
         raise InputError(f"--model: expected an ONNX file, got {args.model} (no such file)")
+    check_depth_image_arguments(args)
     out = args.out or default_output_path(args.bag)
     ground = load_profile(args.ground_profile).ground if args.ground_profile else None
     job = ReplayJob(bag=args.bag, out=out,

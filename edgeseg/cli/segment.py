@@ -51,11 +51,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Segment the inputs and print one line per frame and the stage summary."""
-    from edgeseg.cli.common import parse_intrinsics, prepare_out_dir
+    from edgeseg.cli.common import check_depth_image_arguments, parse_intrinsics, prepare_out_dir
     from edgeseg.evaluation.segment_files import iter_frames, segment_files
     from edgeseg.pretrained import default_model_path
     from edgeseg.runtime import RuntimeConfig, Segmenter
 
+    check_depth_image_arguments(args)
     model = args.model or default_model_path("runtime")
     intrinsics = None
     if args.intrinsics:

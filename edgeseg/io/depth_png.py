@@ -10,6 +10,8 @@ import numpy as np
 from edgeseg.atomic import atomic_write
 from edgeseg.errors import InputError, describe_array
 
+MAX_RAW = 65535  # the largest 16-bit raw value
+
 
 def read_depth_png(path: str | Path, depth_scale_m: float,
                    max_valid_raw: int | None = None) -> np.ndarray:
@@ -18,8 +20,11 @@ def read_depth_png(path: str | Path, depth_scale_m: float,
     depth_scale_m: metres per raw unit (0.001 for millimetres, 0.0001 for ESANet's 0.1 mm).
     max_valid_raw: raw values above this are invalid too (e.g. 65534 when 65535 = saturated).
     """
-    if not depth_scale_m > 0:
-        raise InputError(f"depth_scale_m: expected a positive scale, got {depth_scale_m}")
+    if not (np.isfinite(depth_scale_m) and depth_scale_m > 0):
+        raise InputError(f"depth_scale_m: expected a positive finite scale, got {depth_scale_m}")
+    if max_valid_raw is not None and not 1 <= max_valid_raw <= MAX_RAW:
+        raise InputError(f"max_valid_raw: expected a raw depth value in 1..{MAX_RAW} (0 is 'no "
+                         f"return' already), got {max_valid_raw}")
     raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if raw is None:
         raise InputError(f"{path}: expected a readable PNG depth image, got an unreadable file")

@@ -84,6 +84,12 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
         calling thread. The result is the same either way.
     """
     check_points(points)
+    if not isinstance(plane, GroundPlane):
+        raise InputError(f"plane: expected a GroundPlane in the cloud's camera frame, got "
+                         f"{type(plane).__name__}")
+    if not isinstance(config, EncodingConfig):
+        raise InputError(f"config: expected an EncodingConfig (profile.encoding), got "
+                         f"{type(config).__name__}")
     if points.shape[0] * points.shape[1] == 0:
         raise InputError(f"expected a cloud with at least one valid point, got an empty cloud "
                          f"of shape {points.shape}")

@@ -143,6 +143,9 @@ class SeparableCRF:
         c = self.params.num_classes
         if not isinstance(unary, np.ndarray) or unary.ndim != 3 or unary.shape[0] != c:
             raise InputError(f"unary: expected float32 ({c}, H, W) scores, got {describe_array(unary)}")
+        if not np.isfinite(unary).all():  # NaN would argmax to class 0 everywhere, silently
+            bad = int(np.count_nonzero(~np.isfinite(unary)))
+            raise InputError(f"unary: expected finite scores, got {bad} NaN/inf values")
         h, w = unary.shape[1:]
         if not isinstance(rgb, np.ndarray) or rgb.shape != (h, w, 3):
             raise InputError(f"rgb: expected ({h}, {w}, 3) to match unary {unary.shape}, got "

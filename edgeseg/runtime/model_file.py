@@ -30,6 +30,7 @@ a ``ModelError`` saying what was expected.
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -226,6 +227,9 @@ def open_session(path: str | Path, options: object | None = None,
     """An ``onnxruntime.InferenceSession`` for ``path``; ``InputError`` for a missing or bad file."""
     import onnxruntime as ort
 
+    if not isinstance(path, str | os.PathLike):
+        raise InputError(f"path: expected an ONNX file path (str or os.PathLike), got "
+                         f"{type(path).__name__}")
     path = Path(path)
     if not path.is_file():
         raise InputError(f"expected an ONNX file, got missing path {path}")

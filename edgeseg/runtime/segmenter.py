@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from edgeseg.errors import InputError, ModelError
+from edgeseg.errors import InputError, ModelError, describe_array
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.geometry.plane import GroundPlane
@@ -158,10 +158,17 @@ class Segmenter:
 
     def run_network(self, rgb: np.ndarray, depth: np.ndarray | None) -> np.ndarray:
         """Scores float32 (C, h, w) for one prepared input (rgb (3, h, w), depth (c, h, w))."""
+        if not (isinstance(rgb, np.ndarray) and rgb.ndim == 3 and rgb.shape[0] == 3
+                and rgb.dtype.kind in "fiu"):
+            raise InputError(f"rgb: expected a float32 array (3, h, w), got {describe_array(rgb)}")
         feed = {INPUT_RGB: rgb[None].astype(np.float32, copy=False)}
         if INPUT_DEPTH in self.engine.input_names:
             if depth is None:
                 raise InputError(f"{self.path}: expected a depth input, got None")
+            if not (isinstance(depth, np.ndarray) and depth.ndim == 3 and depth.dtype.kind in "fiu"
+                    and depth.shape[1:] == rgb.shape[1:]):
+                raise InputError(f"depth: expected a float32 array (c, {rgb.shape[1]}, "
+                                 f"{rgb.shape[2]}) like rgb, got {describe_array(depth)}")
             feed[INPUT_DEPTH] = depth[None].astype(np.float32, copy=False)
         scores = self.engine.run(feed)
         c = len(self.class_names)
@@ -190,6 +197,9 @@ class Segmenter:
                              "use segment_arrays(points, rgb) for plain arrays")
         if frame.rgb is None:
             raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+        if 0 in frame.size:
+            raise InputError(f"{frame.name}: points: expected a frame of at least 1x1 pixels, got an "
+                             f"empty cloud of shape {frame.points.shape}")
         cfg = self.config
         t0 = time.perf_counter()
         size = frame.size
