@@ -1,4 +1,5 @@
-"""``edgeseg bench encode|crf|ablation|pcd|thesis-net|fit-check``: the measuring tools behind docs/results.md.
+"""``edgeseg bench encode|crf|ablation|pcd|thesis-net|memory|fit-check``: the measuring tools
+behind docs/results.md.
 
 Each parses its arguments, calls one function of ``edgeseg.benchmarks`` and prints its table;
 the reports (JSON, Markdown, PNG) land in ``--out``.
@@ -64,6 +65,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     thesis.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
     thesis.set_defaults(run=run_thesis_net)
 
+    mem = benches.add_parser("memory", help="runtime RSS over frames of random sizes, ONNX "
+                                            "Runtime's CPU arena on vs off, and fixed-size latency")
+    mem.add_argument("--out", type=Path, required=True, help="output folder")
+    mem.add_argument("--model", type=Path, help="ONNX file (default: the bundled runtime model)")
+    mem.add_argument("--frames", type=int, default=300, help="random-size frames per setting")
+    mem.add_argument("--seed", type=int, default=0, help="seed of the frame sizes and intrinsics")
+    mem.add_argument("--threads", type=int, default=1, help="inference threads (default 1)")
+    mem.add_argument("--crf-iters", type=int, default=0,
+                     help="CRF stage iterations (default 0: the engine is what is measured)")
+    mem.add_argument("--rounds", type=int, default=30, help="fixed-size latency rounds")
+    mem.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    mem.set_defaults(run=run_memory)
+
     fit = benches.add_parser("fit-check", help="can a profile's network fit a few frames")
     fit.add_argument("--data", type=Path, required=True, help="dataset folder")
     fit.add_argument("--split", default="train", help="split (default train)")
@@ -113,6 +127,24 @@ def run_fit_check(args: argparse.Namespace) -> int:
     fit_check(profile_from_args(args), args.data, split=args.split, stage=args.stage,
               frames=args.frames, steps=args.steps, batch=args.batch,
               on_point=lambda point: print(point.line(), flush=True))
+    return 0
+
+
+def run_memory(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.runtime_memory import memory_markdown, run_memory_benchmark
+    from edgeseg.pretrained import default_model_path
+
+    for name, value, low in (("--frames", args.frames, 50), ("--threads", args.threads, 1),
+                             ("--rounds", args.rounds, 1), ("--crf-iters", args.crf_iters, 0)):
+        if value < low:
+            raise InputError(f"{name}: expected at least {low}, got {value}")
+    model = args.model or default_model_path("runtime")
+    if not Path(model).is_file():
+        raise InputError(f"--model: expected an ONNX file, got missing path {model}")
+    prepare_out_dir(args.out, args.overwrite)
+    print(memory_markdown(run_memory_benchmark(model, args.out, count=args.frames, seed=args.seed,
+                                               threads=args.threads, crf_iterations=args.crf_iters,
+                                               rounds=args.rounds)), end="")
     return 0
 
 

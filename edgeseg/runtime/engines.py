@@ -66,11 +66,16 @@ def choose_engine(engine: str, flags: frozenset[str] | None = None) -> tuple[str
 
 
 class OnnxRuntimeEngine:
-    """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default)."""
+    """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default).
+
+    memory_arena: ONNX Runtime's CPU memory arena (off by default: see below; on only to
+    measure it, ``edgeseg bench memory``).
+    """
 
     name = "onnxruntime"
 
-    def __init__(self, path: str | Path, threads: int | None = None) -> None:
+    def __init__(self, path: str | Path, threads: int | None = None, *,
+                 memory_arena: bool = False) -> None:
         import onnxruntime as ort
 
         options = ort.SessionOptions()
@@ -78,6 +83,11 @@ class OnnxRuntimeEngine:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        # No CPU arena: the arena keeps the peak of every input shape it has run (plus its
+        # fragmentation) for the life of the session, so a tool fed frames of many sizes grows;
+        # without it each run's buffers go back to the allocator. Same fixed-size latency
+        # (docs/runtime.md "Memory over frame sizes" has the side-by-side numbers).
+        options.enable_cpu_mem_arena = memory_arena
         self.session = open_session(path, options)
         self.path = Path(path)
         self.input_names = tuple(i.name for i in self.session.get_inputs())

@@ -11,7 +11,9 @@ Attributes (always present):
   None unless ``RuntimeConfig(probabilities=True)``.
 - ``frame``: the input ``Frame`` (points float32 (H, W, 3) camera frame, metres, NaN = no
   return; rgb uint8 (H, W, 3)); ``plane``: the ``GroundPlane`` used (camera frame);
-  ``model_size``: (h, w) the net ran at; ``class_names``, ``class_colours`` (RGB per class).
+  ``model_size``: (h, w) the net ran at; ``class_names``, ``class_colours`` (RGB per class);
+  ``warnings``: one line per thing the runtime changed about the frame (e.g. the scale
+  stage's area cap), empty normally.
 
 On demand (computed when called, nothing is paid otherwise):
 
@@ -54,6 +56,7 @@ class SegmentationResult:
     model_size: tuple[int, int]
     probabilities: np.ndarray | None = None
     engine: str = "onnxruntime"
+    warnings: tuple[str, ...] = ()
     _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     def colour_labels(self) -> np.ndarray:
@@ -111,7 +114,8 @@ class SegmentationResult:
         return {"frame": self.frame.name, "size": [w, h],
                 "model_size": [self.model_size[1], self.model_size[0]], "engine": self.engine,
                 "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
-                "class_pixels": self.class_pixels(), "plane": self.plane.coefficients}
+                "class_pixels": self.class_pixels(), "plane": self.plane.coefficients,
+                "warnings": list(self.warnings)}
 
 
 def summarize_timings(timings: list[dict[str, float]]) -> dict[str, dict[str, float]]:

@@ -51,7 +51,7 @@ from edgeseg.runtime.model_file import (
     metadata_from_map,
 )
 from edgeseg.runtime.result import SegmentationResult
-from edgeseg.runtime.scale import frame_intrinsics, model_scale_size, resize_frame
+from edgeseg.runtime.scale import frame_intrinsics, plan_model_scale, resize_frame
 from edgeseg.runtime.upsample import upsample_labels
 
 # FCN-8s pools 5 times (stride 32); smaller inputs have no stride-32 cell left.
@@ -205,10 +205,12 @@ class Segmenter:
         size = frame.size
         small = frame
         camera = self.metadata.train_camera
+        scale_warnings: tuple[str, ...] = ()
         if cfg.scale_to_model and camera is not None:
             intrinsics = frame_intrinsics(frame, cfg.intrinsics)
-            small = resize_frame(frame, model_scale_size(size, intrinsics, camera, cfg.zoom),
-                                 intrinsics)
+            plan = plan_model_scale(size, intrinsics, camera, cfg.zoom)
+            small = resize_frame(frame, plan.size, intrinsics)
+            scale_warnings = (plan.warning(size),) if plan.capped else ()
         model_size = small.size
         if min(model_size) < MIN_MODEL_SIDE_PX:
             raise InputError(f"{frame.name}: expected a frame of at least {MIN_MODEL_SIDE_PX} px a "
@@ -254,7 +256,7 @@ class Segmenter:
         return SegmentationResult(labels=labels, timings_ms=timings, frame=frame, plane=pre.plane,
                                   class_names=self.class_names, class_colours=self.class_colours,
                                   model_size=model_size, probabilities=probabilities,
-                                  engine=self.engine.name)
+                                  engine=self.engine.name, warnings=scale_warnings)
 
     segment = __call__
 
