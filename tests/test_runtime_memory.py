@@ -51,11 +51,12 @@ def test_rss_stays_bounded_over_200_frames_of_random_sizes() -> None:
     asks +150); and the peak stays within 220 MB of the RSS before the first frame. Measured
     (docs/runtime.md): +17–28 MB and 138–158 MB; before the area cap the peak was 334 MB above
     (largest model-scale frame 979,416 px)."""
-    from edgeseg.benchmarks.runtime_memory import open_segmenter, rss_trace, summarize_trace
+    from edgeseg.benchmarks.runtime_memory import rss_trace, summarize_trace
     from edgeseg.pretrained import default_model_path
+    from edgeseg.runtime import RuntimeConfig, Segmenter
 
-    segmenter = open_segmenter(default_model_path("runtime"), memory_arena=False, threads=1,
-                               crf_iterations=0)
+    segmenter = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(
+        engine="onnxruntime", threads=1, crf_iterations=0, upsample="nearest"))
     run = rss_trace(segmenter, 200, seed=0)
     summary = summarize_trace(run["rss_mb"])
     camera = segmenter.metadata.train_camera
@@ -64,3 +65,30 @@ def test_rss_stays_bounded_over_200_frames_of_random_sizes() -> None:
     assert summary["growth_after_50_mb"] <= 100.0, summary
     assert summary["rss_peak_mb"] - run["rss_before_mb"] <= 220.0, (summary, run["rss_before_mb"])
     assert not math.isnan(summary["rss_peak_mb"])
+
+
+def test_openvino_engine_keeps_only_the_most_recent_compiled_shapes() -> None:
+    pytest.importorskip("openvino")
+    import numpy as np
+
+    from edgeseg.pretrained import default_model_path
+    from edgeseg.runtime.engines import MAX_COMPILED_SHAPES, OnnxRuntimeEngine, OpenVinoEngine
+
+    path = default_model_path("runtime")
+    engine, reference = OpenVinoEngine(path, 1, "fp32"), OnnxRuntimeEngine(path, 1)
+    rng = np.random.default_rng(0)
+
+    def feed(h: int) -> dict[str, np.ndarray]:
+        return {"rgb": rng.normal(0, 50, (1, 3, h, 48)).astype(np.float32),
+                "depth": rng.normal(0, 50, (1, 1, h, 48)).astype(np.float32)}
+
+    for i in range(MAX_COMPILED_SHAPES + 3):
+        engine.run(feed(32 + 8 * i))
+    first = (("depth", (1, 1, 32, 48)), ("rgb", (1, 3, 32, 48)))
+    newest = (("depth", (1, 1, 32 + 8 * (MAX_COMPILED_SHAPES + 2), 48)),
+              ("rgb", (1, 3, 32 + 8 * (MAX_COMPILED_SHAPES + 2), 48)))
+    assert len(engine._compiled) == MAX_COMPILED_SHAPES == len(engine._local.requests)
+    assert first not in engine._compiled and newest in engine._compiled
+    again = feed(32)  # an evicted shape compiles again and still matches ONNX Runtime
+    a, b = engine.run(again), reference.run(again)
+    assert np.abs(a - b).max() < 1e-2 * max(1.0, float(np.abs(b).max()))

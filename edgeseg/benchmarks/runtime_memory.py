@@ -36,7 +36,7 @@ from edgeseg.geometry.plane import GroundPlane
 MAX_SIZE = (1080, 1920)  # (height, width) of the largest frame drawn
 MIN_SIDE = 32
 MAX_SCALE_DRAWN = 6.0
-# ONNX Runtime memory settings compared: CPU arena on (ORT's default) / off (the runtime's).
+# ONNX Runtime memory settings compared: CPU arena on (ORT's default and the runtime's) / off.
 SETTINGS = {"arena": True, "no_arena": False}
 
 
@@ -140,8 +140,10 @@ def fixed_size_latency(model: str | Path, sizes: tuple[tuple[int, int], ...], *,
         times: dict[str, list[float]] = {name: [] for name in segmenters}
         for seg in segmenters.values():  # warm-up: first-run allocation and planning
             seg.run_network(rgb, depth)
+        order = list(segmenters.items())
         for _ in range(rounds):
-            for name, seg in segmenters.items():
+            order.reverse()  # alternate who runs first: no position bias
+            for name, seg in order:
                 t0 = time.perf_counter()
                 seg.run_network(rgb, depth)
                 times[name].append((time.perf_counter() - t0) * 1e3)

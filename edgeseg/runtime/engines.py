@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import threading
+from collections import OrderedDict
 from pathlib import Path
 from typing import Protocol
 
@@ -68,14 +69,14 @@ def choose_engine(engine: str, flags: frozenset[str] | None = None) -> tuple[str
 class OnnxRuntimeEngine:
     """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default).
 
-    memory_arena: ONNX Runtime's CPU memory arena (off by default: see below; on only to
-    measure it, ``edgeseg bench memory``).
+    memory_arena: ONNX Runtime's CPU memory arena (on, ORT's default; off only to measure
+    it, ``edgeseg bench memory``).
     """
 
     name = "onnxruntime"
 
     def __init__(self, path: str | Path, threads: int | None = None, *,
-                 memory_arena: bool = False) -> None:
+                 memory_arena: bool = True) -> None:
         import onnxruntime as ort
 
         options = ort.SessionOptions()
@@ -83,10 +84,11 @@ class OnnxRuntimeEngine:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        # No CPU arena: the arena keeps the peak of every input shape it has run (plus its
-        # fragmentation) for the life of the session, so a tool fed frames of many sizes grows;
-        # without it each run's buffers go back to the allocator. Same fixed-size latency
-        # (docs/runtime.md "Memory over frame sizes" has the side-by-side numbers).
+        # The CPU arena keeps the buffers of the largest input it has run for the session's
+        # life; the scale stage's area cap (scale.py) bounds that input, so the arena stays
+        # bounded on mixed sizes. Off, RSS over 1,000 random-size frames was the same (peak
+        # 253 vs 255 MB) and 320x180 ran up to 12 % slower (docs/runtime.md, "Memory over
+        # frame sizes").
         options.enable_cpu_mem_arena = memory_arena
         self.session = open_session(path, options)
         self.path = Path(path)
@@ -119,8 +121,14 @@ class OnnxRuntimeEngine:
                              f"an ONNX Runtime error: {str(err).splitlines()[0][:200]}") from None
 
 
+# Input shapes an OpenVINO engine keeps compiled (least recently used dropped first): a robot's
+# camera needs one; frames of many sizes must not keep a compiled model each for ever.
+MAX_COMPILED_SHAPES = 8
+
+
 class OpenVinoEngine:
-    """OpenVINO on the CPU, compiled per input shape; precision "bf16" or "fp32".
+    """OpenVINO on the CPU, compiled per input shape (the ``MAX_COMPILED_SHAPES`` most recently
+    used kept, per engine and per thread); precision "bf16" or "fp32".
 
     INT8 QDQ graphs run as INT8 whatever the precision (OpenVINO folds the Q/DQ pairs).
     """
@@ -151,7 +159,7 @@ class OpenVinoEngine:
             self.config["INFERENCE_NUM_THREADS"] = threads
         self.input_names = tuple(p.get_any_name() for p in self.model.inputs)
         self.version = ov.get_version()
-        self._compiled: dict[tuple, object] = {}
+        self._compiled: OrderedDict[tuple, object] = OrderedDict()
         self._lock = threading.Lock()
         self._local = threading.local()
 
@@ -163,17 +171,19 @@ class OpenVinoEngine:
                 model.reshape({name: list(shape) for name, shape in shapes})
                 compiled = self.core.compile_model(model, "CPU", self.config)
                 self._compiled[shapes] = compiled
+            _keep_recent(self._compiled, shapes)
             return compiled
 
     def run(self, feed: dict[str, np.ndarray]) -> np.ndarray:
         shapes = tuple(sorted((k, tuple(v.shape)) for k, v in feed.items()))
         requests = getattr(self._local, "requests", None)
         if requests is None:
-            requests = self._local.requests = {}
+            requests = self._local.requests = OrderedDict()
         request = requests.get(shapes)
         try:
             if request is None:
                 request = requests[shapes] = self._compiled_for(shapes).create_infer_request()
+            _keep_recent(requests, shapes)  # an evicted request frees its compiled model too
             result = request.infer(feed)
         except Exception as err:  # OpenVINO's own exception types
             raise ModelError(f"{self.path.name}: expected the graph to run on inputs "
@@ -184,6 +194,13 @@ class OpenVinoEngine:
                 return np.asarray(value, np.float32)
         raise ModelError(f"{self.path.name}: expected an output named {OUTPUT_SCORES!r}, got "
                          f"{[sorted(p.get_names()) for p in result.keys()]}")
+
+
+def _keep_recent(cache: OrderedDict, key: tuple) -> None:
+    """Mark ``key`` most recently used and drop the least recent beyond MAX_COMPILED_SHAPES."""
+    cache.move_to_end(key)
+    while len(cache) > MAX_COMPILED_SHAPES:
+        cache.popitem(last=False)
 
 
 def open_engine(path: str | Path, engine: str = "auto", *, threads: int | None = None,
