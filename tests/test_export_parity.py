@@ -26,15 +26,9 @@ from edgeseg.pretrained import default_model_path
 onnx = pytest.importorskip("onnx")
 pytest.importorskip("torch")
 
+from edgeseg.export import parity  # noqa: E402
 from edgeseg.export.onnx_graph import MAX_REL_DIFF, write_checked  # noqa: E402
-from edgeseg.export.parity import (  # noqa: E402
-    ParityReport,
-    compare_scores,
-    load_net_frames,
-    onnx_scores,
-    ort_session,
-    torch_scores,
-)
+from edgeseg.export.parity import ParityReport, compare_scores  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -68,8 +62,8 @@ def test_perturbed_graph_is_refused_though_its_labels_mostly_agree(shipped_expor
 
     data, out, _, _ = shipped_export
     net, profile, _ = load_trained_net(default_model_path("checkpoint"))
-    frames = load_net_frames(data, profile, split="test", max_frames=2)
-    reference = torch_scores(net, frames)
+    frames = parity.load_net_frames(data, profile, split="test", max_frames=2)
+    reference = parity.torch_scores(net, frames)
     model = onnx.load(str(out))
     rng = np.random.default_rng(0)
     for init in model.graph.initializer:  # 2 % multiplicative noise on the 64+ filter convs
@@ -80,7 +74,8 @@ def test_perturbed_graph_is_refused_though_its_labels_mostly_agree(shipped_expor
     seen: list[ParityReport] = []
 
     def check(tmp: Path) -> ParityReport:
-        seen.append(compare_scores(onnx_scores(ort_session(tmp), frames), reference, "torch"))
+        scores = parity.onnx_scores(parity.ort_session(tmp), frames)
+        seen.append(compare_scores(scores, reference, "torch"))
         return seen[-1]
 
     target = tmp_path / "perturbed.onnx"

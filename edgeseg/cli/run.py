@@ -6,7 +6,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from edgeseg.cli.common import check_depth_image_arguments
 from edgeseg.errors import InputError
 
 
@@ -49,6 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, print the summary; exit 130 after Ctrl-C (the output bag is complete)."""
+    from edgeseg.cli.common import check_depth_image_arguments
     from edgeseg.config import load_profile
     from edgeseg.robot.bag import default_output_path
     from edgeseg.robot.replay import OutputTopics, ReplayJob, replay_bag_with_model, summary_paths
