@@ -87,8 +87,8 @@ class OnnxRuntimeEngine:
         # The CPU arena keeps the buffers of the largest input it has run for the session's
         # life; the scale stage's area cap (scale.py) bounds that input, so the arena stays
         # bounded on mixed sizes. Off, RSS over 1,000 random-size frames was the same (peak
-        # 253 vs 255 MB) and 320x180 ran up to 12 % slower (docs/runtime.md, "Memory over
-        # frame sizes").
+        # 253 vs 255 MB) and 320x180 ran 13–31 % slower (docs/runtime.md, "Memory over frame
+        # sizes").
         options.enable_cpu_mem_arena = memory_arena
         self.session = open_session(path, options)
         self.path = Path(path)
