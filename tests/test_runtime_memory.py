@@ -49,7 +49,7 @@ def test_rss_stays_bounded_over_200_frames_of_random_sizes() -> None:
     (the bundled model, FCN on ONNX Runtime, 1 thread, no CRF stage: the engine's memory is what
     is checked). Bounds: after frame 50, RSS stays within +100 MB of its value then (the issue
     asks +150); and the peak stays within 220 MB of the RSS before the first frame. Measured
-    (docs/runtime.md): +17–28 MB and 138–158 MB; before the area cap the peak was 334 MB above
+    (docs/runtime.md): +17–50 MB and 138–162 MB; before the area cap the peak was 334 MB above
     (largest model-scale frame 979,416 px)."""
     from edgeseg.benchmarks.runtime_memory import rss_trace, summarize_trace
     from edgeseg.pretrained import default_model_path
