@@ -48,6 +48,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Replay, print the summary; exit 130 after Ctrl-C (the output bag is complete)."""
+    from edgeseg.cli.common import check_depth_image_arguments
     from edgeseg.config import load_profile
     from edgeseg.robot.bag import default_output_path
     from edgeseg.robot.replay import OutputTopics, ReplayJob, replay_bag_with_model, summary_paths
@@ -55,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.model.is_file():
         raise InputError(f"--model: expected an ONNX file, got {args.model} (no such file)")
+    check_depth_image_arguments(args)
     out = args.out or default_output_path(args.bag)
     ground = load_profile(args.ground_profile).ground if args.ground_profile else None
     job = ReplayJob(bag=args.bag, out=out,
