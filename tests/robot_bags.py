@@ -40,10 +40,12 @@ def frame_stamps(index: int) -> tuple[int, int]:
 
 
 def write_mosd_bag(path: Path, count: int, *, storage: str = "sqlite3",
-                   skip_colour: Iterable[int] = (), skip_cloud: Iterable[int] = ()) -> list[Frame]:
-    """A bag of ``count`` frames alternating test0/test31: colour ``Image`` (rgb8) and
-    organized ``PointCloud2`` (xyz + rgb) on different frame ids, stamps 4 ms apart, with
-    the listed colour/cloud messages left out. Returns every frame that has both halves."""
+                   skip_colour: Iterable[int] = (), skip_cloud: Iterable[int] = (),
+                   first_scene: int = 0) -> list[Frame]:
+    """A bag of ``count`` frames alternating test0/test31 (from test31 with ``first_scene``
+    1): colour ``Image`` (rgb8) and organized ``PointCloud2`` (xyz + rgb) on different frame
+    ids, stamps 4 ms apart, with the listed colour/cloud messages left out. Returns every
+    frame that has both halves."""
     arrays = mosd_arrays()
     skip_colour, skip_cloud = set(skip_colour), set(skip_cloud)
     frames = []
@@ -52,7 +54,7 @@ def write_mosd_bag(path: Path, count: int, *, storage: str = "sqlite3",
         writer.topic(TOPICS.image, IMAGE)
         writer.topic(TOPICS.cloud, CLOUD)
         for i in range(count):
-            points, rgb = arrays[i % 2]
+            points, rgb = arrays[(i + first_scene) % 2]
             colour_ns, cloud_ns = frame_stamps(i)
             if i not in skip_colour:
                 writer.write(TOPICS.image, colour_ns,

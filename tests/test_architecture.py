@@ -42,8 +42,11 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     "edgeseg.robot": HEAVY + ("edgeseg.model", "edgeseg.train", "edgeseg.export",
                               "edgeseg.compress", "edgeseg.synth", "edgeseg.evaluation",
                               "edgeseg.benchmarks", "edgeseg.data.torch_dataset",
-                              "edgeseg.data.augment"),
+                              "edgeseg.data.augment", "edgeseg.cluster"),
     "edgeseg.scenes": HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth"),
+    # The cluster drivers come after the robot and evaluation code they distribute.
+    "edgeseg.cluster": HEAVY + ("edgeseg.model", "edgeseg.train", "edgeseg.export",
+                                "edgeseg.compress", "edgeseg.synth", "edgeseg.benchmarks"),
     **{basic: HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth",
                                                  "edgeseg.preprocess", "edgeseg.scenes")
        for basic in BASICS},

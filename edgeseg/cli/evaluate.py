@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from edgeseg.cli import fleet
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     """Register ``eval``."""
@@ -16,7 +18,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "torch; checkpoints in torch.")
     p.add_argument("--model", type=Path, required=True,
                    help="edgeseg checkpoint (RUN/model.pt, RUN/<stage>/last.pt) or .onnx file")
-    p.add_argument("--data", type=Path, required=True, help="dataset folder")
+    p.add_argument("--data", action="append", required=True, metavar="DIR|GLOB|LIST",
+                   help="dataset folder; several (repeat it, a glob, comma-separated, @FILE) "
+                        "are scored as one: their confusion matrices summed")
     p.add_argument("--split", default="test", help="split to evaluate (default test)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--overlays", type=int, default=4, help="frames to draw overlays of (default 4)")
@@ -34,6 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "(default: the model profile's ground.fallback_plane; without one such "
                         "frames are skipped and listed in the report)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fleet.add_cluster_options(p)
     p.set_defaults(run=run)
 
 
@@ -52,6 +57,11 @@ def run(args: argparse.Namespace) -> int:
 
         fallback = GroundPlane.from_coefficients(parse_floats(args.fallback_plane, 4,
                                                               "--fallback-plane"))
+    if fleet.is_many(args.data, args):  # many datasets, on a cluster or in turn
+        return fleet.evaluate_many_datasets(args, tuple(widths), None if fallback is None else
+                                            tuple(parse_floats(args.fallback_plane, 4,
+                                                               "--fallback-plane")))
+    args.data = Path(args.data[0])
     done = evaluate_model(args.model, args.data, args.out, split=args.split, device=args.device,
                           threads=args.threads, without_crf=args.no_crf, trimap_widths_px=widths,
                           trimap_width_px=args.trimap_width, overlay_frames=args.overlays,

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from edgeseg.cli import fleet
 from edgeseg.errors import InputError
 
 
@@ -20,8 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "<prefix>/objects (MarkerArray), stamped like the input. Ctrl-C or a "
                     "damaged input leave a complete bag of what was processed.")
     p.add_argument("--model", type=Path, required=True, help="exported edgeseg ONNX model")
-    p.add_argument("--bag", type=Path, required=True,
-                   help="input bag: .bag, .db3, .mcap or a rosbag2 folder")
+    p.add_argument("--bag", type=Path, default=None,
+                   help="input bag: .bag, .db3, .mcap or a rosbag2 folder (or --bags)")
     p.add_argument("--out", type=Path, default=None,
                    help="output bag (.bag: ROS 1, else a ROS 2 folder; default: IN_edgeseg)")
     p.add_argument("--image-topic", help="colour sensor_msgs/Image topic (rgb8/bgr8/mono8)")
@@ -43,6 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime threads")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    fleet.add_run_options(p)
     p.set_defaults(run=run)
 
 
@@ -53,6 +55,12 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.robot.replay import OutputTopics, ReplayJob, replay_bag_with_model, summary_paths
     from edgeseg.robot.source import TopicSelection
 
+    if args.bags:  # many bags, on a cluster or one after another (edgeseg.cluster)
+        return fleet.run_many_bags(args)
+    if args.bag is None:
+        raise InputError("--bag: expected a bag (or --bags GLOB|LIST for many), got neither")
+    if args.cluster is not None or args.chunk_frames:
+        raise InputError("--cluster/--chunk-frames: expected them with --bags, got --bag")
     if not args.model.is_file():
         raise InputError(f"--model: expected an ONNX file, got {args.model} (no such file)")
     out = args.out or default_output_path(args.bag)

@@ -142,6 +142,20 @@ class ConfusionAccumulator:
             self.bands[width] += confusion_matrix(labels, predictions, k, self.ignore_index, band)
         self.frames += 1
 
+    def merge(self, other: ConfusionAccumulator) -> None:
+        """Add the counts of ``other`` (other frames, same classes and band widths): confusion
+        matrices sum exactly, so merged parts score as one pass over all their frames."""
+        if (other.class_names, other.ignore_index, other.widths) != (
+                self.class_names, self.ignore_index, self.widths):
+            raise InputError(f"expected confusion counts of classes {list(self.class_names)} and "
+                             f"trimap widths {list(self.widths)}, got {list(other.class_names)} "
+                             f"and {list(other.widths)}")
+        # New arrays, not +=: counts that came from another process may be read-only views.
+        self.full = self.full + other.full
+        for width in self.widths:
+            self.bands[width] = self.bands[width] + other.bands[width]
+        self.frames += other.frames
+
     def scores(self) -> dict[str, Any]:
         """Whole-image scores plus ``trimap``: {width: {mPA, mIU, PA}} per band width."""
         result = scores_from_confusion(self.full, self.class_names)

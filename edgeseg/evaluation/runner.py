@@ -69,6 +69,100 @@ def _frame_with_plane(frame: Frame, ground: GroundConfig, fallback: GroundPlane 
         return replace(frame, ground_plane=fallback), True
 
 
+@dataclass
+class SplitTally:
+    """One pass over frames before scoring: the summed confusion matrices (``accumulator``),
+    wall time (s), overlays, skipped frames and fallback-plane frames. Tallies of disjoint
+    frames merge exactly (``merge``: the matrices are summed, never their scores averaged),
+    so a split cut into parts and evaluated anywhere scores as one pass over all of it."""
+
+    accumulator: ConfusionAccumulator
+    seconds: float = 0.0
+    overlays: list[tuple[str, np.ndarray]] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    fallback_plane: list[str] = field(default_factory=list)
+    where: str = ""
+
+    def merge(self, other: SplitTally) -> None:
+        """Add ``other`` (frames disjoint from these) into this tally."""
+        self.accumulator.merge(other.accumulator)
+        self.seconds += other.seconds
+        self.overlays += other.overlays
+        self.skipped += other.skipped
+        self.fallback_plane += other.fallback_plane
+
+
+def tally_split(predictor: Predictor, reader: DatasetReader, *,
+                indices: Sequence[int] | None = None,
+                trimap_widths_px: Sequence[float] = DEFAULT_TRIMAP_WIDTHS_PX,
+                trimap_width_px: float = 20.0, overlay_frames: int = 4,
+                max_frames: int = 0, progress: bool = False,
+                fallback_plane: GroundPlane | None = None) -> SplitTally:
+    """Run ``predictor`` over the frames ``indices`` of ``reader`` (default: every frame, the
+    first ``max_frames`` if > 0) and sum their confusion matrices; see ``evaluate_split``
+    for the per-frame policy. Overlays of the first ``overlay_frames`` frames scored."""
+    profile = predictor.profile
+    names = tuple(profile.classes.names)
+    profile.classes.require(reader.info.class_names, reader.info.root)
+    if not trimap_width_px > 0 or not all(w > 0 for w in trimap_widths_px):
+        raise InputError(f"--trimap-width(s): expected positive band widths in px, got "
+                         f"{trimap_width_px} and {list(trimap_widths_px)}")
+    if overlay_frames < 0 or max_frames < 0:
+        raise InputError(f"--overlays/--max-frames: expected counts of at least 0, got "
+                         f"{overlay_frames} and {max_frames}")
+    fallback = fallback_plane
+    if fallback is None and profile.ground.fallback_plane is not None:
+        fallback = GroundPlane.from_coefficients(profile.ground.fallback_plane)
+    if fallback is not None:
+        check_plane_prior(fallback, profile.ground, "fallback plane")
+    widths = tuple(sorted({float(w) for w in trimap_widths_px} | {float(trimap_width_px)}))
+    tally = SplitTally(ConfusionAccumulator(names, profile.classes.ignore_index, widths),
+                       where=str(reader.info.root))
+    if indices is None:
+        indices = range(len(reader) if max_frames <= 0 else min(max_frames, len(reader)))
+    started = time.perf_counter()
+    for index in progress_bar(indices, enabled=progress, desc="eval", unit="frame"):
+        frame = reader[index]
+        try:
+            points, _ = mask_invalid_points(frame.points)
+            if points is not frame.points:
+                frame = replace(frame, points=points)
+            frame, fell_back = _frame_with_plane(frame, profile.ground, fallback)
+            predicted = predictor.predict(frame)
+        except (NoValidDepthError, PlaneNotFoundError) as err:
+            tally.skipped.append((frame.name, str(err)))
+            continue
+        except EdgesegError as err:  # anything else stops the run: say which frame
+            raise type(err)(f"frame {frame.name!r} of {reader.info.root}: {err}") from None
+        if fell_back:
+            tally.fallback_plane.append(frame.name)
+        tally.accumulator.add(frame.labels, predicted)
+        if len(tally.overlays) < overlay_frames:
+            tally.overlays.append((frame.name, overlay_image(frame.rgb, frame.labels, predicted,
+                                                             reader.info.class_colours,
+                                                             profile.classes.ignore_index)))
+    tally.seconds = time.perf_counter() - started
+    return tally
+
+
+def score_tally(tally: SplitTally, trimap_width_px: float = 20.0) -> EvalResult:
+    """The scores of a (merged) tally; ``InputError`` when no frame was scored."""
+    accumulator = tally.accumulator
+    skipped = tally.skipped
+    if accumulator.frames == 0:
+        raise InputError(f"{tally.where}: expected at least one frame that can be evaluated, "
+                         f"got {len(skipped)} skipped (first: {skipped[0][0]}: {skipped[0][1]})"
+                         if skipped else f"{tally.where}: expected frames to evaluate, got none")
+    names = accumulator.class_names
+    scores = accumulator.scores()
+    band = scores_from_confusion(accumulator.bands[float(trimap_width_px)], names)
+    scores["trimap_width_px"] = float(trimap_width_px)
+    scores["trimap_per_class"] = {n: {"PA": band["per_class"][n]["PA"],
+                                      "IU": band["per_class"][n]["IU"]} for n in names}
+    return EvalResult(scores, accumulator.frames, tally.seconds, tally.overlays, skipped,
+                      tally.fallback_plane)
+
+
 def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
                    trimap_widths_px: Sequence[float] = DEFAULT_TRIMAP_WIDTHS_PX,
                    trimap_width_px: float = 20.0, overlay_frames: int = 4,
@@ -87,56 +181,7 @@ def evaluate_split(predictor: Predictor, reader: DatasetReader, *,
     error stops the evaluation and names the frame. Points no camera can measure (±inf,
     z ≤ 0) count as no return.
     """
-    profile = predictor.profile
-    names = tuple(profile.classes.names)
-    profile.classes.require(reader.info.class_names, reader.info.root)
-    if not trimap_width_px > 0 or not all(w > 0 for w in trimap_widths_px):
-        raise InputError(f"--trimap-width(s): expected positive band widths in px, got "
-                         f"{trimap_width_px} and {list(trimap_widths_px)}")
-    if overlay_frames < 0 or max_frames < 0:
-        raise InputError(f"--overlays/--max-frames: expected counts of at least 0, got "
-                         f"{overlay_frames} and {max_frames}")
-    fallback = fallback_plane
-    if fallback is None and profile.ground.fallback_plane is not None:
-        fallback = GroundPlane.from_coefficients(profile.ground.fallback_plane)
-    if fallback is not None:
-        check_plane_prior(fallback, profile.ground, "fallback plane")
-    widths = tuple(sorted({float(w) for w in trimap_widths_px} | {float(trimap_width_px)}))
-    accumulator = ConfusionAccumulator(names, profile.classes.ignore_index, widths)
-    count = len(reader) if max_frames <= 0 else min(max_frames, len(reader))
-    overlays = []
-    skipped: list[tuple[str, str]] = []
-    used_fallback: list[str] = []
-    indices = progress_bar(range(count), enabled=progress, desc="eval", unit="frame")
-    started = time.perf_counter()
-    for index in indices:
-        frame = reader[index]
-        try:
-            points, _ = mask_invalid_points(frame.points)
-            if points is not frame.points:
-                frame = replace(frame, points=points)
-            frame, fell_back = _frame_with_plane(frame, profile.ground, fallback)
-            predicted = predictor.predict(frame)
-        except (NoValidDepthError, PlaneNotFoundError) as err:
-            skipped.append((frame.name, str(err)))
-            continue
-        except EdgesegError as err:  # anything else stops the run: say which frame
-            raise type(err)(f"frame {frame.name!r} of {reader.info.root}: {err}") from None
-        if fell_back:
-            used_fallback.append(frame.name)
-        accumulator.add(frame.labels, predicted)
-        if len(overlays) < overlay_frames:
-            overlays.append((frame.name, overlay_image(frame.rgb, frame.labels, predicted,
-                                                       reader.info.class_colours,
-                                                       profile.classes.ignore_index)))
-    seconds = time.perf_counter() - started
-    if accumulator.frames == 0:
-        raise InputError(f"{reader.info.root}: expected at least one frame that can be evaluated, "
-                         f"got {count} skipped (first: {skipped[0][0]}: {skipped[0][1]})"
-                         if skipped else f"{reader.info.root}: expected frames to evaluate, got none")
-    scores = accumulator.scores()
-    band = scores_from_confusion(accumulator.bands[float(trimap_width_px)], names)
-    scores["trimap_width_px"] = float(trimap_width_px)
-    scores["trimap_per_class"] = {n: {"PA": band["per_class"][n]["PA"],
-                                      "IU": band["per_class"][n]["IU"]} for n in names}
-    return EvalResult(scores, accumulator.frames, seconds, overlays, skipped, used_fallback)
+    tally = tally_split(predictor, reader, trimap_widths_px=trimap_widths_px,
+                        trimap_width_px=trimap_width_px, overlay_frames=overlay_frames,
+                        max_frames=max_frames, progress=progress, fallback_plane=fallback_plane)
+    return score_tally(tally, trimap_width_px)

@@ -85,6 +85,12 @@ class FramePreprocessor:
         """How many times the sequence plane has been fitted (``per_sequence`` policy)."""
         return self._tracker.fit_count
 
+    def reset_sequence(self) -> None:
+        """Start a new sequence: forget the cached plane (the next frame is fitted afresh), as
+        a new preprocessor would. One loaded model can then serve many recordings in turn."""
+        with self._lock:
+            self._tracker = GroundPlaneTracker(self.ground, self._fixed_plane)
+
     def ground_plane(self, frame: Frame) -> tuple[GroundPlane, PlaneFit | None]:
         """The plane for ``frame`` and its fit (None when recorded, given or reused)."""
         if frame.ground_plane is not None:

@@ -161,6 +161,16 @@ class BagReader:
             yield BagMessage(connection.topic, connection.msgtype, int(log_time), msg)
 
 
+    def serialized_messages(self) -> Iterator[RawMessage]:
+        """Every message of an indexed bag in log-time order, still serialized (a copy of a
+        bag needs no decoding: ``BagWriter.write_serialized``)."""
+        if self._reader is None:
+            raise BagError(f"{self.path}: expected an indexed bag to copy, got one read front "
+                           "to back")
+        for connection, log_time, raw in self._reader.messages():
+            yield RawMessage(connection.topic, connection.msgtype, int(log_time), bytes(raw))
+
+
 def _deserialize(fn: Any, raw: bytes, msgtype: str, path: Path, count: int) -> Any:
     try:
         return fn(raw, msgtype)
@@ -227,6 +237,11 @@ class BagWriter:
         connection = self._connections[name]
         self._writer.write(connection, int(log_time_ns),
                            self.kit.serialize(msg, connection.msgtype))
+        self.messages_written += 1
+
+    def write_serialized(self, name: str, log_time_ns: int, data: bytes) -> None:
+        """Append an already serialized message (of this bag's dialect) to topic ``name``."""
+        self._writer.write(self._connections[name], int(log_time_ns), data)
         self.messages_written += 1
 
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,

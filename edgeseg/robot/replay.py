@@ -48,7 +48,7 @@ from edgeseg.robot.source import (
     resolve_topics,
 )
 from edgeseg.robot.stats import LatencyStats
-from edgeseg.runtime import DetectedObject, SegmentationResult
+from edgeseg.runtime import DetectedObject, SegmentationResult, Segmenter
 
 
 @dataclass(frozen=True)
@@ -73,7 +73,11 @@ class ReplayJob:
 
     slop_ms: the largest stamp difference of a colour/depth pair. queue_size: messages per
     topic the synchroniser keeps waiting. storage: ROS 2 output storage (None: like the
-    input).
+    input). first_frame / stop_frame: record only the synchronised frames numbered
+    first_frame … stop_frame - 1 (0-based, in the order the bag yields them; stop_frame None:
+    to the end): one part of a long bag. The frames before the part only advance the
+    segmenter's per-sequence ground plane (``Segmenter.track_plane``), so the part comes out
+    exactly as the same frames of one pass from the start; reading stops after the part.
     """
 
     bag: Path
@@ -85,6 +89,8 @@ class ReplayJob:
     output_topics: OutputTopics = OutputTopics()
     storage: str | None = None
     overwrite: bool = False
+    first_frame: int = 0
+    stop_frame: int | None = None
 
 
 @dataclass
@@ -93,7 +99,9 @@ class ReplaySummary:
     fraction of wall time spent outside the segmenter — bag reading, pairing, conversion to and
     from messages, writing — where the segmenter is its call plus the result's on-demand
     overlay, cloud colours and objects (``outputs_s``, runtime work);
-    ``outside_share_strict`` counts those outputs as outside too."""
+    ``outside_share_strict`` counts those outputs as outside too. ``segment_dropped``: the
+    part of ``dropped`` that the segmenter rejected (the rest failed conversion); with
+    ``first_frame`` it counts the part's frames only."""
 
     bag: str
     out: str
@@ -112,6 +120,8 @@ class ReplaySummary:
     interrupted: bool = False
     error: str | None = None
     indexed: bool = True
+    first_frame: int = 0
+    segment_dropped: dict[str, int] = field(default_factory=dict)
 
     @property
     def frames_per_s(self) -> float:
@@ -142,6 +152,7 @@ class ReplaySummary:
                 "convert_s": round(self.convert_s, 3),
                 "outside_share": round(self.outside_share, 4), "stages": self.stages,
                 "interrupted": self.interrupted, "error": self.error, "indexed": self.indexed,
+                "first_frame": self.first_frame, "segment_dropped": self.segment_dropped,
                 "environment": {"python": platform.python_version(),
                                 "machine": platform.machine(), "processor": platform.processor()}}
 
@@ -187,13 +198,19 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
 
     if job.slop_ms < 0:
         raise InputError(f"--slop-ms: expected a non-negative number, got {job.slop_ms}")
+    if job.first_frame < 0 or (job.stop_frame is not None and job.stop_frame < job.first_frame):
+        raise InputError(f"frames: expected 0 <= first_frame <= stop_frame, got "
+                         f"{job.first_frame} and {job.stop_frame}")
+    if job.first_frame > 0 and not isinstance(segment, Segmenter):
+        raise InputError(f"first_frame: expected a runtime Segmenter (it tracks the ground plane "
+                         f"over the frames before the part), got {type(segment).__name__}")
     start = time.perf_counter()
     with BagReader(job.bag) as reader:
         topics = resolve_topics(reader.topics, job.topics)
         summary = ReplaySummary(str(job.bag), str(job.out),
                                 {"image": topics.image, "cloud": topics.cloud,
                                  "depth": topics.depth, "camera_info": topics.camera_info},
-                                indexed=reader.indexed)
+                                indexed=reader.indexed, first_frame=job.first_frame)
         source = BagFrameSource(reader, topics, slop_ns=int(round(job.slop_ms * 1e6)),
                                 queue_size=job.queue_size, depth_scale_m=job.depth_scale_m)
         storage = job.storage or reader.storage
@@ -208,7 +225,8 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
                                       (out.cloud, CLOUD), (out.objects, MARKER_ARRAY)):
                     writer.topic(name, msgtype)
                 try:
-                    _replay_frames(source, segment, writer, out, summary, timing, bar, stop)
+                    _replay_frames(source, segment, writer, out, summary, timing, bar, stop,
+                                   (job.first_frame, job.stop_frame))
                 except KeyboardInterrupt:  # the second Ctrl-C
                     summary.interrupted = True
                 except BagError as err:
@@ -217,7 +235,7 @@ def replay_bag(job: ReplayJob, segment: FrameSegmenter, *,
             bar.close()
             summary.wall_s = time.perf_counter() - start
             _finish(summary, source.stats, timing, writer.messages_written)
-            _write_summary(job.out, summary)
+            write_summary(job.out, summary)
     if summary.error is not None:
         raise BagError(f"{summary.error}; the output bag {job.out} holds the "
                        f"{summary.frames_processed} frames processed before it")
@@ -243,17 +261,28 @@ class _Timing:
 
 def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagWriter,
                    out: OutputTopics, summary: ReplaySummary, timing: _Timing, bar: Any,
-                   stop: _StopFlag) -> None:
-    """Segment and record every synchronised frame until the bag ends or ``stop`` trips."""
+                   stop: _StopFlag, part: tuple[int, int | None] = (0, None)) -> None:
+    """Segment and record every synchronised frame numbered ``part[0]`` … ``part[1] - 1``
+    until the bag (or the part) ends or ``stop`` trips."""
     clock = time.perf_counter
     frames = iter(source)
     stages = timing.stages
+    first, end = part
+    index = -1
     while not stop.requested:
+        if end is not None and index + 1 >= end:
+            return
         t_in = clock()
         synced = next(frames, None)
         t0 = clock()
         if synced is None:
             return
+        index += 1
+        if index < first:
+            assert isinstance(segment, Segmenter)  # contract: checked by replay_bag
+            with contextlib.suppress(EdgesegError):  # a frame the full pass drops as well
+                segment.track_plane(synced.frame)
+            continue
         stages["input"].add((t0 - t_in) * 1e3)
         bar.update(1)
         try:
@@ -261,6 +290,7 @@ def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagW
         except EdgesegError as err:  # e.g. no ground plane in this frame: dropped, counted
             reason = str(err).split(", got")[0]
             summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+            summary.segment_dropped[reason] = summary.segment_dropped.get(reason, 0) + 1
             summary.segment_s += clock() - t0
             continue
         t1 = clock()
@@ -317,7 +347,8 @@ def _finish(summary: ReplaySummary, stats: SourceStats, timing: _Timing, written
     }
 
 
-def _write_summary(out: Path, summary: ReplaySummary) -> None:
+def write_summary(out: Path, summary: ReplaySummary) -> None:
+    """The summary of a replay to ``out`` as JSON and Markdown beside it (atomic writes)."""
     import json
 
     from edgeseg.atomic import atomic_write_text

@@ -37,7 +37,7 @@ import numpy as np
 
 from edgeseg.errors import InputError, ModelError
 from edgeseg.frame import Frame
-from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics, mask_invalid_points
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.reports.visualize import default_colours
@@ -183,15 +183,9 @@ class Segmenter:
         return self(Frame(points=points, rgb=rgb, intrinsics=intrinsics, ground_plane=plane,
                           name=name))
 
-    def __call__(self, frame: Frame) -> SegmentationResult:
-        """Segment one frame (points + RGB); see the module docstring for the stages."""
-        if not isinstance(frame, Frame):
-            raise InputError(f"expected a Frame (edgeseg.frame.Frame), got {type(frame).__name__}; "
-                             "use segment_arrays(points, rgb) for plain arrays")
-        if frame.rgb is None:
-            raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+    def _model_frame(self, frame: Frame) -> Frame:
+        """Stage 1: ``frame`` at the pixel scale the net was trained at (or as it is)."""
         cfg = self.config
-        t0 = time.perf_counter()
         size = frame.size
         small = frame
         camera = self.metadata.train_camera
@@ -204,6 +198,37 @@ class Segmenter:
             raise InputError(f"{frame.name}: expected a frame of at least {MIN_MODEL_SIDE_PX} px a "
                              f"side at the model's scale, got {model_size[1]}x{model_size[0]} (from "
                              f"{size[1]}x{size[0]})")
+        return small
+
+    def reset_sequence(self) -> None:
+        """Start a new sequence (a new recording): the per-sequence plane is fitted afresh on
+        the next frame, exactly as in a freshly built segmenter; the loaded model stays."""
+        self.preprocessor.reset_sequence()
+
+    def track_plane(self, frame: Frame) -> None:
+        """Advance the per-sequence ground plane over ``frame`` as ``__call__`` would, without
+        the network: a worker that starts in the middle of a recording runs the frames before
+        its part through this and then segments exactly as one pass from the start would.
+        Errors are those ``__call__`` raises for the frame (a frame it would drop)."""
+        if frame.rgb is None:
+            raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+        small = self._model_frame(frame)
+        # contract: process() masks invalid points before asking for the plane.
+        points, invalid = mask_invalid_points(small.points)
+        self.preprocessor.ground_plane(replace(small, points=points) if invalid else small)
+
+    def __call__(self, frame: Frame) -> SegmentationResult:
+        """Segment one frame (points + RGB); see the module docstring for the stages."""
+        if not isinstance(frame, Frame):
+            raise InputError(f"expected a Frame (edgeseg.frame.Frame), got {type(frame).__name__}; "
+                             "use segment_arrays(points, rgb) for plain arrays")
+        if frame.rgb is None:
+            raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+        cfg = self.config
+        t0 = time.perf_counter()
+        size = frame.size
+        small = self._model_frame(frame)
+        model_size = small.size
         t1 = time.perf_counter()
         net_input = self.preprocessor.network_input(small)
         pre = net_input.preprocessed

@@ -1,0 +1,68 @@
+"""The Ray session behind ``--cluster``: ``local``, ``auto``, ``ray://HOST:PORT`` or ``HOST:PORT``.
+
+Ray is the ``[cluster]`` extra and is imported here only, when a cluster is asked for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import re
+from collections.abc import Iterator
+from typing import Any
+
+from edgeseg.errors import InputError
+
+CLUSTER_HELP = ("local (start a Ray cluster on this machine), auto (the running cluster: "
+                "RAY_ADDRESS or `ray start` here), ray://HOST:PORT (Ray Client) or HOST:PORT "
+                "(the head's GCS address)")
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, or an ``InputError`` saying how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--cluster: expected Ray to be installed (pip install "
+                         "'edgeseg[cluster]'), got no module named ray") from None
+    return ray
+
+
+def check_cluster(cluster: str) -> str:
+    """``cluster`` if it is one of the forms of ``CLUSTER_HELP``, else an ``InputError``."""
+    if cluster in ("local", "auto") or re.fullmatch(r"(ray://)?[\w.\-\[\]:]+:\d+", cluster):
+        return cluster
+    raise InputError(f"--cluster: expected {CLUSTER_HELP}, got {cluster!r}")
+
+
+@contextlib.contextmanager
+def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[Any]:
+    """Connect to (or start) the cluster; yields the ``ray`` module, disconnects at the end.
+
+    workers: CPUs of a ``local`` cluster, i.e. how many tasks run at once (default: every
+    core). A process already connected (``ray.init`` called by the caller, e.g. a test or a
+    notebook) keeps its session: it is used as it is and left open.
+    """
+    check_cluster(cluster)
+    ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
+    options: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": True}
+    if cluster == "local":
+        options.update(num_cpus=workers, include_dashboard=False)
+    else:
+        if workers is not None:
+            raise InputError(f"--workers: expected it only with --cluster local (an existing "
+                             f"cluster has its own workers), got --cluster {cluster}")
+        options["address"] = cluster
+    try:
+        ray.init(**options)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        raise InputError(f"--cluster {cluster}: expected a reachable Ray cluster, got "
+                         f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+                         ) from None
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
