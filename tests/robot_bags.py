@@ -41,12 +41,12 @@ def frame_stamps(index: int) -> tuple[int, int]:
 
 def write_mosd_bag(path: Path, count: int, *, storage: str = "sqlite3",
                    skip_colour: Iterable[int] = (), skip_cloud: Iterable[int] = (),
-                   first_scene: int = 0) -> list[Frame]:
+                   first_scene: int = 0, step: int = 4) -> list[Frame]:
     """A bag of ``count`` frames alternating test0/test31 (from test31 with ``first_scene``
-    1): colour ``Image`` (rgb8) and organized ``PointCloud2`` (xyz + rgb) on different frame
-    ids, stamps 4 ms apart, with the listed colour/cloud messages left out. Returns every
-    frame that has both halves."""
-    arrays = mosd_arrays()
+    1), every ``step``th pixel (``mosd_arrays``): colour ``Image`` (rgb8) and organized
+    ``PointCloud2`` (xyz + rgb) on different frame ids, stamps 4 ms apart, with the listed
+    colour/cloud messages left out. Returns every frame that has both halves."""
+    arrays = mosd_arrays(step)
     skip_colour, skip_cloud = set(skip_colour), set(skip_cloud)
     frames = []
     with BagWriter(path, storage=storage) as writer:

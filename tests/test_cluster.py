@@ -252,3 +252,29 @@ def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, t
     for i in range(6):
         assert serialized(out / f"r{i}_edgeseg.bag") == expected, i
     assert not list(out.glob(".*.partial"))
+
+
+@pytest.mark.parametrize("extra,message", [
+    (["--bags", "/nonexistent/*.bag"], "--bags: expected a glob that matches"),
+    (["--bags", "@/nonexistent.txt"], "--bags: expected @FILE to name a list"),
+    (["--bags", "{a}", "--cluster", "nowhere"], "--cluster: expected local"),
+    (["--bags", "{a}", "--workers", "2"], "--workers: expected it with --cluster local"),
+    (["--bag", "{a}", "--chunk-frames", "2"], "expected them with --bags"),
+    (["--bags", "{a}", "--chunk-frames", "-1"], "--chunk-frames: expected 0"),
+])
+def test_bad_cluster_arguments_are_one_line_exit_2(bags, tmp_path, capsys, extra, message):
+    inputs, _ = bags
+    extra = [e.replace("{a}", str(inputs / "a.bag")) for e in extra]
+    code = main(["run", *extra, "--out", str(tmp_path / "job"), *COMMON])
+    err = capsys.readouterr().err
+    assert code == 2 and message in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_resuming_with_other_settings_is_refused(bags, tmp_path, capsys):
+    inputs, _ = bags
+    out = tmp_path / "job"
+    assert main(["run", "--bags", str(inputs / "b_db3"), "--out", str(out), *COMMON]) == 0
+    code = main(["run", "--bags", str(inputs / "b_db3"), "--out", str(out), *COMMON,
+                 "--slop-ms", "20"])
+    assert code == 2 and "different slop_ms" in capsys.readouterr().err

@@ -64,6 +64,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     thesis.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
     thesis.set_defaults(run=run_thesis_net)
 
+    clu = benches.add_parser("cluster", help="bags serially vs on a local Ray cluster of 1, 2, "
+                                             "… workers (frames/s, cost per task)")
+    clu.add_argument("--bags", action="append", required=True, metavar="GLOB|LIST",
+                     help="the bags (as for edgeseg run --bags)")
+    clu.add_argument("--model", type=Path, required=True, help="exported edgeseg ONNX model")
+    clu.add_argument("--out", type=Path, required=True, help="output folder")
+    clu.add_argument("--workers", default="1,2", help="worker counts (default 1,2)")
+    clu.add_argument("--chunk-frames", type=int, default=0, help="as for edgeseg run --bags")
+    clu.add_argument("--ground-profile", default=None, metavar="PROFILE")
+    for topic in ("--image-topic", "--cloud-topic", "--depth-topic", "--camera-info-topic"):
+        clu.add_argument(topic, default=None, help="as for edgeseg run")
+    clu.add_argument("--threads", type=int, default=1, help="engine threads per task (default 1)")
+    clu.add_argument("--overwrite", action="store_true", help="write into a non-empty folder")
+    clu.set_defaults(run=run_cluster)
+
     fit = benches.add_parser("fit-check", help="can a profile's network fit a few frames")
     fit.add_argument("--data", type=Path, required=True, help="dataset folder")
     fit.add_argument("--split", default="train", help="split (default train)")
@@ -135,4 +150,25 @@ def run_thesis_net(args: argparse.Namespace) -> int:
     prepare_out_dir(args.out, args.overwrite)
     print(thesis_markdown(run_benchmark(args.out, width=width, height=height,
                                         repeats=args.repeats, threads=args.threads)))
+    return 0
+
+
+def run_cluster(args: argparse.Namespace) -> int:
+    from edgeseg.benchmarks.cluster_scaling import cluster_markdown, run_cluster_scaling
+    from edgeseg.cluster.inputs import expand_inputs
+    from edgeseg.cluster.tasks import RunSettings
+
+    workers = [int(w) for w in args.workers.split(",") if w.strip()]
+    if not workers or min(workers) < 1 or args.threads < 1:
+        raise InputError(f"--workers/--threads: expected counts of at least 1, got "
+                         f"{args.workers!r} and {args.threads}")
+    if not args.model.is_file():
+        raise InputError(f"--model: expected an ONNX file, got {args.model} (no such file)")
+    bags = expand_inputs(args.bags, "--bags")
+    prepare_out_dir(args.out, args.overwrite)
+    settings = RunSettings(str(args.model.resolve()), args.ground_profile, args.threads,
+                           args.image_topic, args.cloud_topic, args.depth_topic,
+                           args.camera_info_topic)
+    print(cluster_markdown(run_cluster_scaling(bags, args.out, settings, workers=workers,
+                                               chunk_frames=args.chunk_frames)), end="")
     return 0

@@ -32,12 +32,13 @@ SCHEMA = "edgeseg-cluster-job/1"
 @dataclass
 class WorkerStats:
     """One worker process: tasks run, frames recorded, busy seconds (its tasks' wall time,
-    model loading included: ``load_s``)."""
+    model loading included: ``load_s``), CPU seconds of those tasks."""
 
     tasks: int = 0
     frames: int = 0
     busy_s: float = 0.0
     load_s: float = 0.0
+    cpu_s: float = 0.0
 
     @property
     def frames_per_s(self) -> float:
@@ -77,6 +78,7 @@ class JobSummary:
         stats.frames += frames
         stats.busy_s += report.task_s
         stats.load_s += report.load_s
+        stats.cpu_s += report.cpu_s
         self.tasks += 1
         self.frames += frames
 
@@ -91,7 +93,7 @@ class JobSummary:
                 "connect_s": round(self.connect_s, 3),
                 "frames_per_s": round(self.frames_per_s, 3), "interrupted": self.interrupted,
                 "workers": {w: {"tasks": s.tasks, "frames": s.frames, "busy_s": round(s.busy_s, 3),
-                                "load_s": round(s.load_s, 3),
+                                "load_s": round(s.load_s, 3), "cpu_s": round(s.cpu_s, 3),
                                 "frames_per_s": round(s.frames_per_s, 3)}
                             for w, s in sorted(self.workers.items())},
                 "environment": environment_info()}

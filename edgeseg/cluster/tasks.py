@@ -86,7 +86,9 @@ class BagPart:
 class TaskReport:
     """What a task did: status ``done``, ``failed`` (``error`` says why) or ``interrupted``;
     the replay summary (``ReplaySummary.to_dict()``) when there is one; where and how long
-    it ran (seconds, of which ``load_s`` loading the model: 0 when the worker had it)."""
+    it ran (seconds, of which ``load_s`` loading the model: 0 when the worker had it) and the
+    CPU seconds its process used meanwhile (``cpu_s``: comparable on a loaded machine, where
+    wall time is not)."""
 
     key: str
     index: int
@@ -96,6 +98,7 @@ class TaskReport:
     load_s: float = 0.0
     frames: int = 0
     error: str | None = None
+    cpu_s: float = 0.0
     summary: dict[str, Any] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -122,7 +125,7 @@ def run_bag_part(part: BagPart, settings: RunSettings) -> TaskReport:
     from edgeseg.robot.replay import OutputTopics, ReplayJob, replay_bag
     from edgeseg.robot.source import TopicSelection
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     report = TaskReport(part.bag, part.index, "failed", worker_id(), 0.0)
     try:
         segment, report.load_s = _segmenter(settings)
@@ -143,7 +146,7 @@ def run_bag_part(part: BagPart, settings: RunSettings) -> TaskReport:
         report.summary = summary.to_dict()
         report.frames = summary.frames_processed
         report.status = "interrupted" if summary.interrupted else "done"
-    report.task_s = time.perf_counter() - started
+    report.task_s, report.cpu_s = time.perf_counter() - started, time.process_time() - cpu
     return report
 
 
@@ -167,7 +170,7 @@ def merge_bag_parts(bag: str, parts: list[str], out: str,
     from edgeseg.robot.bag import BagReader, BagWriter
     from edgeseg.robot.replay import write_summary
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     report = TaskReport(bag, len(parts), "failed", worker_id(), 0.0)
     with BagReader(parts[0]) as first:
         storage, topics = first.storage, dict(first.topics)
@@ -187,7 +190,7 @@ def merge_bag_parts(bag: str, parts: list[str], out: str,
             folder.rmdir()
     report.status, report.frames = "done", summary.frames_processed
     report.summary = summary.to_dict()
-    report.task_s = time.perf_counter() - started
+    report.task_s, report.cpu_s = time.perf_counter() - started, time.process_time() - cpu
     return report
 
 
@@ -264,7 +267,7 @@ def evaluate_part(part: DatasetPart, settings: EvalSettings) -> TaskReport:
     from edgeseg.evaluation.runner import tally_split
     from edgeseg.geometry.plane import GroundPlane
 
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     predictor, load_s = _cached(
         "predictor", settings.model, (settings.device, settings.threads, settings.without_crf),
         lambda: open_model(settings.model, device=settings.device, threads=settings.threads,
@@ -278,4 +281,5 @@ def evaluate_part(part: DatasetPart, settings: EvalSettings) -> TaskReport:
                         overlay_frames=settings.overlay_frames, fallback_plane=fallback)
     return TaskReport(part.data, part.index, "done", worker_id(), time.perf_counter() - started,
                       load_s, tally.accumulator.frames,
-                      extra={"tally": tally, "profile": predictor.profile, "kind": predictor.kind})
+                      extra={"tally": tally, "profile": predictor.profile, "kind": predictor.kind},
+                      cpu_s=time.process_time() - cpu)
