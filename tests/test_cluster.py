@@ -278,3 +278,14 @@ def test_resuming_with_other_settings_is_refused(bags, tmp_path, capsys):
     code = main(["run", "--bags", str(inputs / "b_db3"), "--out", str(out), *COMMON,
                  "--slop-ms", "20"])
     assert code == 2 and "different slop_ms" in capsys.readouterr().err
+
+
+def test_outputs_the_job_did_not_write_are_not_replaced(bags, tmp_path, capsys):
+    inputs, _ = bags
+    out = tmp_path / "job"
+    out.mkdir()
+    (out / "a_edgeseg.bag").write_bytes(b"someone else's")
+    code = main(["run", "--bags", str(inputs / "a.bag"), "--out", str(out), *COMMON])
+    assert code == 2 and "expected no outputs that this job did not write" in \
+        capsys.readouterr().err
+    assert (out / "a_edgeseg.bag").read_bytes() == b"someone else's"

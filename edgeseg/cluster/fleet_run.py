@@ -161,6 +161,13 @@ def run_bags(bags: Sequence[Path], out_dir: Path, settings: RunSettings, executo
     names = output_names(list(bags), lambda b: default_output_path(b).name)
     manifest = Manifest(out_dir, {**settings.to_dict(), "chunk_frames": chunk_frames},
                         fresh=overwrite)
+    known = set(manifest.data["bags"])
+    foreign = [out_dir / names[b] for b in bags
+               if str(b) not in known and (out_dir / names[b]).exists()]
+    if foreign and not overwrite:
+        raise InputError(f"--out: expected no outputs that this job did not write, got "
+                         f"{', '.join(str(p) for p in foreign[:3])}"
+                         f"{' …' if len(foreign) > 3 else ''} (pass --overwrite to replace them)")
     summary = JobSummary(str(out_dir), executor.name, executor.workers, bags=len(bags),
                          connect_s=connect_s)
     driver = _Driver(out_dir, settings, executor, manifest, summary)
