@@ -40,10 +40,12 @@ COMMON = ["--model", str(MODEL), "--ground-profile", "mosd", "--threads", "1", "
 
 @pytest.fixture(scope="module")
 def cluster():
-    """One local Ray cluster for the module: 2 CPUs, so 2 worker processes run tasks."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")  # the workers inherit it
-    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-             logging_level="WARNING", log_to_driver=False)
+    """One local Ray cluster for the module: 2 CPUs, so 2 worker processes run tasks. One
+    node on this machine (Ray registers 127.0.0.1 under the host's own address)."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
+        ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+                 logging_level="WARNING", log_to_driver=False)
     yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 

@@ -79,12 +79,7 @@ def evaluate_many(datasets: Sequence[Path], out: Path, settings: EvalSettings, e
             else:
                 report: TaskReport = finished.value
                 reports[(part.data, part.index)] = report
-                stats = workers.setdefault(report.worker, WorkerStats())
-                stats.tasks += 1
-                stats.frames += report.frames
-                stats.busy_s += report.task_s
-                stats.load_s += report.load_s
-                stats.cpu_s += report.cpu_s
+                workers.setdefault(report.worker, WorkerStats()).add(report, report.frames)
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt:
@@ -114,10 +109,7 @@ def evaluate_many(datasets: Sequence[Path], out: Path, settings: EvalSettings, e
     report_json["job"] = {
         "executor": executor.name, "slots": executor.workers, "parts": len(parts),
         "wall_s": round(wall_s, 3), "connect_s": round(connect_s, 3), "failed": failed,
-        "workers": {w: {"tasks": s.tasks, "frames": s.frames, "busy_s": round(s.busy_s, 3),
-                        "load_s": round(s.load_s, 3), "cpu_s": round(s.cpu_s, 3),
-                        "frames_per_s": round(s.frames_per_s, 3)}
-                    for w, s in sorted(workers.items())}}
+        "workers": {w: s.to_dict() for w, s in sorted(workers.items())}}
     out.mkdir(parents=True, exist_ok=True)
     files = write_eval_outputs(out, report_json, result)
     files.append(write_resolved_profile(first["profile"], out))

@@ -40,10 +40,24 @@ class WorkerStats:
     load_s: float = 0.0
     cpu_s: float = 0.0
 
+    def add(self, report: TaskReport, frames: int) -> None:
+        """Count one finished task of this worker that recorded (or scored) ``frames``."""
+        self.tasks += 1
+        self.frames += frames
+        self.busy_s += report.task_s
+        self.load_s += report.load_s
+        self.cpu_s += report.cpu_s
+
     @property
     def frames_per_s(self) -> float:
         """Frames per busy second."""
         return self.frames / self.busy_s if self.busy_s > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return {"tasks": self.tasks, "frames": self.frames, "busy_s": round(self.busy_s, 3),
+                "load_s": round(self.load_s, 3), "cpu_s": round(self.cpu_s, 3),
+                "frames_per_s": round(self.frames_per_s, 3)}
 
 
 @dataclass
@@ -73,12 +87,7 @@ class JobSummary:
 
     def add_task(self, report: TaskReport, frames: int) -> None:
         """Count a finished task, which recorded ``frames`` frames, for its worker."""
-        stats = self.workers.setdefault(report.worker, WorkerStats())
-        stats.tasks += 1
-        stats.frames += frames
-        stats.busy_s += report.task_s
-        stats.load_s += report.load_s
-        stats.cpu_s += report.cpu_s
+        self.workers.setdefault(report.worker, WorkerStats()).add(report, frames)
         self.tasks += 1
         self.frames += frames
 
@@ -92,10 +101,7 @@ class JobSummary:
                 "frames": self.frames, "wall_s": round(self.wall_s, 3),
                 "connect_s": round(self.connect_s, 3),
                 "frames_per_s": round(self.frames_per_s, 3), "interrupted": self.interrupted,
-                "workers": {w: {"tasks": s.tasks, "frames": s.frames, "busy_s": round(s.busy_s, 3),
-                                "load_s": round(s.load_s, 3), "cpu_s": round(s.cpu_s, 3),
-                                "frames_per_s": round(s.frames_per_s, 3)}
-                            for w, s in sorted(self.workers.items())},
+                "workers": {w: s.to_dict() for w, s in sorted(self.workers.items())},
                 "environment": environment_info()}
 
     def markdown(self) -> str:
