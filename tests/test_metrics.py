@@ -99,3 +99,26 @@ def test_bad_labels_are_reported():
         confusion_matrix(np.array([[7]], np.uint8), np.array([[0]], np.uint8), 6)
     with pytest.raises(InputError, match="one shape"):
         confusion_matrix(np.zeros((2, 2), np.uint8), np.zeros((2, 3), np.uint8), 6)
+
+
+def test_merged_accumulators_count_as_one_pass_even_from_read_only_arrays():
+    # Two tiny frames, confusion by hand: frame 1 has (0→0) x2, (1→0), (1→1); frame 2 has
+    # (0→1), (1→1) x2 and one ignored pixel.
+    labels = [np.array([[0, 0], [1, 1]], np.uint8), np.array([[0, 1], [1, 255]], np.uint8)]
+    guesses = [np.array([[0, 0], [0, 1]], np.uint8), np.array([[1, 1], [1, 0]], np.uint8)]
+    parts = []
+    for truth, guess in zip(labels, guesses):
+        part = ConfusionAccumulator(("a", "b"), 255, (2,))
+        part.add(truth, guess)
+        part.full.setflags(write=False)  # as arrays arrive from another process
+        parts.append(part)
+    merged = ConfusionAccumulator(("a", "b"), 255, (2,))
+    for part in parts:
+        merged.merge(part)
+    assert merged.full.tolist() == [[2, 1], [1, 3]] and merged.frames == 2
+    whole = ConfusionAccumulator(("a", "b"), 255, (2,))
+    for truth, guess in zip(labels, guesses):
+        whole.add(truth, guess)
+    assert merged.scores() == whole.scores()
+    with pytest.raises(InputError, match="trimap widths"):
+        merged.merge(ConfusionAccumulator(("a", "b"), 255, (4,)))
