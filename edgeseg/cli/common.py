@@ -87,3 +87,15 @@ def add_depth_image_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-valid-raw", type=int, default=None,
                         help="raw depth values above this are invalid (e.g. 65534: 65535 = "
                              "saturated)")
+
+
+DEFAULT_REAL_SPLITS = "train=0.8,val=0.1,test=0.1"
+
+
+def add_split_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--split`` fractions and ``--seed`` for recorded frames (``edgeseg.data.splits``)."""
+    parser.add_argument("--split", default=DEFAULT_REAL_SPLITS,
+                        help=f"split fractions (default {DEFAULT_REAL_SPLITS}); whole sequences "
+                             "stay in one split, one sequence is cut into contiguous blocks")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the sequence shuffle (default 0)")

@@ -17,7 +17,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--model", type=Path, required=True,
                    help="edgeseg checkpoint (RUN/model.pt, RUN/<stage>/last.pt) or .onnx file")
     p.add_argument("--data", type=Path, required=True, help="dataset folder")
-    p.add_argument("--split", default="test", help="split to evaluate (default test)")
+    p.add_argument("--split", default="test",
+                   help="split to evaluate (default test; 'all': every frame, e.g. of a folder "
+                        "without splits)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--overlays", type=int, default=4, help="frames to draw overlays of (default 4)")
     p.add_argument("--no-crf", action="store_true",

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from edgeseg.cli.common import prepare_out_dir
+from edgeseg.cli.common import add_split_arguments, prepare_out_dir
 from edgeseg.errors import InputError
 
 
@@ -33,6 +33,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
     p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
                    help="metres per raw depth unit, input and output (default 0.001)")
+    add_split_arguments(p)
     p.add_argument("--overwrite", action="store_true",
                    help="allow writing into a folder that already holds files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -41,6 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Extract and print what was kept."""
+    from edgeseg.data.splits import parse_splits
     from edgeseg.robot.extract import ExtractJob, extract_frames
     from edgeseg.robot.source import TopicSelection
 
@@ -51,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
                                            args.camera_info_topic),
                      slop_ms=args.slop_ms, every=args.every, min_motion_m=args.min_motion_m,
                      pose_topic=args.pose_topic, label_topic=args.label_topic,
-                     depth_scale_m=args.depth_scale)
+                     depth_scale_m=args.depth_scale, splits=parse_splits(args.split),
+                     seed=args.seed)
     prepare_out_dir(args.out, args.overwrite)
     summary = extract_frames(job, progress=not args.no_progress and sys.stderr.isatty())
     print(f"extract: kept {summary.frames_kept} of {summary.frames_seen} frames "

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 from edgeseg import __version__
 from edgeseg.cli import (
+    annotate,
     bench,
     encode,
     evaluate,
@@ -26,7 +27,8 @@ from edgeseg.cli import (
 )
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, bench)
+SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, annotate,
+               bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -38,6 +38,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "through this class map YAML (source_classes + map: {ours: theirs}), or "
                         "'voc' for the bundled PASCAL VOC map (thesis § 4.4.1, full weight "
                         "transfer)")
+    p.add_argument("--split", metavar="NAME",
+                   help="the training split (default: the profile's train.train_split); 'all' "
+                        "trains on every frame of a folder without splits, without validation")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                    help="training device (default: CUDA if available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -54,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     if args.resume is not None:
         extra = [flag for flag, value in (("--out", args.out), ("--init", args.init),
                                           ("--class-map", args.class_map),
-                                          ("--data", args.data)) if value is not None]
+                                          ("--data", args.data), ("--split", args.split))
+                 if value is not None]
         extra += ["--set"] if args.overrides else []
         if extra:
             raise InputError(f"--resume: expected no {', '.join(extra)} (a resumed run keeps its "
@@ -73,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
         if args.class_map is not None and args.init is None:
             raise InputError("--class-map: expected --init FILE (the model to transfer from), "
                              "got no --init")
+        if args.split is not None:
+            # After the user's --set, so --split wins; 'all' leaves no frame to validate on.
+            args.overrides = [*args.overrides, f"train.train_split={args.split}"] + (
+                ["train.validate_every=0"] if args.split == "all" else [])
         profile = profile_from_args(args)
         created = not args.out.exists()
         prepare_out_dir(args.out, overwrite=False, require_empty=False)  # emptiness: above

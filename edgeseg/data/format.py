@@ -13,7 +13,9 @@ Layout (``edgeseg synth`` writes it; any folder in this shape can be read)::
 - ``classes``: a list of names, or ``{names: [...], ignore_index: 255, colours: [[r,g,b],...]}``
 - ``depth_scale_m`` (default 0.001), ``intrinsics: {fx, fy, cx, cy[, width, height]}``
 - ``frames``: a list of ``{name, rgb, depth, label, split, ground_plane: [a,b,c,d] | null,
-  timestamp_s: float | null, intrinsics: {...} | null, class_pixels: [n0, n1, ...]}``; when
+  timestamp_s: float | null, intrinsics: {...} | null, class_pixels: [n0, n1, ...],
+  sequence: str | null}`` (``sequence``: the recording a frame came from, which splits keep
+  together; ``edgeseg.data.splits``); when
   missing, frames are the stems found in ``rgb/`` (matched to ``depth/`` and ``label/``).
 - ``splits``: ``{train: [names], val: [...], test: [...]}`` (overrides per-frame ``split``)
 - written by the generator only: ``generator`` (name, version, seed, …), ``scene`` (the
@@ -55,6 +57,7 @@ class FrameRecord:
     timestamp_s: float | None = None
     intrinsics: dict[str, float] | None = None
     class_pixels: tuple[int, ...] | None = None
+    sequence: str | None = None
 
 
 @dataclass(frozen=True)
@@ -84,8 +87,9 @@ class DatasetInfo:
         return list(seen)
 
     def frames_in(self, split: str | None) -> tuple[FrameRecord, ...]:
-        """Frames of ``split`` (None = all); an unknown split is an ``InputError``."""
-        if split is None:
+        """Frames of ``split`` (None or ``"all"`` = every frame, for folders without splits
+        such as ``edgeseg extract``'s); an unknown split is an ``InputError``."""
+        if split is None or (split == "all" and "all" not in self.split_names()):
             return self.frames
         chosen = tuple(f for f in self.frames if f.split == split)
         if not chosen:
@@ -180,7 +184,8 @@ def _read_dataset_info(root: Path) -> DatasetInfo:
                 ground_plane=None if plane is None else tuple(float(v) for v in plane),
                 timestamp_s=None if entry.get("timestamp_s") is None else float(entry["timestamp_s"]),
                 intrinsics=_intrinsics_from(entry.get("intrinsics"), f"{path}: frames[{i}]"),
-                class_pixels=None if pixels is None else tuple(int(v) for v in pixels)))
+                class_pixels=None if pixels is None else tuple(int(v) for v in pixels),
+                sequence=None if entry.get("sequence") is None else str(entry["sequence"])))
     else:
         rgb_dir = root / RGB_DIR
         stems = sorted({p.stem for p in rgb_dir.iterdir() if p.suffix.lower() in RGB_SUFFIXES}) \

@@ -8,7 +8,9 @@ kept frame becomes ``rgb/<name>.png``, ``depth/<name>.png`` (16-bit, ``depth_sca
 ``label/<name>.png``: the labels of a ``label_topic`` message with the colour image's stamp
 (e.g. ground truth, or an earlier ``edgeseg run`` as a pre-annotation), else all 255 =
 ignore (to be annotated). ``dataset.yaml`` lists the frames with their stamps and
-intrinsics (from CameraInfo, or fitted to the organized cloud).
+intrinsics (from CameraInfo, or fitted to the organized cloud), and their splits
+(``splits``: contiguous blocks in time, ``edgeseg.data.splits.assign_sequence_splits``; the
+bag's name is each frame's ``sequence``).
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from edgeseg.data.format import (
     default_colours,
     write_dataset_yaml,
 )
+from edgeseg.data.splits import assign_sequence_splits
 from edgeseg.errors import InputError
 from edgeseg.geometry.camera import fit_intrinsics, points_to_depth
 from edgeseg.io.depth_png import write_depth_png
@@ -61,6 +64,8 @@ class ExtractJob:
     label_topic: str | None = None
     depth_scale_m: float = 0.001
     class_names: Sequence[str] = DEFAULT_CLASSES
+    splits: tuple[tuple[str, float], ...] = (("train", 0.8), ("val", 0.1), ("test", 0.1))
+    seed: int = 0
 
     def __post_init__(self) -> None:
         if self.every is not None and self.min_motion_m is not None:
@@ -188,18 +193,23 @@ def _write_frame(out: Path, synced: SyncedFrame, index: int, labels_by_stamp: di
     atomic_write_png(out / LABEL_DIR / f"{name}.png", labels)
     intrinsics = frame.intrinsics or fit_intrinsics(frame.points)
     return {"name": name, "rgb": f"{RGB_DIR}/{name}.png", "depth": f"{DEPTH_DIR}/{name}.png",
-            "label": f"{LABEL_DIR}/{name}.png", "split": None, "ground_plane": None,
+            "label": f"{LABEL_DIR}/{name}.png", "split": None, "sequence": None, "ground_plane": None,
             "timestamp_s": stamp * 1e-9, "intrinsics": intrinsics.to_dict(),
             "labelled": labelled}
 
 
 def _write_yaml(out: Path, records: list[dict[str, Any]], job: ExtractJob) -> None:
     names = list(job.class_names)
+    sequence = Path(job.bag).stem if Path(job.bag).suffix else Path(job.bag).name
+    splits = assign_sequence_splits([sequence] * len(records), job.splits, job.seed)
+    for record, split in zip(records, splits):
+        record["split"], record["sequence"] = split, sequence
     data = {
         "format": FORMAT_NAME,
         "format_version": FORMAT_VERSION,
         "source": {"bag": str(job.bag), "every": job.every, "min_motion_m": job.min_motion_m,
-                   "label_topic": job.label_topic},
+                   "label_topic": job.label_topic,
+                   "splits": [[n, f] for n, f in job.splits], "seed": job.seed},
         "classes": {"names": names, "ignore_index": IGNORE,
                     "colours": [list(c) for c in default_colours(names)]},
         "depth_scale_m": job.depth_scale_m,

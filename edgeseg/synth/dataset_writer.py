@@ -10,7 +10,6 @@ same seed + scene YAML give byte-identical PNGs and ``dataset.yaml``. Only ``syn
 from __future__ import annotations
 
 import contextlib
-import math
 import multiprocessing
 import os
 import signal
@@ -37,6 +36,7 @@ from edgeseg.data.format import (
     default_colours,
     write_dataset_yaml,
 )
+from edgeseg.data.splits import assign_splits, parse_splits  # noqa: F401 (synth's API)
 from edgeseg.data.statistics import class_frequencies, class_pixel_counts, frequency_table
 from edgeseg.errors import InputError
 from edgeseg.geometry.camera import Intrinsics
@@ -84,42 +84,6 @@ class SynthResult:
     frames_per_s: float
     counts_by_split: dict[str, np.ndarray]
     table: str
-
-
-def parse_splits(text: str) -> tuple[tuple[str, float], ...]:
-    """``"train=0.7,val=0.1,test=0.2"`` → (("train", 0.7), …); fractions must sum to 1."""
-    pairs = []
-    for item in text.split(","):
-        name, sep, value = item.partition("=")
-        try:
-            fraction = float(value)
-        except ValueError:
-            fraction = -1.0
-        if not sep or not name.strip() or not 0.0 <= fraction <= 1.0:
-            raise InputError(f"--split: expected name=fraction pairs like train=0.7,val=0.3, got "
-                             f"{text!r}")
-        pairs.append((name.strip(), fraction))
-    if abs(sum(f for _, f in pairs) - 1.0) > 1e-6 or len({n for n, _ in pairs}) != len(pairs):
-        raise InputError(f"--split: expected distinct names whose fractions sum to 1, got {text!r}")
-    return tuple(pairs)
-
-
-def assign_splits(count: int, splits: tuple[tuple[str, float], ...], seed: int, *,
-                  contiguous: bool) -> list[str]:
-    """The split of each frame: shuffled by ``seed`` (contiguous blocks for sequences, so
-    neighbouring frames do not leak between train and test). Largest-remainder rounding."""
-    raw = [f * count for _, f in splits]
-    sizes = [int(math.floor(r)) for r in raw]
-    for i in sorted(range(len(raw)), key=lambda k: sizes[k] - raw[k])[: count - sum(sizes)]:
-        sizes[i] += 1
-    names = [name for (name, _), size in zip(splits, sizes) for _ in range(size)]
-    if contiguous:
-        return names
-    order = np.random.default_rng(np.random.SeedSequence([seed, 0x5911])).permutation(count)
-    result = [""] * count
-    for position, index in enumerate(order):
-        result[int(index)] = names[position]
-    return result
 
 
 def frame_intrinsics(scene: SceneConfig, width: int, height: int) -> Intrinsics:

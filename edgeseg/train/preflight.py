@@ -17,6 +17,7 @@ from pathlib import Path
 from edgeseg.config.schema import Profile
 from edgeseg.data.format import read_dataset_info
 from edgeseg.data.reader import DatasetReader, read_image_header, validate_dataset
+from edgeseg.data.splits import ALL_FRAMES
 from edgeseg.errors import InputError
 from edgeseg.train.stages import chain_problems
 
@@ -53,10 +54,14 @@ def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Seq
                         f"{info.ignore_index}")
     splits = info.split_names()
     train_records = [f for f in info.frames if f.split == cfg.train_split]
+    if cfg.train_split == ALL_FRAMES and ALL_FRAMES not in splits:
+        train_records = list(info.frames)  # ``--split all``: a folder without splits
     if not train_records:
         problems.append(f"{info.root}: expected frames in the training split {cfg.train_split!r}, "
                         f"got none (splits: {splits or 'none'})")
-    has_val = any(f.split == cfg.val_split for f in info.frames)
+    # Training on every frame leaves none to validate on (the val frames would be trained on).
+    has_val = any(f.split == cfg.val_split for f in info.frames) and \
+        len(train_records) < len(info.frames)
     if cfg.validate_every > 0 and not has_val:
         problems.append(f"{info.root}: train.validate_every {cfg.validate_every} expects frames in "
                         f"the validation split {cfg.val_split!r}, got none (splits: {splits or 'none'}"

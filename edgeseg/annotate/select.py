@@ -1,0 +1,143 @@
+"""``edgeseg select``: the N frames of a folder whose labels would teach the model most.
+
+Each frame is scored by the model's uncertainty (mean normalised softmax entropy; the margin
+breaks ties), then picked greedily, most uncertain first, skipping any frame whose
+embedding (grey + depth thumbnails, ``edgeseg.annotate.uncertainty``) is closer than
+``min_distance`` to one already picked: a near-duplicate teaches little more. The picked
+frames are copied into a new dataset folder (rgb/, depth/, label/, dataset.yaml with their
+entries), ready for ``edgeseg prelabel``; ``select.json`` and ``select.md`` list every
+frame's scores and why it was or was not picked.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from edgeseg import __version__
+from edgeseg.annotate.prelabel import check_frame_files
+from edgeseg.annotate.uncertainty import distance, embedding, open_segmenter, uncertainty
+from edgeseg.atomic import atomic_write_bytes, atomic_write_text
+from edgeseg.data.format import DATASET_FILE, read_dataset_info, write_dataset_yaml
+from edgeseg.data.reader import DatasetReader
+from edgeseg.errors import InputError
+from edgeseg.reports.progress import progress as progress_bar
+
+DEFAULT_MIN_DISTANCE = 0.04
+
+
+@dataclass(frozen=True)
+class SelectSummary:
+    """The frames picked (in pick order), frames scored, seconds taken, the report."""
+
+    picked: tuple[str, ...]
+    scored: int
+    seconds: float
+    report: dict[str, Any]
+
+
+def rank_frames(scores: dict[str, tuple[float, float]], embeddings: dict[str, np.ndarray],
+                count: int, min_distance: float) -> list[dict[str, Any]]:
+    """Every frame with its decision, in ranked order: ``scores`` name → (mean entropy, mean
+    margin), ``embeddings`` name → vector. Picks at most ``count``."""
+    order = sorted(scores, key=lambda n: (-scores[n][0], -scores[n][1], n))
+    picked: list[str] = []
+    rows = []
+    for name in order:
+        nearest = min(((distance(embeddings[name], embeddings[p]), p) for p in picked),
+                       default=(float("inf"), None))
+        if len(picked) >= count:
+            decision = "not needed"
+        elif nearest[0] < min_distance:
+            decision = f"near-duplicate of {nearest[1]}"
+        else:
+            decision = "picked"
+            picked.append(name)
+        rows.append({"name": name, "mean_entropy": round(scores[name][0], 6),
+                     "mean_margin": round(scores[name][1], 6),
+                     "nearest_picked": nearest[1],
+                     "nearest_distance": None if nearest[1] is None else round(nearest[0], 6),
+                     "decision": decision})
+    return rows
+
+
+def _subset_yaml(frames: Path, names: list[str]) -> dict[str, Any]:
+    """dataset.yaml of ``frames`` with only the frames ``names`` (their entries unchanged)."""
+    info = read_dataset_info(frames)
+    data = yaml.safe_load((frames / DATASET_FILE).read_text(encoding="utf-8"))
+    keep = set(names)
+    if data.get("frames") is None:
+        data["frames"] = [{"name": r.name, "rgb": r.rgb, "depth": r.depth, "label": r.label,
+                           "split": r.split} for r in info.frames]
+    data["frames"] = [f for f in data["frames"] if str(f["name"]) in keep]
+    if isinstance(data.get("splits"), dict):
+        data["splits"] = {k: [n for n in v or [] if str(n) in keep] for k, v in data["splits"].items()}
+    for key in ("class_pixels", "class_frequencies"):  # of the whole folder: no longer true
+        data.pop(key, None)
+    data.setdefault("source", {})
+    if isinstance(data["source"], dict):
+        data["source"] = {**data["source"], "selected_from": str(Path(frames).resolve())}
+    return data
+
+
+def _markdown(report: dict[str, Any]) -> str:
+    lines = [f"# edgeseg select: {len(report['picked'])} of {report['frames_scored']} frames",
+             "", f"Model `{report['model']}`, frames `{report['frames']}`, min distance "
+             f"{report['min_distance']}.", "",
+             "| rank | frame | mean entropy | mean margin | nearest picked | distance | decision |",
+             "|---:|---|---:|---:|---|---:|---|"]
+    for rank, row in enumerate(report["ranking"], start=1):
+        dist = "" if row["nearest_distance"] is None else f"{row['nearest_distance']:.4f}"
+        lines.append(f"| {rank} | {row['name']} | {row['mean_entropy']:.4f} | "
+                     f"{row['mean_margin']:.4f} | {row['nearest_picked'] or ''} | {dist} | "
+                     f"{row['decision']} |")
+    return "\n".join(lines) + "\n"
+
+
+def select_frames(frames: Path, model: Path, count: int, out: Path, *,
+                  min_distance: float = DEFAULT_MIN_DISTANCE, split: str | None = None,
+                  threads: int | None = None, progress: bool = False) -> SelectSummary:
+    """Score ``frames`` (a dataset folder) with the ONNX ``model`` and copy the ``count``
+    picked frames into ``out`` (an existing, writable folder); see the module docstring."""
+    if count < 1:
+        raise InputError(f"--count: expected at least 1, got {count}")
+    if not 0.0 <= min_distance <= 1.0:
+        raise InputError(f"--min-distance: expected a number in [0, 1], got {min_distance}")
+    check_frame_files(frames, split)
+    segmenter = open_segmenter(model, threads)
+    reader = DatasetReader(frames, split=split, validate=False)
+    start = time.perf_counter()
+    scores: dict[str, tuple[float, float]] = {}
+    embeddings: dict[str, np.ndarray] = {}
+    for index in progress_bar(range(len(reader)), enabled=progress, desc="select", unit="frame"):
+        frame = reader[index]
+        result = segmenter(frame)
+        assert result.probabilities is not None and frame.rgb is not None
+        score = uncertainty(result.probabilities)
+        scores[frame.name] = (score.mean_entropy, score.mean_margin)
+        embeddings[frame.name] = embedding(frame.rgb, frame.points[..., 2])
+    ranking = rank_frames(scores, embeddings, count, min_distance)
+    picked = [row["name"] for row in ranking if row["decision"] == "picked"]
+    root = reader.info.root
+    for record in reader.records:
+        if record.name in picked:
+            for rel in (record.rgb, record.depth, record.label):
+                if (root / rel).is_file():
+                    atomic_write_bytes(out / rel, (root / rel).read_bytes())
+    write_dataset_yaml(out, _subset_yaml(root, picked))
+    seconds = time.perf_counter() - start
+    report = {"schema": "edgeseg-select/1", "edgeseg_version": __version__,
+              "python": platform.python_version(), "machine": platform.machine(),
+              "threads": threads, "frames": str(root), "model": str(model), "split": split,
+              "count": count, "min_distance": min_distance, "frames_scored": len(scores),
+              "seconds": round(seconds, 3), "picked": picked, "ranking": ranking}
+    atomic_write_text(out / "select.json", json.dumps(report, indent=2) + "\n")
+    atomic_write_text(out / "select.md", _markdown(report))
+    return SelectSummary(tuple(picked), len(scores), seconds, report)
