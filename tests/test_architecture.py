@@ -43,6 +43,9 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
                               "edgeseg.compress", "edgeseg.synth", "edgeseg.evaluation",
                               "edgeseg.benchmarks", "edgeseg.data.torch_dataset",
                               "edgeseg.data.augment"),
+    "edgeseg.annotate": HEAVY + ("edgeseg.model", "edgeseg.train", "edgeseg.export",
+                                 "edgeseg.compress", "edgeseg.synth", "edgeseg.evaluation",
+                                 "edgeseg.benchmarks"),
     "edgeseg.scenes": HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth"),
     **{basic: HEAVY + STAGES_AFTER_PREPROCESS + ("edgeseg.data", "edgeseg.synth",
                                                  "edgeseg.preprocess", "edgeseg.scenes")

@@ -3,7 +3,8 @@
 Each image of the export is matched by name to a frame of the frames folder it was made
 from (``prelabel.yaml`` names it, or ``frames``), its layers are painted in order (class
 names mapped by name to the frames' classes, ``unlabelled`` = ignore), and the frame's
-colour and depth images, intrinsics, timestamp, ground plane and sequence are carried over.
+colour and depth images, intrinsics, timestamp, ground plane (else the one the pre-labels
+were made with, from ``prelabel.yaml``) and sequence are carried over.
 Images without any label are listed and skipped. Everything is read and checked before the
 first file is written — an unknown class name, an image of no frame, a missing file, a
 corrupt file or a mask of the wrong size is one ``InputError`` naming the file, and nothing
@@ -22,7 +23,7 @@ import numpy as np
 
 from edgeseg.annotate.annotations import LabelledImage, Layer
 from edgeseg.annotate.formats import read_annotations
-from edgeseg.annotate.prelabel import manifest_frames
+from edgeseg.annotate.prelabel import read_manifest
 from edgeseg.annotate.regions import UNLABELLED, paint_shape
 from edgeseg.atomic import atomic_write_bytes
 from edgeseg.data.format import (
@@ -106,7 +107,8 @@ def _check_names(images: list[LabelledImage], class_names: tuple[str, ...]) -> N
 @dataclass(frozen=True)
 class ImportPlan:
     """A checked import, ready to write: the frames folder, the encoded label PNG of each
-    labelled frame, the frames without a label, and what ``dataset.yaml`` records."""
+    labelled frame, the frames without a label, what ``dataset.yaml`` records, and the
+    ground planes the pre-labels were made with (for frames that have none)."""
 
     info: DatasetInfo
     encoded: dict[str, bytes]
@@ -115,6 +117,7 @@ class ImportPlan:
     fmt: str
     splits: tuple[tuple[str, float], ...]
     seed: int
+    planes: dict[str, list[float]]
 
 
 def import_labels(export: Path, fmt: str, out: Path, *, frames: Path | None = None,
@@ -132,7 +135,8 @@ def plan_import(export: Path, fmt: str, *, frames: Path | None = None,
                                                           ("test", 0.1)),
                 seed: int = 0, rename: Mapping[str, str] | None = None) -> ImportPlan:
     """Read and check everything an import needs, writing nothing; see the module docstring."""
-    frames = frames if frames is not None else manifest_frames(export)
+    named, planes = read_manifest(export)
+    frames = frames if frames is not None else named
     if frames is None:
         raise InputError(f"--frames: expected the frames folder {export} was made from (its "
                          "prelabel.yaml names it when it is a prelabel folder), got none")
@@ -170,7 +174,7 @@ def plan_import(export: Path, fmt: str, *, frames: Path | None = None,
     if not encoded:
         raise InputError(f"{export}: expected at least one labelled image, got none "
                          f"({len(unlabelled)} without labels)")
-    return ImportPlan(info, encoded, tuple(unlabelled), export, fmt, splits, seed)
+    return ImportPlan(info, encoded, tuple(unlabelled), export, fmt, splits, seed, planes)
 
 
 def write_import(plan: ImportPlan, out: Path) -> ImportSummary:
@@ -188,7 +192,7 @@ def write_import(plan: ImportPlan, out: Path) -> ImportSummary:
         atomic_write_bytes(out / label, encoded[record.name])
         entries.append({"name": record.name, "rgb": rgb, "depth": depth, "label": label,
                         "split": split, "sequence": record.sequence or DEFAULT_SEQUENCE,
-                        "ground_plane": None if record.ground_plane is None
+                        "ground_plane": plan.planes.get(record.name) if record.ground_plane is None
                         else list(record.ground_plane),
                         "timestamp_s": record.timestamp_s,
                         "intrinsics": record.intrinsics or info.intrinsics})

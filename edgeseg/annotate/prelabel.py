@@ -6,7 +6,8 @@ Output folder::
     OUT/masks/<name>.png    the model's labels, uint8 class indices (255 = unlabelled)
     OUT/<format files>      annotations.xml (cvat), annotations.json (coco), images/<name>.json
                             (labelme), tasks.json + label_config.xml (label-studio)
-    OUT/prelabel.yaml       the frames folder, model, format, classes and per-frame uncertainty
+    OUT/prelabel.yaml       the frames folder, model, format, classes, and per frame the
+                            uncertainty and the ground plane the model used
 
 ``edgeseg import-labels OUT --format …`` finds the frames again through ``prelabel.yaml``.
 """
@@ -55,13 +56,13 @@ def check_frame_files(frames: Path, split: str | None) -> None:
 
 def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: str | None = None,
                     threads: int | None = None, image_url_prefix: str | None = None,
-                    progress: bool = False) -> PrelabelSummary:
+                    ground_profile: str | None = None, progress: bool = False) -> PrelabelSummary:
     """Segment every frame of ``frames`` (a dataset folder; ``split`` None = all) with the
     ONNX ``model`` and write the results to ``out`` (an existing, writable folder) in
     format ``fmt``."""
     check_format(fmt)
     check_frame_files(frames, split)
-    segmenter = open_segmenter(model, threads)
+    segmenter = open_segmenter(model, threads, ground_profile)
     reader = DatasetReader(frames, split=split, validate=False)
     info = reader.info
     if tuple(segmenter.class_names) != info.class_names:
@@ -84,6 +85,9 @@ def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: st
         entries.append({"name": record.name, "image": image_rel, "mask": mask_rel,
                         "mean_entropy": round(score.mean_entropy, 6),
                         "mean_margin": round(score.mean_margin, 6),
+                        # The plane the labels were made with: import-labels records it for
+                        # frames without one, so training and eval see the same heights.
+                        "ground_plane": [float(v) for v in result.plane.coefficients],
                         "class_pixels": np.bincount(result.labels.reshape(-1),
                                                     minlength=info.num_classes)[
                                                         : info.num_classes].tolist()})
@@ -96,17 +100,19 @@ def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: st
     return PrelabelSummary(len(images), tuple(written), time.perf_counter() - start)
 
 
-def manifest_frames(export: Path) -> Path | None:
-    """The frames folder a ``prelabel`` output names in its ``prelabel.yaml`` (None without one)."""
+def read_manifest(export: Path) -> tuple[Path | None, dict[str, list[float]]]:
+    """The frames folder a ``prelabel`` output names in its ``prelabel.yaml`` and the ground
+    plane of each frame (None and {} without one)."""
     folder = export if export.is_dir() else export.parent
     path = folder / MANIFEST
     if not path.is_file():
-        return None
+        return None, {}
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise InputError(f"{path}: expected the YAML prelabel wrote, got {err}") from None
     if not isinstance(data, dict) or not isinstance(data.get("frames"), str):
         raise InputError(f"{path}: expected frames: <folder>, got {data!r:.80}")
-    return Path(data["frames"])
-
+    planes = {str(e["name"]): e["ground_plane"] for e in data.get("images") or []
+              if isinstance(e, dict) and "name" in e and e.get("ground_plane") is not None}
+    return Path(data["frames"]), planes

@@ -103,7 +103,8 @@ def _markdown(report: dict[str, Any]) -> str:
 
 def select_frames(frames: Path, model: Path, count: int, out: Path, *,
                   min_distance: float = DEFAULT_MIN_DISTANCE, split: str | None = None,
-                  threads: int | None = None, progress: bool = False) -> SelectSummary:
+                  threads: int | None = None, ground_profile: str | None = None,
+                  progress: bool = False) -> SelectSummary:
     """Score ``frames`` (a dataset folder) with the ONNX ``model`` and copy the ``count``
     picked frames into ``out`` (an existing, writable folder); see the module docstring."""
     if count < 1:
@@ -111,7 +112,7 @@ def select_frames(frames: Path, model: Path, count: int, out: Path, *,
     if not 0.0 <= min_distance <= 1.0:
         raise InputError(f"--min-distance: expected a number in [0, 1], got {min_distance}")
     check_frame_files(frames, split)
-    segmenter = open_segmenter(model, threads)
+    segmenter = open_segmenter(model, threads, ground_profile)
     reader = DatasetReader(frames, split=split, validate=False)
     start = time.perf_counter()
     scores: dict[str, tuple[float, float]] = {}

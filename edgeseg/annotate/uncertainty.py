@@ -23,11 +23,14 @@ class Uncertainty:
     mean_margin: float
 
 
-def open_segmenter(model: Path, threads: int | None) -> Any:
+def open_segmenter(model: Path, threads: int | None, ground_profile: str | None = None) -> Any:
     """The runtime ``Segmenter`` of an ONNX file, returning probabilities, one plane fit per
-    frame (frames of a folder are not a sequence); an ``InputError`` naming ``--model``."""
+    frame (frames of a folder are not a sequence; a frame's recorded plane wins), with the
+    ground-plane prior of ``ground_profile`` (a profile name or path, e.g. ``mosd`` for a
+    table-top rig; None: the model's); an ``InputError`` naming ``--model``."""
+    from edgeseg.config import load_profile
+    from edgeseg.robot.segment import onnx_segmenter
     from edgeseg.runtime.config import RuntimeConfig
-    from edgeseg.runtime.segmenter import Segmenter
 
     if not (Path(model).is_file() and Path(model).suffix.lower() == ".onnx"):
         raise InputError(f"--model: expected an ONNX file (edgeseg export writes one from a "
@@ -36,8 +39,9 @@ def open_segmenter(model: Path, threads: int | None) -> Any:
         raise InputError(f"--threads: expected at least 1, got {threads}")
     config = RuntimeConfig(engine="onnxruntime", threads=threads, plane_policy="per_frame",
                            probabilities=True)
+    ground = load_profile(ground_profile).ground if ground_profile else None
     try:
-        return Segmenter.from_onnx(model, config)
+        return onnx_segmenter(model, ground=ground, config=config)
     except EdgesegError as err:
         raise type(err)(f"--model {model}: {err}") from None
 

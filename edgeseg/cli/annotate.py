@@ -36,6 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "thumbnails, 0..1) to a picked one (default 0.04)")
     p.add_argument("--split", default=None, help="score only this split (default: all frames)")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder (new or empty)")
+    p.add_argument("--ground-profile", default=None, metavar="PROFILE",
+                   help="take the ground-plane prior from this profile (e.g. mosd for a table-top "
+                        "rig; default: the model's)")
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
     p.add_argument("--overwrite", action="store_true", help="allow a folder that holds files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -56,6 +59,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--image-url-prefix", default=None,
                    help="label-studio: prefix of each task's image URL (default "
                         "/data/local-files/?d=, Label Studio's local file serving)")
+    p.add_argument("--ground-profile", default=None, metavar="PROFILE",
+                   help="take the ground-plane prior from this profile (e.g. mosd for a table-top "
+                        "rig; default: the model's)")
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
     p.add_argument("--overwrite", action="store_true", help="allow a folder that holds files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -90,6 +96,7 @@ def run_select(args: argparse.Namespace) -> int:
     summary = select_frames(args.frames, model, args.count, args.out,
                             min_distance=DEFAULT_MIN_DISTANCE if args.min_distance is None
                             else args.min_distance, split=args.split, threads=args.threads,
+                            ground_profile=args.ground_profile,
                             progress=not args.no_progress and sys.stderr.isatty())
     print(f"select: picked {len(summary.picked)} of {summary.scored} frames in "
           f"{summary.seconds:.1f} s: {', '.join(summary.picked)}; wrote {args.out} "
@@ -108,6 +115,7 @@ def run_prelabel(args: argparse.Namespace) -> int:
     prepare_out_dir(args.out, args.overwrite)
     summary = prelabel_frames(args.frames, model, args.format, args.out, split=args.split,
                               threads=args.threads, image_url_prefix=args.image_url_prefix,
+                              ground_profile=args.ground_profile,
                               progress=not args.no_progress and sys.stderr.isatty())
     print(f"prelabel: {summary.frames} frame(s) in {summary.seconds:.1f} s as {args.format}; wrote "
           f"{len(summary.files)} files to {args.out} (edit them, then: edgeseg import-labels "
