@@ -116,3 +116,44 @@ def test_bag_to_fine_tuned_model(tmp_path, capsys):
                  "--set", "train.crf.iterations=1", "--set", "train.crop_size=[128,96]",
                  "--set", "train.checkpoint_every=0", "--no-progress"]) == 0
     assert (run / "model.pt").is_file()
+
+
+def test_own_class_list_through_a_class_map(tmp_path, capsys):
+    # A team without forklifts and markers: its frames have four classes; the default model
+    # pre-labels them by name (its forklift / marker pixels left unlabelled) and fine-tunes
+    # into the four through --class-map.
+    classes = ["ground", "pallet", "person", "void"]
+    bag = tmp_path / "seq"
+    write_mosd_bag(bag, 2)
+    frames = tmp_path / "frames"
+    assert main(["extract", "--bag", str(bag), "--out", str(frames), "--classes",
+                 ",".join(classes), "--split", "train=1.0", "--no-progress"]) == 0
+    pre = tmp_path / "pre"
+    assert main(["prelabel", str(frames), "--format", "labelme", "--out", str(pre),
+                 "--ground-profile", "mosd", "--threads", "1", "--no-progress"]) == 0
+    masks = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in sorted((pre / "masks").glob("*"))]
+    assert set(np.unique(np.stack(masks)).tolist()) <= {0, 1, 2, 3, 255}
+    truth = mosd_ground_truth()
+    lut = np.array([classes.index(CLASSES[v]) if v < 6 and CLASSES[v] in classes else 255
+                    for v in range(256)], np.uint8)
+    write_annotations("labelme", pre, [PrelabelImage(n, f"images/{n}.png", lut[truth[i % 2]])
+                                       for i, n in enumerate(["000000", "000001"])],
+                      classes, [(0, 0, 0)] * 4, 255)
+    dataset = tmp_path / "dataset"
+    assert main(["import-labels", str(pre), "--format", "labelme", "--out", str(dataset)]) == 0
+    assert _yaml(dataset)["classes"]["names"] == classes
+    class_map = tmp_path / "map.yaml"
+    class_map.write_text(yaml.safe_dump({"source_classes": list(CLASSES),
+                                         "map": {c: c for c in classes}}))
+    run = tmp_path / "run"
+    assert main(["train", "--profile", "finetune", "--init", str(PRETRAINED / "edge_rgbh_crf.pt"),
+                 "--class-map", str(class_map), "--data", str(dataset), "--split", "all",
+                 "--out", str(run), "--set", f"classes.names={classes}",
+                 "--set", "balance.method=none", "--set", "augment.cut_paste_classes=[pallet,person]",
+                 "--set", "train.crf.iterations=1", "--set", "train.crop_size=[128,96]",
+                 "--set", "train.checkpoint_every=0", "--no-progress"]) == 0, capsys.readouterr().err
+    import torch
+
+    stored = torch.load(run / "model.pt", weights_only=True, map_location="cpu")
+    assert stored["profile"]["classes"]["names"] == classes
+    assert "full weight transfer through class map" in capsys.readouterr().out

@@ -59,15 +59,22 @@ def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: st
                     ground_profile: str | None = None, progress: bool = False) -> PrelabelSummary:
     """Segment every frame of ``frames`` (a dataset folder; ``split`` None = all) with the
     ONNX ``model`` and write the results to ``out`` (an existing, writable folder) in
-    format ``fmt``."""
+    format ``fmt``. The model's classes are mapped by name to the frames' classes; pixels of
+    a class the frames do not have are left unlabelled."""
     check_format(fmt)
     check_frame_files(frames, split)
     segmenter = open_segmenter(model, threads, ground_profile)
     reader = DatasetReader(frames, split=split, validate=False)
     info = reader.info
-    if tuple(segmenter.class_names) != info.class_names:
-        raise InputError(f"--model: expected a model of the frames' classes {list(info.class_names)}, "
-                         f"got {list(segmenter.class_names)}")
+    # The model's classes by name onto the frames' (a robot's own class list may differ):
+    # what the model knows but the frames do not is left unlabelled for the annotator.
+    to_frames = np.full(256, info.ignore_index, np.uint8)
+    for index, name in enumerate(segmenter.class_names):
+        if name in info.class_names:
+            to_frames[index] = info.class_names.index(name)
+    if not any(name in info.class_names for name in segmenter.class_names):
+        raise InputError(f"--model: expected a model sharing class names with the frames "
+                         f"{list(info.class_names)}, got {list(segmenter.class_names)}")
     start = time.perf_counter()
     images: list[PrelabelImage] = []
     entries = []
@@ -76,11 +83,12 @@ def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: st
         record = reader.records[index]
         result = segmenter(reader[index])
         assert result.probabilities is not None
+        labels = to_frames[result.labels]
         image_rel = f"{IMAGES_DIR}/{record.name}{Path(record.rgb).suffix.lower()}"
         mask_rel = f"{MASKS_DIR}/{record.name}.png"
         written.append(atomic_write_bytes(out / image_rel, (info.root / record.rgb).read_bytes()))
-        written.append(atomic_write_png(out / mask_rel, result.labels))
-        images.append(PrelabelImage(record.name, image_rel, result.labels))
+        written.append(atomic_write_png(out / mask_rel, labels))
+        images.append(PrelabelImage(record.name, image_rel, labels))
         score = uncertainty(result.probabilities)
         entries.append({"name": record.name, "image": image_rel, "mask": mask_rel,
                         "mean_entropy": round(score.mean_entropy, 6),
@@ -88,7 +96,7 @@ def prelabel_frames(frames: Path, model: Path, fmt: str, out: Path, *, split: st
                         # The plane the labels were made with: import-labels records it for
                         # frames without one, so training and eval see the same heights.
                         "ground_plane": [float(v) for v in result.plane.coefficients],
-                        "class_pixels": np.bincount(result.labels.reshape(-1),
+                        "class_pixels": np.bincount(labels.reshape(-1),
                                                     minlength=info.num_classes)[
                                                         : info.num_classes].tolist()})
     written += write_annotations(fmt, out, images, info.class_names, info.class_colours,

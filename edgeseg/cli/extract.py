@@ -33,11 +33,24 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
     p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
                    help="metres per raw depth unit, input and output (default 0.001)")
+    p.add_argument("--classes", default=None, metavar="A,B,…",
+                   help="class names of the dataset (default: the default model's six); "
+                        "labels from --label-topic index into them")
     add_split_arguments(p)
     p.add_argument("--overwrite", action="store_true",
                    help="allow writing into a folder that already holds files")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
+
+
+def _classes(text: str | None) -> dict[str, tuple[str, ...]]:
+    if text is None:
+        return {}
+    names = tuple(n.strip() for n in text.split(","))
+    if len(names) < 2 or not all(names) or len(set(names)) != len(names):
+        raise InputError(f"--classes: expected at least 2 distinct comma-separated names, got "
+                         f"{text!r}")
+    return {"class_names": names}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -54,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                      slop_ms=args.slop_ms, every=args.every, min_motion_m=args.min_motion_m,
                      pose_topic=args.pose_topic, label_topic=args.label_topic,
                      depth_scale_m=args.depth_scale, splits=parse_splits(args.split),
-                     seed=args.seed)
+                     seed=args.seed, **_classes(args.classes))
     prepare_out_dir(args.out, args.overwrite)
     summary = extract_frames(job, progress=not args.no_progress and sys.stderr.isatty())
     print(f"extract: kept {summary.frames_kept} of {summary.frames_seen} frames "
