@@ -66,6 +66,7 @@ def test_fixture_has_what_it_claims():
                          ids=["hand", "noise0", "noise1", "one-class", "all-unlabelled"])
 def test_shapes_paint_back_the_labels(labels):
     shapes = labels_to_shapes(labels, NAMES, IGNORE)
+    assert all(len(s.points) >= 3 for s in shapes)  # what CVAT, LabelMe, Datumaro accept
     np.testing.assert_array_equal(shapes_to_labels(shapes, labels.shape, VALUE_OF, IGNORE), labels)
 
 
@@ -126,8 +127,7 @@ def test_cvat_file_is_cvat_for_images(tmp_path):
     assert root.find("version").text == "1.1"
     assert [n.text for n in root.iter("name")][1:] == [*NAMES, UNLABELLED]
     image = root.find("image")
-    assert (image.get("name"), image.get("width"), image.get("height")) == ("images/000007.png",
-                                                                           "56", "40")
+    assert (image.get("name"), image.get("width"), image.get("height")) == ("000007.png", "56", "40")
     polygons = image.findall("polygon")
     assert [int(p.get("z_order")) for p in polygons] == list(range(len(polygons)))
     # CVAT's origin is the top-left pixel's corner: a pixel-centre vertex ends in .5.

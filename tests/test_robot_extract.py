@@ -128,3 +128,21 @@ def test_extract_by_camera_motion_and_unlabelled_frames(sequence_bag, tmp_path, 
     err = capsys.readouterr().err.strip()
     assert code == 2 and err == "edgeseg extract: error: --every: expected at least 1, got 0"
     assert not (tmp_path / "x").exists()  # checked before anything is written
+
+
+def test_extracted_labelled_frames_evaluate_without_editing_dataset_yaml(sequence_bag, tmp_path,
+                                                                         capsys):
+    # Issue 24's first report: extract wrote split: null, and eval found no frames.
+    path, _ = sequence_bag
+    out = tmp_path / "data"
+    assert main(["extract", "--bag", str(path), "--out", str(out), "--every", "1",
+                 "--label-topic", "/camera/labels", *TOPICS, "--split",
+                 "train=0.5,val=0.17,test=0.33", "--no-progress"]) == 0
+    info = DatasetReader(out).info
+    # 6 frames of one recording: contiguous blocks 3 / 1 / 2 (largest remainder, by hand).
+    assert [f.split for f in info.frames] == ["train"] * 3 + ["val"] + ["test"] * 2
+    assert {f.sequence for f in info.frames} == {"seq"}
+    for split, frames in (("test", 2), ("all", 6)):
+        assert main(["eval", "--model", str(MODEL), "--data", str(out), "--split", split,
+                     "--out", str(tmp_path / split), "--overlays", "0", "--no-progress"]) == 0
+        assert f"eval: {frames} frame(s) of {split!r}" in capsys.readouterr().out

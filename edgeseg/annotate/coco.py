@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
@@ -52,7 +52,9 @@ def write_coco(out: Path, images: Sequence[PrelabelImage], class_names: Sequence
     image_entries, annotations = [], []
     for image_id, image in enumerate(images, start=1):
         h, w = image.labels.shape
-        image_entries.append({"id": image_id, "file_name": image.image, "width": w, "height": h})
+        # file_name relative to the images folder, as COCO tools (and CVAT) expect.
+        image_entries.append({"id": image_id, "file_name": PurePosixPath(image.image).name,
+                              "width": w, "height": h})
         for value in range(len(class_names)):
             count, components = cv2.connectedComponents((image.labels == value).astype(np.uint8),
                                                         connectivity=8)

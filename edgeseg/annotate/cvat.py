@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
@@ -49,8 +49,9 @@ def write_cvat(out: Path, images: Sequence[PrelabelImage], class_names: Sequence
         ET.SubElement(label, "attributes")
     for index, image in enumerate(images):
         h, w = image.labels.shape
-        node = ET.SubElement(root, "image", id=str(index), name=image.image, width=str(w),
-                             height=str(h))
+        # The task's image names: a task made from images/* knows them by file name.
+        node = ET.SubElement(root, "image", id=str(index), name=PurePosixPath(image.image).name,
+                             width=str(w), height=str(h))
         for z, shape in enumerate(labels_to_shapes(image.labels, class_names, ignore_index)):
             points = ";".join(f"{rounded(x + _PIXEL_ORIGIN)},{rounded(y + _PIXEL_ORIGIN)}"
                               for x, y in shape.points)

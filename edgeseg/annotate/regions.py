@@ -32,7 +32,8 @@ _MAX_CORRECTION_ROUNDS = 8
 @dataclass(frozen=True)
 class Shape:
     """One polygon of one class. label: a class name or ``UNLABELLED``; points: float64
-    (N, 2) x, y pixel-centre coordinates (N ≥ 1; 1 or 2 points paint a dot or a line)."""
+    (N, 2) x, y pixel-centre coordinates (N ≥ 1; polygons with repeated vertices paint a
+    dot or a line)."""
 
     label: str
     points: np.ndarray
@@ -67,6 +68,17 @@ def _outer_contours(mask: np.ndarray) -> list[np.ndarray]:
     return [c.reshape(-1, 2) for c, h in zip(contours, hierarchy[0]) if h[3] == -1]
 
 
+def _polygon(contour: np.ndarray) -> np.ndarray:
+    """float64 (N ≥ 3, 2) vertices: CVAT, LabelMe and Datumaro refuse polygons of fewer than
+    three points, so a one-pixel region or a one-pixel-wide line repeats its vertices."""
+    points = contour.astype(np.float64)
+    if len(points) == 1:
+        return np.repeat(points, 3, axis=0)
+    if len(points) == 2:
+        return np.concatenate([points, points[:1]])
+    return points
+
+
 def _painted_area(points: np.ndarray, size: tuple[int, int]) -> int:
     canvas = np.zeros(size, np.uint8)
     paint_shape(canvas, points, 1)
@@ -78,7 +90,7 @@ def _region_shapes(labels: np.ndarray, where: np.ndarray, names: Mapping[int, st
     found = []
     for value in np.unique(labels[where]):
         for contour in _outer_contours(where & (labels == value)):
-            points = contour.astype(np.float64)
+            points = _polygon(contour)
             found.append((_painted_area(points, labels.shape), Shape(names[int(value)], points)))
     found.sort(key=lambda item: -item[0])
     return [shape for _, shape in found]
@@ -113,5 +125,5 @@ def labels_to_shapes(labels: np.ndarray, class_names: Sequence[str],
         shapes += _region_shapes(labels, wrong, names)
     wrong = shapes_to_labels(shapes, labels.shape, value_of, ignore_index) != labels
     for y, x in zip(*np.nonzero(wrong)):  # the last resort: one dot per pixel
-        shapes.append(Shape(names[int(labels[y, x])], np.array([[x, y]], np.float64)))
+        shapes.append(Shape(names[int(labels[y, x])], np.array([[x, y]] * 3, np.float64)))
     return shapes
