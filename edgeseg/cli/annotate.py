@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from edgeseg.cli.common import add_split_arguments, prepare_out_dir
+from edgeseg.cli.common import add_ground_profile_argument, add_split_arguments, prepare_out_dir
 from edgeseg.errors import InputError
 
 FORMAT_CHOICES = ("cvat", "coco", "labelme", "label-studio")
@@ -17,6 +17,14 @@ def _default_model() -> Path:
     from edgeseg.pretrained import default_model_path
 
     return Path(default_model_path("runtime"))
+
+
+def _add_runtime_arguments(p: argparse.ArgumentParser) -> None:
+    """What select and prelabel share: the model's rig, threads, the output folder, progress."""
+    add_ground_profile_argument(p)
+    p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
+    p.add_argument("--overwrite", action="store_true", help="allow a folder that holds files")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -36,12 +44,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "thumbnails, 0..1) to a picked one (default 0.04)")
     p.add_argument("--split", default=None, help="score only this split (default: all frames)")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder (new or empty)")
-    p.add_argument("--ground-profile", default=None, metavar="PROFILE",
-                   help="take the ground-plane prior from this profile (e.g. mosd for a table-top "
-                        "rig; default: the model's)")
-    p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
-    p.add_argument("--overwrite", action="store_true", help="allow a folder that holds files")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_runtime_arguments(p)
     p.set_defaults(run=run_select)
 
     p = sub.add_parser(
@@ -59,12 +62,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--image-url-prefix", default=None,
                    help="label-studio: prefix of each task's image URL (default "
                         "/data/local-files/?d=, Label Studio's local file serving)")
-    p.add_argument("--ground-profile", default=None, metavar="PROFILE",
-                   help="take the ground-plane prior from this profile (e.g. mosd for a table-top "
-                        "rig; default: the model's)")
-    p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
-    p.add_argument("--overwrite", action="store_true", help="allow a folder that holds files")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_runtime_arguments(p)
     p.set_defaults(run=run_prelabel)
 
     p = sub.add_parser(

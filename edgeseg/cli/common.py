@@ -99,3 +99,10 @@ def add_split_arguments(parser: argparse.ArgumentParser) -> None:
                              "stay in one split, one sequence is cut into contiguous blocks")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the sequence shuffle (default 0)")
+
+
+def add_ground_profile_argument(parser: argparse.ArgumentParser) -> None:
+    """``--ground-profile``: the ground-plane prior of another profile (a rig unlike the model's)."""
+    parser.add_argument("--ground-profile", default=None, metavar="PROFILE",
+                        help="take the ground-plane prior from this profile (e.g. mosd for a "
+                             "table-top rig; default: the model's)")

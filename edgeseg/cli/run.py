@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from edgeseg.cli.common import add_ground_profile_argument
 from edgeseg.errors import InputError
 
 
@@ -37,9 +38,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prefix", default="/edgeseg", help="output topic prefix (default /edgeseg)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default=None,
                    help="ROS 2 output storage (default: like the input)")
-    p.add_argument("--ground-profile", default=None, metavar="PROFILE",
-                   help="take the ground-plane prior from this profile (e.g. mosd for a table-top "
-                        "rig; default: the model's)")
+    add_ground_profile_argument(p)
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime threads")
     p.add_argument("--overwrite", action="store_true", help="replace an existing output bag")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
