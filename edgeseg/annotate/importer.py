@@ -172,8 +172,10 @@ def plan_import(export: Path, fmt: str, *, frames: Path | None = None,
         assert ok
         encoded[image.name] = png.tobytes()
     if not encoded:
+        hint = ("; tasks.json holds the pre-labels as predictions: import the project's JSON "
+                "export" if fmt == "label-studio" else "")
         raise InputError(f"{export}: expected at least one labelled image, got none "
-                         f"({len(unlabelled)} without labels)")
+                         f"({len(unlabelled)} without labels{hint})")
     return ImportPlan(info, encoded, tuple(unlabelled), export, fmt, splits, seed, planes)
 
 
