@@ -1,7 +1,8 @@
 """Masks → each annotation format → import: the same label image back (every class, holes,
 touching regions, one-pixel regions, unlabelled pixels), and the files read the same by
-independent readers (PIL's polygon fill, which LabelMe's ``shape_to_mask`` uses; pycocotools'
-COCO API)."""
+independent readers (PIL's polygon fill, which LabelMe's ``shape_to_mask`` uses, for LabelMe;
+pycocotools' polygon fill and COCO API, which Datumaro and CVAT use, for CVAT, Label Studio
+and COCO)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from PIL import Image, ImageDraw
 from edgeseg.annotate.annotations import FORMATS, PrelabelImage
 from edgeseg.annotate.formats import read_annotations, write_annotations
 from edgeseg.annotate.importer import paint_image
-from edgeseg.annotate.regions import UNLABELLED, labels_to_shapes, shapes_to_labels
+from edgeseg.annotate.regions import UNLABELLED, Shape, labels_to_shapes, shapes_to_labels
 
 pytest.importorskip("pycocotools")
 # pycocotools 2.0.11 calls np.array(copy=False) on numpy 2 (harmless; its own warning).
@@ -61,27 +62,48 @@ def test_fixture_has_what_it_claims():
     assert set(np.unique(lab).tolist()) == {0, 1, 2, 3, 4, 5, IGNORE}
 
 
-@pytest.mark.parametrize("labels", [hand_made_labels(), random_labels(0), random_labels(1),
-                                    np.full((8, 9), 3, np.uint8), np.full((8, 9), IGNORE, np.uint8)],
-                         ids=["hand", "noise0", "noise1", "one-class", "all-unlabelled"])
-def test_shapes_paint_back_the_labels(labels):
-    shapes = labels_to_shapes(labels, NAMES, IGNORE)
+LABEL_CASES = [hand_made_labels(), random_labels(0), random_labels(1),
+               np.full((8, 9), 3, np.uint8), np.full((8, 9), IGNORE, np.uint8)]
+LABEL_IDS = ["hand", "noise0", "noise1", "one-class", "all-unlabelled"]
+
+
+@pytest.mark.parametrize("inset", [False, True], ids=["centres", "inset"])
+@pytest.mark.parametrize("labels", LABEL_CASES, ids=LABEL_IDS)
+def test_shapes_paint_back_the_labels(labels, inset):
+    shapes = labels_to_shapes(labels, NAMES, IGNORE, inset=inset)
     assert all(len(s.points) >= 3 for s in shapes)  # what CVAT, LabelMe, Datumaro accept
     np.testing.assert_array_equal(shapes_to_labels(shapes, labels.shape, VALUE_OF, IGNORE), labels)
 
 
-def test_pil_polygon_fill_paints_the_same():
-    # LabelMe rasterises shapes with PIL's ImageDraw.polygon (outline and fill): an
-    # independent rasteriser must agree with ours on every shape we write.
+def _pil_paint(shapes, size):
+    canvas = Image.new("L", size[::-1], IGNORE)
+    draw = ImageDraw.Draw(canvas)
+    for shape in shapes:
+        value = VALUE_OF[shape.label]
+        draw.polygon([tuple(p) for p in shape.points.tolist()], outline=value, fill=value)
+    return np.array(canvas)
+
+
+def _coco_paint(shapes, size):
+    """pycocotools' polygon fill (COCO tools, Datumaro, CVAT's exports): the pixels whose
+    centres lie inside; its coordinates have their origin at the top-left pixel's corner."""
+    import pycocotools.mask as mask_api
+
+    canvas = np.full(size, IGNORE, np.uint8)
+    for shape in shapes:
+        rle = mask_api.frPyObjects([(shape.points + 0.5).reshape(-1).tolist()], *size)
+        canvas[mask_api.decode(rle).max(-1).astype(bool)] = VALUE_OF[shape.label]
+    return canvas
+
+
+def test_independent_rasterisers_paint_the_same():
+    # LabelMe fills polygons with PIL (outline included): polygons through pixel centres.
+    # CVAT / Datumaro / COCO tools fill pixels whose centres are inside: inset polygons.
     for labels in (hand_made_labels(), random_labels(2)):
-        canvas = Image.new("L", labels.shape[::-1], IGNORE)
-        draw = ImageDraw.Draw(canvas)
-        for shape in labels_to_shapes(labels, NAMES, IGNORE):
-            xy = [tuple(p) for p in shape.points.tolist()]
-            value = VALUE_OF[shape.label]
-            draw.point(xy, fill=value) if len(xy) == 1 else draw.polygon(xy, outline=value,
-                                                                         fill=value)
-        np.testing.assert_array_equal(np.array(canvas), labels)
+        np.testing.assert_array_equal(_pil_paint(labels_to_shapes(labels, NAMES, IGNORE),
+                                                 labels.shape), labels)
+        np.testing.assert_array_equal(
+            _coco_paint(labels_to_shapes(labels, NAMES, IGNORE, inset=True), labels.shape), labels)
 
 
 def _round_trip(tmp_path, fmt, frames):
@@ -118,6 +140,8 @@ def test_label_studio_round_trip_through_accepted_predictions(tmp_path):
         assert back[name].size == labels.shape
         np.testing.assert_array_equal(paint_image(back[name], labels.shape, VALUE_OF, IGNORE),
                                       labels)
+        shapes = [layer.shape for layer in back[name].layers]
+        np.testing.assert_array_equal(_coco_paint(shapes, labels.shape), labels)
 
 
 def test_cvat_file_is_cvat_for_images(tmp_path):
@@ -130,18 +154,11 @@ def test_cvat_file_is_cvat_for_images(tmp_path):
     assert (image.get("name"), image.get("width"), image.get("height")) == ("000007.png", "56", "40")
     polygons = image.findall("polygon")
     assert [int(p.get("z_order")) for p in polygons] == list(range(len(polygons)))
-    # CVAT's origin is the top-left pixel's corner: a pixel-centre vertex ends in .5.
-    first = polygons[0].get("points").split(";")[0].split(",")
-    assert all(float(v) % 1 == 0.5 for v in first)
-    # Painted with PIL after moving the origin back, the file gives the labels.
-    canvas = Image.new("L", (56, 40), IGNORE)
-    draw = ImageDraw.Draw(canvas)
-    for p in polygons:
-        xy = [(float(x) - 0.5, float(y) - 0.5) for x, y in
-              (pt.split(",") for pt in p.get("points").split(";"))]
-        value = VALUE_OF[p.get("label")]
-        draw.point(xy, fill=value) if len(xy) == 1 else draw.polygon(xy, outline=value, fill=value)
-    np.testing.assert_array_equal(np.array(canvas), labels)
+    # Painted by pycocotools (what Datumaro and CVAT's exports use), the file gives the labels.
+    shapes = [Shape(p.get("label"), np.array([[float(v) for v in pt.split(",")] for pt in
+                                              p.get("points").split(";")]) - 0.5)
+              for p in polygons]
+    np.testing.assert_array_equal(_coco_paint(shapes, labels.shape), labels)
 
 
 def test_coco_file_reads_the_same_with_the_coco_api(tmp_path):

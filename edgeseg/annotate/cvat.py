@@ -52,7 +52,7 @@ def write_cvat(out: Path, images: Sequence[PrelabelImage], class_names: Sequence
         # The task's image names: a task made from images/* knows them by file name.
         node = ET.SubElement(root, "image", id=str(index), name=PurePosixPath(image.image).name,
                              width=str(w), height=str(h))
-        for z, shape in enumerate(labels_to_shapes(image.labels, class_names, ignore_index)):
+        for z, shape in enumerate(labels_to_shapes(image.labels, class_names, ignore_index, inset=True)):
             points = ";".join(f"{rounded(x + _PIXEL_ORIGIN)},{rounded(y + _PIXEL_ORIGIN)}"
                               for x, y in shape.points)
             ET.SubElement(node, "polygon", label=shape.label, source="auto", occluded="0",

@@ -54,7 +54,7 @@ def prediction_result(labels: np.ndarray, class_names: Sequence[str],
     """A Label Studio ``result`` list: one ``polygonlabels`` region per shape, in order."""
     h, w = labels.shape
     result = []
-    for i, shape in enumerate(labels_to_shapes(labels, class_names, ignore_index)):
+    for i, shape in enumerate(labels_to_shapes(labels, class_names, ignore_index, inset=True)):
         points = [[(x + _PIXEL_ORIGIN) * 100.0 / w, (y + _PIXEL_ORIGIN) * 100.0 / h]
                   for x, y in shape.points]
         result.append({"id": f"r{i}", "from_name": FROM_NAME, "to_name": TO_NAME,

@@ -4,8 +4,10 @@ Annotation tools edit polygons, and most of their formats have no holes. So a la
 becomes a list of ``Shape``s in drawing order: one polygon per connected region (its outer
 boundary through the centres of its edge pixels), the largest first, each painted over the
 ones before. A region inside another's hole is smaller than it, so it is painted later and
-fills the hole back in; unlabelled pixels (``ignore_index``) inside a region are shapes of
-the pseudo-class ``UNLABELLED``. ``labels_to_shapes`` checks its answer by painting it
+fills the hole back in (with ``inset`` the outline runs a quarter pixel outside the edge
+pixels' centres, for tools that fill the pixels whose centres lie inside a polygon);
+unlabelled pixels (``ignore_index``) inside a region are shapes of the pseudo-class
+``UNLABELLED``. ``labels_to_shapes`` checks its answer by painting it
 (``shapes_to_labels``, the one rasteriser every importer uses) and appends correction shapes
 until the picture is exact, so masks → shapes → masks gives back the same image for any input.
 
@@ -58,20 +60,26 @@ def shapes_to_labels(shapes: Sequence[Shape], size: tuple[int, int], value_of: M
     return canvas
 
 
-def _outer_contours(mask: np.ndarray) -> list[np.ndarray]:
-    """Outer boundaries (int (N, 2)) of the 8-connected regions of a binary mask, islands in
-    holes included (RETR_CCOMP's top level)."""
-    contours, hierarchy = cv2.findContours(mask.astype(np.uint8), cv2.RETR_CCOMP,
-                                           cv2.CHAIN_APPROX_SIMPLE)
+def _outer_contours(mask: np.ndarray, inset: bool) -> list[np.ndarray]:
+    """Outer boundaries (float (N, 2), pixel centres) of the 8-connected regions of a binary
+    mask, islands in holes included (RETR_CCOMP's top level): through the centres of the edge
+    pixels, or with ``inset`` a quarter pixel outside them (traced on the mask at twice the
+    size, whose edge pixels' centres sit at ±0.25)."""
+    image = mask.astype(np.uint8)
+    if inset:
+        image = cv2.resize(image, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+    contours, hierarchy = cv2.findContours(image, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if hierarchy is None:
         return []
-    return [c.reshape(-1, 2) for c, h in zip(contours, hierarchy[0]) if h[3] == -1]
+    found = [c.reshape(-1, 2).astype(np.float64) for c, h in zip(contours, hierarchy[0])
+             if h[3] == -1]
+    return [(c - 0.5) / 2.0 for c in found] if inset else found
 
 
 def _polygon(contour: np.ndarray) -> np.ndarray:
     """float64 (N ≥ 3, 2) vertices: CVAT, LabelMe and Datumaro refuse polygons of fewer than
     three points, so a one-pixel region or a one-pixel-wide line repeats its vertices."""
-    points = contour.astype(np.float64)
+    points = np.asarray(contour, np.float64)
     if len(points) == 1:
         return np.repeat(points, 3, axis=0)
     if len(points) == 2:
@@ -85,11 +93,12 @@ def _painted_area(points: np.ndarray, size: tuple[int, int]) -> int:
     return int(np.count_nonzero(canvas))
 
 
-def _region_shapes(labels: np.ndarray, where: np.ndarray, names: Mapping[int, str]) -> list[Shape]:
+def _region_shapes(labels: np.ndarray, where: np.ndarray, names: Mapping[int, str],
+                   inset: bool) -> list[Shape]:
     """Shapes of the regions of every value inside ``where``, largest painted area first."""
     found = []
     for value in np.unique(labels[where]):
-        for contour in _outer_contours(where & (labels == value)):
+        for contour in _outer_contours(where & (labels == value), inset):
             points = _polygon(contour)
             found.append((_painted_area(points, labels.shape), Shape(names[int(value)], points)))
     found.sort(key=lambda item: -item[0])
@@ -97,11 +106,15 @@ def _region_shapes(labels: np.ndarray, where: np.ndarray, names: Mapping[int, st
 
 
 def labels_to_shapes(labels: np.ndarray, class_names: Sequence[str],
-                     ignore_index: int = 255) -> list[Shape]:
+                     ignore_index: int = 255, *, inset: bool = False) -> list[Shape]:
     """Ordered shapes whose ``shapes_to_labels`` is exactly ``labels``.
 
     labels: uint8 (H, W) class indices into ``class_names``, ``ignore_index`` = unlabelled.
     A value that is neither is an ``InputError``.
+    inset: polygons a quarter pixel outside the edge pixels' centres instead of through
+    them. Tools that fill the pixels whose centres lie inside a polygon (CVAT, Datumaro,
+    pycocotools, Label Studio's converters) then paint exactly the region; tools that also
+    draw the outline (LabelMe's PIL fill) want polygons through the centres (the default).
     """
     if not (isinstance(labels, np.ndarray) and labels.dtype == np.uint8 and labels.ndim == 2):
         raise InputError(f"labels: expected uint8 (H, W), got {getattr(labels, 'dtype', None)} "
@@ -117,13 +130,15 @@ def labels_to_shapes(labels: np.ndarray, class_names: Sequence[str],
                          f"got {bad}")
     value_of = {n: i for i, n in names.items()}
     # Unlabelled pixels need no shape where nothing is painted over them anyway.
-    shapes = _region_shapes(labels, labels != ignore_index, names)
+    shapes = _region_shapes(labels, labels != ignore_index, names, inset)
     for _ in range(_MAX_CORRECTION_ROUNDS):
         wrong = shapes_to_labels(shapes, labels.shape, value_of, ignore_index) != labels
         if not wrong.any():
             return shapes
-        shapes += _region_shapes(labels, wrong, names)
+        shapes += _region_shapes(labels, wrong, names, inset)
     wrong = shapes_to_labels(shapes, labels.shape, value_of, ignore_index) != labels
+    half = 0.25 if inset else 0.0
     for y, x in zip(*np.nonzero(wrong)):  # the last resort: one dot per pixel
-        shapes.append(Shape(names[int(labels[y, x])], np.array([[x, y]] * 3, np.float64)))
+        square = np.array([[-half, -half], [half, -half], [half, half], [-half, half]]) + [x, y]
+        shapes.append(Shape(names[int(labels[y, x])], square))
     return shapes
