@@ -185,7 +185,8 @@ def merge_bag_parts(bag: str, parts: list[str], out: str,
     write_summary(Path(out), summary)
     for part in parts:
         _remove_bag(Path(part))
-    for folder in {Path(p).parent for p in parts} | {Path(p).parent.parent for p in parts}:
+    folders = {Path(p).parent for p in parts} | {Path(p).parent.parent for p in parts}
+    for folder in sorted(folders, key=lambda f: len(f.parts), reverse=True):  # deepest first
         with contextlib.suppress(OSError):  # only when empty: another bag's parts may be there
             folder.rmdir()
     report.status, report.frames = "done", summary.frames_processed
