@@ -8,11 +8,16 @@ full resolution by a colour-guided filter and added to the full-resolution unary
 test holds it to the torch layer. Only ``bilateral: separable`` is implemented here (the
 exact O(N²) kernel is a test oracle, not a runtime path).
 
-Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md): arrays on the grid are
-channel-last so the filters are single BLAS/OpenCV calls; at full resolution the pairwise term
-is computed relative to the last class (softmax and argmax do not change when a per-pixel
-constant is added to every class), which saves one class of guided-filter planes, and labels
-come from a running compare instead of ``np.argmax``.
+Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md): on the grid the
+state is laid out (rows, classes, columns), so each bilateral pass is one batched matmul of
+all classes (Q^T·K, the kernels are symmetric) and the spatial Gaussian two OpenCV 1-D passes
+over all classes; each line kernel is one matmul of augmented features (position terms
+included) and one exp; the kernel weights, normalisers and the compatibility transform are
+folded into one (C, 2C) matrix applied once per iteration. At full resolution the pairwise
+term is computed relative to the last class (softmax and argmax do not change when a
+per-pixel constant is added to every class), which saves one class of guided-filter planes;
+each class's four coefficient planes are resized as one 4-channel image and applied by one
+multiply and one channel sum, and labels come from a running compare instead of ``np.argmax``.
 """
 
 from __future__ import annotations
@@ -96,14 +101,23 @@ def _block_mean(plane: np.ndarray, f: int) -> np.ndarray:
 
 
 def _line_kernels(features: np.ndarray, sigma_px: float) -> np.ndarray:
-    """features (M, L, K) divided by θ → (M, L, L) = exp(-((a−b)²/σ² + |f_a − f_b|²)/2)."""
-    length = features.shape[1]
+    """features (M, L, K) divided by θ → (M, L, L) = exp(-((a−b)²/σ² + |f_a − f_b|²)/2),
+    symmetric in (a, b)."""
+    m, length, k = features.shape
     pos = np.arange(length, dtype=np.float32) / np.float32(sigma_px)
-    sq = 0.5 * np.einsum("mlk,mlk->ml", features, features)
-    # arg = f_a·f_b − |f_a|²/2 − |f_b|²/2 − (a−b)²/(2σ²), in place on the matmul's output
-    arg = np.matmul(features, np.ascontiguousarray(features.transpose(0, 2, 1)))
-    arg -= sq[:, :, None]
-    arg -= sq[:, None, :] + 0.5 * (pos[:, None] - pos[None, :]) ** 2
+    # The exponent is bilinear in augmented features: with p = position/σ and
+    # s = (|f|² + p²)/2, arg(a, b) = f_a·f_b + p_a·p_b − s_a − s_b = [f_a, p_a, −s_a, 1] ·
+    # [f_b, p_b, 1, −s_b]: one matmul gives the whole argument, no (M, L, L) temporaries.
+    left = np.empty((m, length, k + 3), np.float32)
+    left[..., :k] = features
+    left[..., k] = pos
+    half_sq = 0.5 * (np.einsum("mlk,mlk->ml", features, features) + pos * pos)
+    right = left.copy()
+    left[..., k + 1] = -half_sq
+    left[..., k + 2] = 1.0
+    right[..., k + 1] = 1.0
+    right[..., k + 2] = -half_sq
+    arg = np.matmul(left, right.transpose(0, 2, 1))
     flat = arg.reshape(-1, length)
     # Weights below 1e-12 of the centre one become 0. Subnormal float32 values (exp of very
     # negative arguments, and their products with small Q) are 10-100x slower on x86: clamping
@@ -131,13 +145,20 @@ class SeparableCRF:
                               f"{config.bilateral!r}")
         self.config = config
         self.params = parameters
-        taps = _gaussian_taps(config.grid_theta_gamma)
+        self._taps = _gaussian_taps(config.grid_theta_gamma)
+        self._one_tap = np.ones(1, np.float32)
         c = parameters.num_classes
-        # A horizontal pass over channel-last rows flattened to (h, w·C): taps C apart.
-        spread = np.zeros((len(taps) - 1) * c + 1, np.float32)
-        spread[::c] = taps
-        self._taps_x, self._taps_y = spread, taps
-        self._taps_x1 = taps  # for the one-channel normaliser
+        # pairwise = [B(Q)/B(1), S(Q)/S(1)] · M: per-class kernel weights and the
+        # compatibility μ (pairwise_c = Σ_l μ[c, l]·w_l·message_l) as one (C, 2C) matrix.
+        compat = parameters.compatibility.astype(np.float64)
+        self._mix = np.concatenate([compat * parameters.bilateral_weight.astype(np.float64),
+                                    compat * parameters.spatial_weight.astype(np.float64)],
+                                   axis=1).astype(np.float32)
+        # Softmax stabiliser: messages are averages (≤ 1), so |pairwise| ≤ bound and the
+        # unary's per-pixel maximum keeps exp() in range without a max() every iteration.
+        self._bound = float(np.max(np.abs(compat) @ (np.abs(parameters.spatial_weight)
+                                                     + np.abs(parameters.bilateral_weight))))
+        self._num_classes = c
 
     def _check(self, unary: np.ndarray, rgb: np.ndarray, height: np.ndarray | None) -> None:
         c = self.params.num_classes
@@ -151,49 +172,54 @@ class SeparableCRF:
             raise InputError(f"height: crf.use_height expects ({h}, {w}) to match unary "
                              f"{unary.shape}, got {describe_array(height)}")
 
-    def _spatial(self, x: np.ndarray) -> np.ndarray:
-        h, w, c = x.shape
-        taps_x = self._taps_x if c == self.params.num_classes else self._taps_x1
-        out = cv2.sepFilter2D(x.reshape(h, w * c), -1, taps_x, self._taps_y,
-                              borderType=cv2.BORDER_CONSTANT)
-        return out.reshape(h, w, c)
+    def _spatial(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The spatial Gaussian (zero borders) of x (h, K, w) into ``out`` (h, K, w): a
+        horizontal pass over the (h·K, w) lines, then a vertical one over (h, K·w)."""
+        h, k, w = x.shape
+        horizontal = cv2.sepFilter2D(x.reshape(h * k, w), -1, self._taps, self._one_tap,
+                                     borderType=cv2.BORDER_CONSTANT)
+        cv2.sepFilter2D(horizontal.reshape(h, k * w), -1, self._one_tap, self._taps,
+                        dst=out.reshape(h, k * w), borderType=cv2.BORDER_CONSTANT)
+        return out
 
     def _grid_pairwise(self, unary_g: np.ndarray, feats: np.ndarray) -> np.ndarray:
-        """Mean field on the grid; returns the last iteration's pairwise term (h, w, C)."""
-        cfg, prm = self.config, self.params
-        h, w, _ = unary_g.shape
+        """Mean field on the grid. unary_g: (h, C, w) rows x classes x columns; feats (h, w, K).
+        Returns the last iteration's pairwise term (h, C, w)."""
+        cfg = self.config
+        h, c, w = unary_g.shape
         sigma = cfg.grid_theta_alpha
-        rows = _line_kernels(feats, sigma)  # (h, w, w)
+        rows = _line_kernels(feats, sigma)  # (h, w, w), symmetric
         cols = _line_kernels(np.ascontiguousarray(feats.transpose(1, 0, 2)), sigma)  # (w, h, h)
 
-        def bilateral(q: np.ndarray) -> np.ndarray:
-            t = np.ascontiguousarray(np.matmul(rows, q).transpose(1, 0, 2))
-            return np.ascontiguousarray(np.matmul(cols, t).transpose(1, 0, 2))
+        def bilateral(q: np.ndarray, scale: np.ndarray | None, out: np.ndarray) -> np.ndarray:
+            # Q^T·K per row (K symmetric), then per column in the (w, K, h) layout; the way
+            # back to (h, K, w) is fused with the normalisation.
+            across = np.ascontiguousarray(np.matmul(q, rows).transpose(2, 1, 0))
+            down = np.matmul(across, cols).transpose(2, 1, 0)
+            if scale is None:
+                out[...] = down
+                return out
+            return np.multiply(down, scale, out=out)
 
-        ones = np.ones((h, w, 1), np.float32)
-        scale_b = prm.bilateral_weight.astype(np.float32) / bilateral(ones)
-        scale_s = prm.spatial_weight.astype(np.float32) / self._spatial(ones)
-        compat_t = np.ascontiguousarray(prm.compatibility.T.astype(np.float32))
-        # Softmax stabiliser: messages are averages (≤ 1), so |pairwise| ≤ bound and the
-        # unary's per-pixel maximum keeps exp() in range without a max() every iteration.
-        bound = float(np.max(np.abs(prm.compatibility) @ (np.abs(prm.spatial_weight)
-                                                           + np.abs(prm.bilateral_weight))))
-        shift = unary_g.max(axis=2, keepdims=True) if bound < 40.0 else None
+        ones = np.ones((h, 1, w), np.float32)
+        inv_b = 1.0 / bilateral(ones, None, np.empty_like(ones))
+        inv_s = 1.0 / self._spatial(ones, np.empty_like(ones))
+        # unary − shift once; each iteration's logits − shift are then one subtraction.
+        stable = self._bound < 40.0
+        base = unary_g - unary_g.max(axis=1, keepdims=True) if stable else unary_g
         q = np.empty_like(unary_g)
-        ones_c = np.ones(unary_g.shape[2], np.float32)
+        messages = np.empty((h, 2 * c, w), np.float32)  # [bilateral | spatial] per class
         pairwise = np.zeros_like(unary_g)
-        logits = unary_g
         for _ in range(cfg.iterations_infer):
-            np.subtract(logits, shift if shift is not None else logits.max(axis=2, keepdims=True),
-                        out=q)
+            np.subtract(base, pairwise, out=q)
+            if not stable:
+                q -= q.max(axis=1, keepdims=True)
             np.maximum(q, _LOG_TINY, out=q)  # Q ≥ ~1e-12: no subnormals in the filters
             cv2.exp(q, q)
-            q /= (q.reshape(-1, q.shape[2]) @ ones_c).reshape(h, w, 1)
-            message = bilateral(q)
-            message *= scale_b
-            message += self._spatial(q) * scale_s
-            pairwise = (message.reshape(-1, message.shape[2]) @ compat_t).reshape(message.shape)
-            logits = unary_g - pairwise
+            q /= q.sum(axis=1, keepdims=True)
+            bilateral(q, inv_b, messages[:, :c])
+            np.multiply(self._spatial(q, messages[:, c:]), inv_s, out=messages[:, c:])
+            pairwise = np.matmul(self._mix, messages)
         return pairwise
 
     def _prepare(self, unary: np.ndarray, rgb: np.ndarray, height: np.ndarray | None):
@@ -202,7 +228,7 @@ class SeparableCRF:
         f = cfg.downsample
         unary = np.asarray(unary, np.float32)
         rgb_f = rgb.astype(np.float32)
-        unary_g = np.stack([_block_mean(p, f) for p in unary], axis=-1)
+        unary_g = np.stack([_block_mean(p, f) for p in unary], axis=1)  # (h, C, w)
         rgb_g = _block_mean(rgb_f, f)
         feats = rgb_g / np.float32(cfg.theta_beta)
         if cfg.use_height:
@@ -213,11 +239,14 @@ class SeparableCRF:
 
     def _full_resolution(self, unary: np.ndarray, rgb: np.ndarray, rgb_g: np.ndarray,
                          pairwise: np.ndarray, want_logits: bool):
-        """Guided upsampling of −pairwise relative to the last class, + unary, → labels (+logits)."""
+        """Guided upsampling of −pairwise relative to the last class, + unary, → labels (+logits).
+
+        pairwise: (h, C, w) from ``_grid_pairwise``."""
         cfg = self.config
         c = unary.shape[0]
         full_h, full_w = unary.shape[1:]
-        p = pairwise[..., -1:] - pairwise[..., :-1]  # (h, w, C−1): −(P_c − P_last)
+        # (h, w, C−1): −(P_c − P_last), channel-last for the multi-channel box filters
+        p = np.ascontiguousarray((pairwise[:, -1:] - pairwise[:, :-1]).transpose(0, 2, 1))
         guide = rgb_g * np.float32(1.0 / 255.0)
         r, eps = cfg.guide_radius_px, np.float32(cfg.guide_eps)
         mean_i = _box(guide, r)
@@ -247,41 +276,29 @@ class SeparableCRF:
         logits = np.empty_like(unary) if want_logits else None
         if want_logits:
             logits[c - 1] = unary[c - 1]
-
-        def up(x: np.ndarray) -> np.ndarray:
-            return cv2.resize(x, (w * f, h * f), interpolation=cv2.INTER_LINEAR)[:full_h, :full_w]
-
-        def best_of(classes: range) -> tuple[np.ndarray, np.ndarray]:
-            """Running max and argmax over ``classes`` (scores relative to the last class)."""
-            term = np.empty((full_h, full_w), np.float32)
-            fill = np.empty((full_h, full_w), np.uint8)
-            best, labels = None, None
-            for cls in classes:
-                if cls == c - 1:
-                    score = unary[cls]
-                else:
-                    score = cv2.multiply(up(planes[cls, 0]), guide_full[0])
-                    for k in (1, 2):
-                        cv2.add(score, cv2.multiply(up(planes[cls, k]), guide_full[k], dst=term),
-                                dst=score)
-                    cv2.add(score, up(planes[cls, 3]), dst=score)
-                    cv2.add(score, unary[cls], dst=score)
-                    if want_logits:
-                        logits[cls] = score
-                if best is None:
-                    best, labels = score.copy(), np.full((full_h, full_w), cls, np.uint8)
-                    continue
-                # OpenCV element-wise calls: multiply + add beat accumulateProduct, copyTo beats
-                # np.putmask by 10x here (measured at 960x540).
-                wins = cv2.compare(score, best, cv2.CMP_GT)
-                cv2.max(best, score, dst=best)
-                fill[:] = cls
-                cv2.copyTo(fill, wins, labels)
-            return best, labels
-
-        # (Two threads over two halves of the classes measured 2x slower: OpenCV's own
-        # threads and the two Python threads oversubscribe the 2 cores.)
-        labels = best_of(range(c))[1]
+        best = unary[c - 1].copy()
+        labels = np.full((full_h, full_w), c - 1, np.uint8)
+        fill = np.empty((full_h, full_w), np.uint8)
+        term = np.empty((full_h, full_w), np.float32)
+        up = np.empty((h * f, w * f), np.float32)
+        for cls in range(c - 2, -1, -1):  # descending, so ties go to the lower index
+            # score = a_r·R + a_g·G + a_b·B + b + unary, the coefficients bilinear from the grid
+            # (single-plane resizes + multiply/add beat a 4-channel resize + channel sum 2x).
+            score = np.empty((full_h, full_w), np.float32)
+            cv2.resize(planes[cls, 3], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
+            cv2.add(up[:full_h, :full_w], unary[cls], dst=score)
+            for i in range(3):
+                cv2.resize(planes[cls, i], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
+                cv2.add(score, cv2.multiply(up[:full_h, :full_w], guide_full[i], dst=term),
+                        dst=score)
+            if want_logits:
+                logits[cls] = score
+            # OpenCV element-wise calls: copyTo beats np.putmask by 10x here (measured at
+            # 960x540). ``>=``: ties go to the lower class index, as np.argmax's do.
+            wins = cv2.compare(score, best, cv2.CMP_GE)
+            cv2.max(best, score, dst=best)
+            fill[:] = cls
+            cv2.copyTo(fill, wins, labels)
         return labels, logits
 
     def refine_labels(self, unary: np.ndarray, rgb: np.ndarray,
@@ -298,5 +315,5 @@ class SeparableCRF:
         constant added to every class (softmax and argmax are unchanged by it)."""
         unary, rgb_g, pairwise = self._prepare(unary, rgb, height)
         if self.config.downsample == 1:
-            return np.ascontiguousarray((unary.transpose(1, 2, 0) - pairwise).transpose(2, 0, 1))
+            return unary - pairwise.transpose(1, 0, 2)
         return self._full_resolution(unary, rgb, rgb_g, pairwise, want_logits=True)[1]
