@@ -15,6 +15,14 @@ MOSD_FRAMES = ("test0", "test31")
 KINECT_960 = Intrinsics(1081.37, 1081.37, 959.5, 539.5, 1920, 1080).scaled(960, 540)
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _engine_cache(tmp_path_factory) -> None:
+    """Engine ``auto`` caches its measurements: in a folder of the test session, not ~/.cache."""
+    import os
+
+    os.environ["EDGESEG_CACHE_DIR"] = str(tmp_path_factory.mktemp("engine_cache"))
+
+
 @pytest.fixture(scope="session")
 def mosd() -> dict[str, PointCloudFile]:
     """The two bundled mOSD clouds, keyed by name."""

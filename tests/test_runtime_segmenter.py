@@ -19,7 +19,7 @@ from edgeseg.geometry.plane import GroundPlane
 from edgeseg.io.pcd import read_pcd
 from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.runtime import RuntimeConfig, Segmenter, find_objects
-from edgeseg.runtime.engines import choose_engine, openvino_available
+from edgeseg.runtime.engines import openvino_available
 from edgeseg.runtime.model_file import METADATA_KEY, parse_metadata_payload
 from edgeseg.runtime.objects import ground_frame
 from edgeseg.runtime.upsample import upsample_labels
@@ -353,14 +353,6 @@ def test_bad_model_files_are_model_errors(tiny_models, tmp_path):
     v1 = {"metadata_version": 1, "edgeseg_version": "0.1.0",
           "class_names": profile["classes"]["names"], "profile": profile}
     assert parse_metadata_payload(json.dumps(v1)).crf.placement == "graph"
-
-
-def test_auto_engine_choice_says_why():
-    name, reason = choose_engine("auto", frozenset({"avx2"}))
-    assert name == "onnxruntime" and "auto" in reason
-    if openvino_available():
-        assert choose_engine("auto", frozenset({"amx_bf16", "avx2"}))[0] == "openvino"
-    assert choose_engine("onnxruntime")[0] == "onnxruntime"
 
 
 @pytest.mark.skipif(not openvino_available(), reason="the [openvino] extra is not installed")

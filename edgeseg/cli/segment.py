@@ -23,8 +23,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="exported .onnx model (default: the bundled edge model, CRF as a stage)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--engine", choices=("auto", "onnxruntime", "openvino"), default="auto",
-                   help="inference engine (default auto: OpenVINO if installed and the CPU has "
-                        "AMX/VNNI, else ONNX Runtime)")
+                   help="inference engine (default auto: the fastest installed engine and "
+                        "precision, measured, whose labels agree with ONNX Runtime's)")
     p.add_argument("--threads", type=int, default=None, help="engine intra-op threads")
     p.add_argument("--crf-iters", type=int, default=None,
                    help="CRF stage iterations (default: the model's; 0 = no CRF stage)")

@@ -22,11 +22,13 @@ PRECISIONS = ("auto", "fp32", "bf16")
 class RuntimeConfig:
     """Choices of the embedding process.
 
-    engine: "onnxruntime", "openvino" (the ``[openvino]`` extra) or "auto" (OpenVINO when it is
-        installed and the CPU has AMX or AVX-VNNI, else ONNX Runtime).
+    engine: "onnxruntime", "openvino" (the ``[openvino]`` extra) or "auto": every installed
+        engine and precision is timed on two sample frames at start-up and the fastest whose
+        labels agree with ONNX Runtime's (>= 0.99) is kept, cached per model file and CPU
+        (``engine_choice.py``; ``Segmenter.engine_reason`` states the numbers).
     threads: intra-op threads of the engine (None: the engine's default, all cores).
-    precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (bf16 where the CPU
-        has AMX/AVX512-BF16, else fp32). ONNX Runtime runs the graph as stored.
+    precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the
+        engine). ONNX Runtime runs the graph as stored (INT8 QDQ files as INT8 on both).
     crf_iterations: mean-field iterations of the CRF stage (None: the model's trained
         ``iterations_infer``; 0 skips the stage). Ignored when the CRF is inside the graph.
     scale_to_model: the scale stage: resize each frame to the pixel scale the net was trained

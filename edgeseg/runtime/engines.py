@@ -54,17 +54,6 @@ def openvino_available() -> bool:
     return importlib.util.find_spec("openvino") is not None
 
 
-def choose_engine(engine: str, flags: frozenset[str] | None = None) -> tuple[str, str]:
-    """Resolve "auto": (engine name, reason). Explicit names are returned as they are."""
-    if engine != "auto":
-        return engine, f"{engine} (requested)"
-    if not openvino_available():
-        return "onnxruntime", "onnxruntime (auto: openvino is not installed)"
-    if not has_fast_low_precision(flags):
-        return "onnxruntime", "onnxruntime (auto: the CPU has neither AMX nor VNNI)"
-    return "openvino", "openvino (auto: installed and the CPU has AMX/VNNI)"
-
-
 class OnnxRuntimeEngine:
     """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default)."""
 
@@ -174,14 +163,3 @@ class OpenVinoEngine:
                 return np.asarray(value, np.float32)
         raise ModelError(f"{self.path.name}: expected an output named {OUTPUT_SCORES!r}, got "
                          f"{[sorted(p.get_names()) for p in result.keys()]}")
-
-
-def open_engine(path: str | Path, engine: str = "auto", *, threads: int | None = None,
-                precision: str = "auto") -> tuple[Engine, str]:
-    """Open ``path`` on the chosen engine: (engine, reason the engine was chosen)."""
-    name, reason = choose_engine(engine)
-    if name == "onnxruntime":
-        return OnnxRuntimeEngine(path, threads), reason
-    if name == "openvino":
-        return OpenVinoEngine(path, threads, precision), reason
-    raise InputError(f"engine: expected auto, onnxruntime or openvino, got {engine!r}")

@@ -75,6 +75,13 @@ def _triple(values: np.ndarray) -> tuple[float, float, float]:
     return float(values[0]), float(values[1]), float(values[2])
 
 
+def _percentiles_2_98(values: np.ndarray) -> np.ndarray:
+    """(2, 3): the 2nd and 98th percentiles of each column of ``values`` (n, 3), as
+    ``np.percentile(values, [2, 98], axis=0)`` but on contiguous columns (partitioning along
+    a strided axis was half of objects(); order statistics do not depend on the layout)."""
+    return np.percentile(np.ascontiguousarray(values.T), [2, 98], axis=1)
+
+
 def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[str], *,
                  plane: GroundPlane | None = None, classes: Sequence[str] = OBJECT_CLASSES,
                  min_pixels: int = 50, min_points: int = 10) -> list[DetectedObject]:
@@ -95,24 +102,32 @@ def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[s
         if name not in class_names:
             continue
         index = list(class_names).index(name)
-        mask = (labels == index).view(np.uint8)
-        count, components, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        # Connected components on the class's bounding box only (an absent class costs two
+        # cheap passes): on a 960x540 frame, labelling with stats was most of objects().
+        mask = cv2.compare(labels, index, cv2.CMP_EQ)
+        x0, y0, box_w, box_h = cv2.boundingRect(mask)
+        if box_w == 0:
+            continue
+        count, components, stats, _ = cv2.connectedComponentsWithStats(
+            mask[y0:y0 + box_h, x0:x0 + box_w], connectivity=8)
         for component in range(1, count):
             x, y, w, h, area = (int(v) for v in stats[component])
             if area < min_pixels:
                 continue
             region = components[y:y + h, x:x + w] == component
+            x, y = x + x0, y + y0
             pts = points[y:y + h, x:x + w][region]
-            pts = pts[np.isfinite(pts).all(axis=1)].astype(np.float64)
+            # x + y + z is finite iff all three are (|coordinates| far below 1e38 m).
+            pts = pts[np.isfinite(pts @ np.ones(3, np.float32))].astype(np.float64)
             if len(pts) < min_points:
                 continue
-            lo, hi = np.percentile(pts, [2, 98], axis=0)
+            lo, hi = _percentiles_2_98(pts)
             distances = np.linalg.norm(pts, axis=1)
             nearest = pts[int(np.argmin(distances))]
             ground = (None, None, None, None)
             if rotation is not None:
                 g = (pts - origin) @ rotation.T
-                glo, ghi = np.percentile(g, [2, 98], axis=0)
+                glo, ghi = _percentiles_2_98(g)
                 horizontal = np.hypot(g[:, 0], g[:, 1])
                 k = int(np.argmin(horizontal))
                 ground = (_triple(g.mean(axis=0)), _triple(ghi - glo), _triple(g[k]),

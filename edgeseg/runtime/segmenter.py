@@ -43,7 +43,8 @@ from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.reports.visualize import default_colours
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import SeparableCRF
-from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine, choose_engine
+from edgeseg.runtime.engine_choice import EngineChoice, measured_engine
+from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine
 from edgeseg.runtime.model_file import (
     INPUT_DEPTH,
     INPUT_RGB,
@@ -70,7 +71,9 @@ class Segmenter:
 
     Attributes: ``metadata`` (``PipelineMetadata``), ``profile``, ``class_names``,
     ``config`` (``RuntimeConfig``), ``engine`` (its ``name``: "onnxruntime"/"openvino"),
-    ``engine_reason`` (why ``auto`` chose it), ``crf_placement`` ("graph"/"stage"/"none").
+    ``engine_reason`` (why it runs: requested, or what ``auto`` measured), ``engine_choice``
+    (``EngineChoice`` with every measurement, None unless measured), ``crf_placement``
+    ("graph"/"stage"/"none").
     """
 
     def __init__(self, engine: Engine, metadata: PipelineMetadata, config: RuntimeConfig,
@@ -80,6 +83,7 @@ class Segmenter:
         self.config = config
         self.path = Path(path)
         self.engine_reason = engine_reason or engine.name
+        self.engine_choice: EngineChoice | None = None  # the measurements, where auto measured
         self.profile = metadata.profile
         self.class_names = metadata.class_names
         self.class_colours = tuple(tuple(c) for c in default_colours(self.class_names))
@@ -100,13 +104,20 @@ class Segmenter:
         config = RuntimeConfig() if config is None else config
         if not isinstance(config, RuntimeConfig):
             raise InputError(f"config: expected a RuntimeConfig, got {type(config).__name__}")
-        name, reason = choose_engine(config.engine)
         # The metadata is read through ONNX Runtime in both cases: one parser, one contract.
         ort_engine = OnnxRuntimeEngine(path, config.threads)
         metadata = metadata_from_map(ort_engine.metadata_map(), path)
-        segmenter = cls(ort_engine, metadata, config, path=path, engine_reason=reason)
-        if name == "openvino":
+        segmenter = cls(ort_engine, metadata, config, path=path)
+        if config.engine == "onnxruntime":
+            segmenter.engine_reason = "onnxruntime (requested)"
+        elif config.engine == "openvino" and config.precision != "auto":
             segmenter.engine = OpenVinoEngine(path, config.threads, config.precision)
+            segmenter.engine_reason = f"openvino {config.precision} (requested)"
+        else:  # "auto" engine or precision: measured (engine_choice.py), cached per file and CPU
+            segmenter.engine, segmenter.engine_choice = measured_engine(
+                path, metadata, ort_engine, engine=config.engine, precision=config.precision,
+                threads=config.threads)
+            segmenter.engine_reason = segmenter.engine_choice.reason
         return segmenter
 
     @property

@@ -40,9 +40,7 @@ def upsample_labels(labels: np.ndarray, size: tuple[int, int], *, rgb: np.ndarra
                          f"{describe_array(rgb)} and {describe_array(rgb_small)}")
     kernel = np.ones((3, 3), np.uint8)
     edge_small = cv2.dilate(labels, kernel) != cv2.erode(labels, kernel)
-    edge = cv2.resize(edge_small.view(np.uint8), (big_w, big_h),
-                      interpolation=cv2.INTER_NEAREST_EXACT).view(bool)
-    ys, xs = np.nonzero(edge)
+    ys, xs = _boundary_pixels(edge_small, (big_h, big_w))
     if ys.size == 0:
         return nearest
     # Continuous cell coordinates of each boundary pixel (pixel-centre convention).
@@ -50,7 +48,8 @@ def upsample_labels(labels: np.ndarray, size: tuple[int, int], *, rgb: np.ndarra
     cx = ((xs + 0.5) * (w / big_w) - 0.5).astype(np.float32)
     iy, ix = np.rint(cy).astype(np.intp), np.rint(cx).astype(np.intp)
     # Flat 1-D planes and take(): several times faster than (N, 3) fancy indexing.
-    colour = [rgb[..., k][ys, xs].astype(np.float32) for k in range(3)]
+    flat = (ys * big_w + xs) * 3
+    colour = [rgb.reshape(-1).take(flat + k).astype(np.float32) for k in range(3)]
     cells = [rgb_small[..., k].astype(np.float32).ravel() for k in range(3)]
     cell_labels = labels.ravel()
     num_labels = int(labels.max()) + 1
@@ -60,22 +59,44 @@ def upsample_labels(labels: np.ndarray, size: tuple[int, int], *, rgb: np.ndarra
     votes[row_base + nearest[ys, xs]] = 1e-30  # all colours far off: keep the nearest label
     inv_color = np.float32(-0.5 / sigma_color**2)
     inv_space = np.float32(-0.5 / SIGMA_CELLS**2)
-    for dy in (-1, 0, 1):
-        qy = np.clip(iy + dy, 0, h - 1)
+    # Neighbour rows / columns, clamped at the border (np.clip is several times slower).
+    rows_q = (np.maximum(iy - 1, 0), iy, np.minimum(iy + 1, h - 1))
+    cols_q = (np.maximum(ix - 1, 0), ix, np.minimum(ix + 1, w - 1))
+    space_x = [(qx - cx) ** 2 for qx in cols_q]
+    for qy in rows_q:
         space_y = (qy - cy) ** 2
-        for dx in (-1, 0, 1):
-            qx = np.clip(ix + dx, 0, w - 1)
-            q = qy * w + qx
+        row_start = qy * w
+        for qx, sx in zip(cols_q, space_x):
+            q = row_start + qx
             d = colour[0] - cells[0].take(q)
             log_w = d * d
             for k in (1, 2):
                 d = colour[k] - cells[k].take(q)
                 log_w += d * d
             log_w *= inv_color
-            log_w += inv_space * (space_y + (qx - cx) ** 2)
+            log_w += inv_space * (space_y + sx)
             np.maximum(log_w, np.float32(-80.0), out=log_w)  # exp stays a normal float32
             np.exp(log_w, out=log_w)
             votes[row_base + cell_labels.take(q)] += log_w
     out = nearest.copy()
     out[ys, xs] = votes.reshape(n, num_labels).argmax(axis=1).astype(np.uint8)
     return out
+
+
+def _boundary_pixels(edge_small: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(ys, xs) intp: the input pixels whose nearest cell is marked in ``edge_small`` (h, w)
+    bool, row-major. An integer factor per axis lists them from the cells (the full-size
+    mask and its nonzero() were most of the stage); any other factor goes through the mask."""
+    big_h, big_w = size
+    h, w = edge_small.shape
+    fy, fx = big_h // h, big_w // w
+    if (fy * h, fx * w) != (big_h, big_w):
+        edge = cv2.resize(edge_small.view(np.uint8), (big_w, big_h),
+                          interpolation=cv2.INTER_NEAREST_EXACT).view(bool)
+        return np.nonzero(edge)
+    # Pixel (y, x) has nearest cell (y // fy, x // fx): a cell's pixels form an fy x fx block.
+    edge_rows = np.repeat(edge_small, fy, axis=0)  # (big_h, w): rows at full size, cells across
+    ys, cell_x = np.nonzero(edge_rows)
+    ys = np.repeat(ys, fx)
+    xs = (np.repeat(cell_x, fx) * fx) + np.tile(np.arange(fx), cell_x.size)
+    return ys, xs

@@ -1,0 +1,131 @@
+"""Engine ``auto`` by measurement (edgeseg.runtime.engine_choice): the fastest candidate whose
+labels agree with ONNX Runtime's is kept, never a slower one than ONNX Runtime, and the choice
+is cached per model file. Fake engines on a fake clock make the timings known by construction."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from edgeseg.errors import InputError
+from edgeseg.pretrained import default_model_path
+from edgeseg.runtime import RuntimeConfig, Segmenter
+from edgeseg.runtime import engine_choice as ec
+from edgeseg.runtime.engines import openvino_available
+
+SCORES = np.random.default_rng(0).normal(0, 1, (1, 6, 12, 16)).astype(np.float32)
+FEEDS = [{"rgb": np.zeros((1, 3, 12, 16), np.float32)}] * 2
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+class FakeEngine:
+    """Costs ``ms`` of fake time per call; returns SCORES with classes permuted by ``order``."""
+
+    def __init__(self, name: str, clock: FakeClock, ms: float, order=range(6)) -> None:
+        self.name, self.clock, self.ms, self.order = name, clock, ms, list(order)
+        self.input_names = ("rgb",)
+        self.calls = 0
+
+    def run(self, feed: dict) -> np.ndarray:
+        self.clock.now += self.ms / 1e3
+        self.calls += 1
+        return SCORES[:, self.order]
+
+
+def _measure(costs: dict, clock: FakeClock, **kwargs) -> ec.EngineChoice:
+    engines = {key: FakeEngine(key[0], clock, ms, order) for key, (ms, order) in costs.items()}
+    return ec.measure_engines({key: (lambda e=e: e) for key, e in engines.items()}, FEEDS,
+                              clock=clock, **kwargs)
+
+
+def test_auto_keeps_the_fastest_engine_whose_labels_agree() -> None:
+    clock = FakeClock()
+    swapped = [1, 0, 2, 3, 4, 5]  # fastest of all, but labels 0 and 1 exchanged
+    choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "fp32"): (25.0, range(6)),
+                       ("openvino", "bf16"): (4.0, range(6)), ("fake", "wrong"): (1.0, swapped)},
+                      clock)
+    assert (choice.engine, choice.precision) == ("openvino", "bf16")
+    by_key = {(t.engine, t.precision): t for t in choice.timings}
+    assert by_key[ec.REFERENCE].median_ms == pytest.approx(10.0)
+    assert by_key[("openvino", "fp32")].median_ms == pytest.approx(25.0)
+    assert by_key[("fake", "wrong")].agreement < 0.99 and by_key[ec.REFERENCE].agreement == 1.0
+    # The reason states every measured number.
+    for text in ("10.0 ms", "25.0 ms", "4.0 ms", "1.0 ms", "agreement 1.000"):
+        assert text in choice.reason
+
+
+def test_auto_never_keeps_an_engine_slower_than_onnx_runtime() -> None:
+    clock = FakeClock()
+    choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "fp32"): (12.0, range(6)),
+                       ("openvino", "bf16"): (30.0, range(6))}, clock)
+    assert (choice.engine, choice.precision) == ec.REFERENCE
+
+
+def test_choosable_restricts_the_choice_and_no_agreeing_candidate_is_an_error() -> None:
+    clock = FakeClock()
+    costs = {ec.REFERENCE: (3.0, range(6)), ("openvino", "fp32"): (9.0, range(6)),
+             ("openvino", "bf16"): (5.0, [5, 4, 3, 2, 1, 0])}
+    only_openvino = _measure(costs, clock, choosable=lambda key: key[0] == "openvino")
+    assert (only_openvino.engine, only_openvino.precision) == ("openvino", "fp32")
+    with pytest.raises(InputError, match="expected a candidate whose labels agree"):
+        _measure(costs, clock, choosable=lambda key: key == ("openvino", "bf16"))
+    with pytest.raises(InputError, match="expected"):
+        _measure({("openvino", "fp32"): (1.0, range(6))}, clock)
+
+
+def test_cache_round_trip_and_damaged_cache_is_ignored(tmp_path) -> None:
+    clock = FakeClock()
+    choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "bf16"): (4.0, range(6))}, clock)
+    assert ec.load_cached("k", tmp_path) is None
+    ec.store_cached("k", choice, tmp_path)
+    assert ec.load_cached("k", tmp_path) == choice
+    assert ec.load_cached("other", tmp_path) is None
+    (tmp_path / ec.CACHE_FILE).write_text("{not json")
+    assert ec.load_cached("k", tmp_path) is None
+    ec.store_cached("k", choice, tmp_path)  # a damaged file is replaced, not a failure
+    assert json.loads((tmp_path / ec.CACHE_FILE).read_text())["choices"]["k"]["engine"] == "openvino"
+
+
+def test_cache_key_changes_with_the_file_and_threads(tmp_path) -> None:
+    a, b = tmp_path / "a.onnx", tmp_path / "b.onnx"
+    a.write_bytes(b"model a")
+    b.write_bytes(b"model b")
+    candidates = [ec.REFERENCE, ("openvino", "bf16")]
+    assert ec.cache_key(a, 2, candidates) == ec.cache_key(a, 2, candidates)
+    assert ec.cache_key(a, 2, candidates) != ec.cache_key(b, 2, candidates)
+    assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 1, candidates)
+    assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 2, candidates[:1])
+
+
+@pytest.mark.skipif(not openvino_available(), reason="the [openvino] extra is not installed")
+def test_segmenter_auto_measures_once_then_uses_the_cache(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("EDGESEG_CACHE_DIR", str(tmp_path))
+    calls = []
+    measure = ec.measure_engines
+    monkeypatch.setattr(ec, "measure_engines", lambda *a, **k: calls.append(1) or measure(*a, **k))
+    model = default_model_path("runtime")
+    first = Segmenter.from_onnx(model, RuntimeConfig(threads=2))
+    choice = first.engine_choice
+    assert len(calls) == 1 and len(choice.timings) == 3
+    assert {(t.engine, t.precision) for t in choice.timings} == {
+        ec.REFERENCE, ("openvino", "fp32"), ("openvino", "bf16")}
+    kept = next(t for t in choice.timings if (t.engine, t.precision) == (choice.engine,
+                                                                         choice.precision))
+    reference = next(t for t in choice.timings if (t.engine, t.precision) == ec.REFERENCE)
+    assert kept.agreement >= 0.99 and kept.median_ms <= reference.median_ms
+    assert first.engine.name == choice.engine and "ms (agreement" in first.engine_reason
+    second = Segmenter.from_onnx(model, RuntimeConfig(threads=2))
+    assert len(calls) == 1 and "cached" in second.engine_reason
+    assert second.engine.name == first.engine.name
+    # engine="openvino", precision="auto": OpenVINO's precisions are measured, ORT is not kept.
+    ov = Segmenter.from_onnx(model, RuntimeConfig(engine="openvino", threads=2))
+    assert ov.engine.name == "openvino" and len(calls) == 2
