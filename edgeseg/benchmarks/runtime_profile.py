@@ -349,3 +349,136 @@ def has_matplotlib() -> bool:
     import importlib.util
 
     return importlib.util.find_spec("matplotlib") is not None
+
+
+def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540),
+                   frames: int = 300, warmup: int = 10, crf_iterations: int | None = 10,
+                   threads: int | None = 2, engine: str = "auto", precision: str = "auto",
+                   data: str | Path | None = None, zoom: float = 1.0, queue_size: int = 1,
+                   check_frames: int = 16, progress: Callable[[int], None] | None = None
+                   ) -> dict[str, Any]:
+    """``Segmenter.stream`` on ``warmup + frames`` frames (a pool of 8 distinct ones, cycled):
+    sustained frames/s after the warm-up, latency per frame (read from the input → result
+    out) p50/p90/p99, RSS along the run; beside it in the same run, sequential calls on the
+    same frames (frames/s), and whether the first ``check_frames`` labels of the stream equal
+    those of sequential calls (a fresh segmenter each, so both see the same plane cache)."""
+    from collections import deque
+
+    if frames < 1 or warmup < 0:
+        raise InputError(f"expected frames >= 1 and warmup >= 0, got {frames} and {warmup}")
+    model = Path(model)
+    config = RuntimeConfig(engine=engine, threads=threads, precision=precision,
+                           crf_iterations=crf_iterations, zoom=zoom)
+    width, height = resolution
+    pool = (dataset_frames(data, 8) if data is not None else synthetic_frames(8, width, height))
+    total = warmup + frames
+    check = min(check_frames, total)
+    sequential = Segmenter.from_onnx(model, config)
+    reference = [sequential(pool[i % len(pool)]).labels for i in range(check)]
+    timed_sequential = min(frames, 50)
+    start = time.perf_counter()
+    for i in range(timed_sequential):
+        sequential(pool[i % len(pool)])
+    sequential_fps = timed_sequential / (time.perf_counter() - start)
+    seg = Segmenter.from_onnx(model, config)
+    pulled: deque[float] = deque()
+
+    def source():
+        for i in range(total):
+            pulled.append(time.perf_counter())
+            yield pool[i % len(pool)]
+
+    rss_start = rss_mb()
+    latencies, timings, rss_trace, same = [], [], [], []
+    t_warm = time.perf_counter()
+    for i, result in enumerate(seg.stream(source(), queue_size=queue_size)):
+        now = time.perf_counter()
+        latency = (now - pulled.popleft()) * 1e3
+        if i < check:
+            same.append(bool(np.array_equal(result.labels, reference[i])))
+        if i == warmup - 1:
+            t_warm = now
+        if i >= warmup:
+            latencies.append(latency)
+            timings.append(result.timings_ms)
+            if (i - warmup) % max(1, frames // 20) == 0:
+                rss_trace.append([i - warmup, round(rss_mb(), 1)])
+        if progress is not None:
+            progress(i)
+    wall_s = time.perf_counter() - t_warm
+    lat = np.asarray(latencies)
+    p50, p90, p99 = (float(v) for v in np.percentile(lat, [50, 90, 99]))
+    flags = cpu_flags()
+    env = environment_info()
+    env["openvino"] = _package_version("openvino")
+    env["onnxruntime"] = _package_version("onnxruntime")
+    env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    return {
+        "command": "profile --stream", "model": str(model),
+        "variant": seg.metadata.variant or model.stem, "engine": seg.engine.name,
+        "engine_reason": seg.engine_reason, "precision": getattr(seg.engine, "precision", "as stored"),
+        "threads": threads, "crf_iterations": seg.crf_iterations, "queue_size": queue_size,
+        "input_size": [pool[0].size[1], pool[0].size[0]], "frames": frames, "warmup": warmup,
+        "source": str(data) if data else "synthetic",
+        "frames_per_s": frames / wall_s, "sequential_frames_per_s": sequential_fps,
+        "speedup_over_sequential": frames / wall_s / sequential_fps,
+        "latency_ms": {"p50": p50, "p90": p90, "p99": p99, "mean": float(lat.mean()),
+                       "max": float(lat.max())},
+        "p99_over_p50": p99 / p50,
+        "stages_ms": summarize_timings(timings),
+        "labels_identical_to_sequential": all(same), "frames_checked": len(same),
+        "rss_mb": {"start": round(rss_start, 1), "end": round(rss_mb(), 1),
+                   "peak": round(peak_rss_mb(), 1), "trace": rss_trace},
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "environment": env,
+    }
+
+
+def stream_markdown(report: dict[str, Any]) -> str:
+    """The ``profile --stream`` report as Markdown."""
+    lat, env, rss = report["latency_ms"], report["environment"], report["rss_mb"]
+    rows = [["stream (sustained)", report["frames_per_s"], lat["p50"], lat["p90"], lat["p99"]],
+            ["sequential calls, same run", report["sequential_frames_per_s"], "", "", ""]]
+    return (f"# edgeseg profile --stream: {report['variant']}\n\n"
+            f"`{report['model']}` on {report['engine_reason']}, {report['threads']} thread(s); "
+            f"input {report['input_size'][0]}x{report['input_size'][1]}, CRF "
+            f"{report['crf_iterations']} iterations; {report['frames']} frames after "
+            f"{report['warmup']} warm-up ({report['source']}), queues of {report['queue_size']}.\n\n"
+            + markdown_table(["mode", "frames/s", "latency p50 ms", "p90 ms", "p99 ms"], rows)
+            + f"\nStream / sequential: {report['speedup_over_sequential']:.2f}x; p99 / p50 latency "
+            f"{report['p99_over_p50']:.2f}; labels identical to sequential calls: "
+            f"{'yes' if report['labels_identical_to_sequential'] else 'NO'} (first "
+            f"{report['frames_checked']} frames); RSS {rss['start']:.0f} → {rss['end']:.0f} MB "
+            f"(peak {rss['peak']:.0f} MB); load average {_load(report)}.\n\n"
+            f"CPU: {env['cpu']} ({env['cpu_count']} cores; flags {', '.join(env['cpu_flags'])}); "
+            f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}.\n")
+
+
+def plot_stream(report: dict[str, Any], path: Path) -> Path:
+    """RSS over the stream's frames (flat = no leak)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    trace = np.asarray(report["rss_mb"]["trace"], np.float64).reshape(-1, 2)
+    fig, ax = plt.subplots(figsize=(6, 2.6))
+    ax.plot(trace[:, 0], trace[:, 1], marker=".")
+    ax.set_xlabel("frame (after warm-up)")
+    ax.set_ylabel("RSS [MB]")
+    ax.set_title(f"stream: {report['frames_per_s']:.1f} frames/s, p50 {report['latency_ms']['p50']:.0f}"
+                 f" ms, p99 {report['latency_ms']['p99']:.0f} ms", fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+    plt.close(fig)
+    return path
+
+
+def write_stream(out: Path, report: dict[str, Any]) -> list[Path]:
+    """stream.json, stream.md and stream.png (the PNG only where matplotlib is installed)."""
+    paths = [write_json(out / "stream.json", report),
+             atomic_write_text(out / "stream.md", stream_markdown(report))]
+    if has_matplotlib():
+        paths.append(plot_stream(report, out / "stream.png"))
+    return paths

@@ -1,5 +1,6 @@
 """``edgeseg profile``: per-stage latency of the edge runtime against the thesis, or (with
-``--accuracy``) mIU against latency over every variant of an export folder.
+``--accuracy``) mIU against latency over every variant of an export folder, or (with
+``--stream``) sustained throughput of ``Segmenter.stream``.
 
 (Named ``profiling`` so as not to shadow the standard library's ``profile``.)
 """
@@ -41,6 +42,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--zoom", type=float, default=1.0,
                    help="run the net at this multiple of its training scale (default 1.0)")
     p.add_argument("--accuracy", action="store_true", help="accuracy vs latency over variants")
+    p.add_argument("--stream", action="store_true",
+                   help="Segmenter.stream (stages of consecutive frames overlapped): sustained "
+                        "frames/s, latency p50/p99, RSS; writes stream.json/.md/.png")
+    p.add_argument("--queue-size", type=int, default=1,
+                   help="--stream: frames per queue between the stage threads (default 1)")
     p.add_argument("--no-baselines", action="store_true", help="skip the baseline timings")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="checkpoint of the model, for the torch eager baseline")
@@ -87,6 +93,19 @@ def run(args: argparse.Namespace) -> int:
     if len(iterations) != 1:
         raise InputError(f"--crf-iters: expected one number without --accuracy, got {args.crf_iters}")
     resolution = _resolution(args.resolution)
+    if args.stream:
+        if args.queue_size < 1:
+            raise InputError(f"--queue-size: expected at least 1, got {args.queue_size}")
+        prepare_out_dir(args.out, args.overwrite)
+        report = rp.profile_stream(model, resolution=resolution, frames=args.frames,
+                                   warmup=args.warmup, crf_iterations=iterations[0],
+                                   threads=args.threads, engine=args.engine,
+                                   precision=args.precision, data=args.data, zoom=args.zoom,
+                                   queue_size=args.queue_size)
+        rp.write_stream(args.out, report)
+        print(rp.stream_markdown(report))
+        print(f"profile: wrote {args.out}/stream.json, stream.md, stream.png")
+        return 0
     prepare_out_dir(args.out, args.overwrite)
     report = rp.profile_runtime(model, resolution=resolution, frames=args.frames,
                                 warmup=args.warmup, crf_iterations=iterations[0],

@@ -19,7 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "<prefix>/overlay (rgb8), <prefix>/cloud (PointCloud2 xyz+rgb) and "
                     "<prefix>/objects (MarkerArray), stamped like the input. Ctrl-C or a "
                     "damaged input leave a complete bag of what was processed.")
-    p.add_argument("--model", type=Path, required=True, help="exported edgeseg ONNX model")
+    p.add_argument("--model", type=Path, default=None,
+                   help="exported edgeseg ONNX model (default: the bundled edge model, CRF as a "
+                        "stage)")
     p.add_argument("--bag", type=Path, required=True,
                    help="input bag: .bag, .db3, .mcap or a rosbag2 folder")
     p.add_argument("--out", type=Path, default=None,
@@ -49,12 +51,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Replay, print the summary; exit 130 after Ctrl-C (the output bag is complete)."""
     from edgeseg.config import load_profile
+    from edgeseg.pretrained import default_model_path
     from edgeseg.robot.bag import default_output_path
     from edgeseg.robot.replay import OutputTopics, ReplayJob, replay_bag_with_model, summary_paths
     from edgeseg.robot.source import TopicSelection
 
-    if not args.model.is_file():
-        raise InputError(f"--model: expected an ONNX file, got {args.model} (no such file)")
+    model = args.model or default_model_path("runtime")
+    if not model.is_file():
+        raise InputError(f"--model: expected an ONNX file, got {model} (no such file)")
     out = args.out or default_output_path(args.bag)
     ground = load_profile(args.ground_profile).ground if args.ground_profile else None
     job = ReplayJob(bag=args.bag, out=out,
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
                     slop_ms=args.slop_ms, queue_size=args.queue_size,
                     depth_scale_m=args.depth_scale, output_topics=OutputTopics.under(args.prefix),
                     storage=args.storage, overwrite=args.overwrite)
-    summary = replay_bag_with_model(job, args.model, ground=ground, threads=args.threads,
+    summary = replay_bag_with_model(job, model, ground=ground, threads=args.threads,
                                     progress=not args.no_progress and sys.stderr.isatty())
     print(summary.markdown(), end="")
     print(f"run: {summary.frames_processed} frames at {summary.frames_per_s:.2f} frames/s, "

@@ -20,6 +20,7 @@ import platform
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from edgeseg.errors import EdgesegError, InputError
+from edgeseg.frame import Frame
 from edgeseg.robot.bag import BagReader, BagWriter
 from edgeseg.robot.messages import (
     CLOUD,
@@ -244,30 +246,56 @@ class _Timing:
 def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagWriter,
                    out: OutputTopics, summary: ReplaySummary, timing: _Timing, bar: Any,
                    stop: _StopFlag) -> None:
-    """Segment and record every synchronised frame until the bag ends or ``stop`` trips."""
+    """Segment and record every synchronised frame until the bag ends or ``stop`` trips.
+
+    A segmenter with a ``stream`` method (the runtime's ``Segmenter``) gets the frames as a
+    stream (stages of consecutive frames overlapped, results in order); the segment stage is
+    then the time from a frame's hand-over to its result. Other callables are called per frame.
+    """
     clock = time.perf_counter
-    frames = iter(source)
     stages = timing.stages
-    while not stop.requested:
-        t_in = clock()
-        synced = next(frames, None)
-        t0 = clock()
-        if synced is None:
-            return
-        stages["input"].add((t0 - t_in) * 1e3)
-        bar.update(1)
-        try:
-            result = segment(synced.frame)
-        except EdgesegError as err:  # e.g. no ground plane in this frame: dropped, counted
-            reason = str(err).split(", got")[0]
-            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
-            summary.segment_s += clock() - t0
-            continue
+    pending: deque[tuple[SyncedFrame, float]] = deque()  # handed over, result not yet out
+
+    def frames() -> Iterator[Frame]:
+        iterator = iter(source)
+        while not stop.requested:
+            t_in = clock()
+            synced = next(iterator, None)
+            if synced is None:
+                return
+            t0 = clock()
+            stages["input"].add((t0 - t_in) * 1e3)
+            bar.update(1)
+            pending.append((synced, t0))
+            yield synced.frame
+
+    stream = getattr(segment, "stream", None)
+    if stream is not None:
+        results = stream(frames(), errors="yield")
+    else:
+        def call(frame: Frame) -> SegmentationResult | EdgesegError:
+            try:
+                return segment(frame)
+            except EdgesegError as err:
+                return err
+        results = (call(frame) for frame in frames())
+    # segment_s: wall time the loop waits for a result after its frame was handed over (the
+    # call itself when called per frame; with a stream, frames are handed over ahead).
+    waiting_since = clock()
+    for result in results:
+        synced, t0 = pending.popleft()
         t1 = clock()
+        waited = t1 - max(t0, waiting_since)
+        if isinstance(result, EdgesegError):  # e.g. no ground plane in this frame: dropped
+            reason = str(result).split(", got")[0]
+            summary.dropped[reason] = summary.dropped.get(reason, 0) + 1
+            summary.segment_s += waited
+            waiting_since = clock()
+            continue
         outputs = (result.overlay(), result.colored_cloud(), result.objects())
         t2 = clock()
         encode_ms, write_ms = _record(writer, out, synced, result, *outputs)
-        summary.segment_s += t1 - t0
+        summary.segment_s += waited
         summary.outputs_s += t2 - t1
         stages["segment"].add((t1 - t0) * 1e3)
         stages["outputs"].add((t2 - t1) * 1e3)
@@ -275,7 +303,9 @@ def _replay_frames(source: BagFrameSource, segment: FrameSegmenter, writer: BagW
         stages["write"].add(write_ms)
         timing.add_segmenter(result.timings_ms)
         summary.frames_processed += 1
-    summary.interrupted = True
+        waiting_since = clock()
+    if stop.requested:
+        summary.interrupted = True
 
 
 def _record(writer: BagWriter, topics: OutputTopics, synced: SyncedFrame,

@@ -3,9 +3,11 @@
 A camera delivers frames at its rate whatever the segmenter's speed. The worker keeps a
 bounded queue (``queue_size``, default 1) and drops the *oldest* waiting frame when a new one
 arrives at a full queue, so the next frame segmented is always the newest one and a slow
-frame costs at most one frame of staleness. Latency is measured from the frame's sensor
-stamp to the moment its result is handed over (``clock_ns``: the clock the stamps are in,
-wall time for a live sensor).
+frame costs at most one frame of staleness. The runtime's ``Segmenter`` runs as a stream
+(``Segmenter.stream``: the stages of consecutive frames overlapped, one frame between
+stages), so the worker keeps up with a camera as fast as the slowest stage rather than their
+sum. Latency is measured from the frame's sensor stamp to the moment its result is handed
+over (``clock_ns``: the clock the stamps are in, wall time for a live sensor).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,7 +75,8 @@ class LiveWorker:
         self._submitted = self._processed = self._dropped = self._failed = 0
         self._latency = LatencyStats()
         self._segment_ms = LatencyStats()
-        self._busy = False
+        self._busy = 0  # frames handed to the segmenter, result not yet handed over
+        self._in_flight: deque[tuple[WorkItem, float]] = deque()
 
     def start(self) -> LiveWorker:
         """Start the worker thread."""
@@ -132,7 +135,8 @@ class LiveWorker:
             return WorkerStats(self._submitted, self._processed, self._dropped, self._failed,
                                self._latency.to_dict(), self._segment_ms.to_dict())
 
-    def _run(self) -> None:
+    def _frames(self) -> Iterator[Frame]:
+        """The newest waiting frames, one at a time, until ``stop``."""
         while True:
             with self._cond:
                 while not self._queue and not self._stopping:
@@ -140,16 +144,27 @@ class LiveWorker:
                 if self._stopping:
                     return
                 item = self._queue.popleft()
-                self._busy = True
+                self._busy += 1
+                self._in_flight.append((item, time.perf_counter()))
+            yield item.frame
+
+    def _run(self) -> None:
+        # A segmenter with ``stream`` (the runtime's) overlaps the stages of consecutive
+        # frames (one frame per queue between its stage threads); other callables run per frame.
+        stream = getattr(self.segment, "stream", None)
+        if stream is not None:
+            results = stream(self._frames(), queue_size=1, errors="yield")
+        else:
+            results = (self._call(frame) for frame in self._frames())
+        for result in results:
+            with self._cond:
+                item, t0 = self._in_flight.popleft()
             try:
-                t0 = time.perf_counter()
-                try:
-                    result = self.segment(item.frame)
-                except EdgesegError as err:
+                if isinstance(result, EdgesegError):
                     with self._cond:
                         self._failed += 1
                     if self.on_error is not None:
-                        self.on_error(item, err)
+                        self.on_error(item, result)
                     continue
                 segment_ms = (time.perf_counter() - t0) * 1e3
                 latency_ms = (self.clock_ns() - item.stamp_ns) / 1e6
@@ -160,5 +175,11 @@ class LiveWorker:
                 self.on_result(item, result, latency_ms)
             finally:
                 with self._cond:
-                    self._busy = False
+                    self._busy -= 1
                     self._cond.notify_all()
+
+    def _call(self, frame: Frame) -> SegmentationResult | EdgesegError:
+        try:
+            return self.segment(frame)
+        except EdgesegError as err:
+            return err

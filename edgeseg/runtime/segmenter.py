@@ -23,23 +23,26 @@ training preprocessing exactly. Stages, each timed:
    iterations; skipped when the CRF is inside the graph or the model has none.
 5. upsample: labels back to the input size, colour-guided at boundaries (``upsample.py``).
 
-One segmenter may be called from several threads at once.
+One segmenter may be called from several threads at once. ``Segmenter.stream(frames)`` runs
+stages 1-2, 3 and 4-5 of consecutive frames in three threads (order kept, same labels).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import replace
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-from edgeseg.errors import InputError, ModelError
+from edgeseg.errors import EdgesegError, InputError, ModelError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.geometry.plane import GroundPlane
-from edgeseg.preprocess.pipeline import FramePreprocessor
+from edgeseg.preprocess.pipeline import FramePreprocessor, NetworkInput
 from edgeseg.reports.visualize import default_colours
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import SeparableCRF
@@ -53,6 +56,7 @@ from edgeseg.runtime.model_file import (
 )
 from edgeseg.runtime.result import SegmentationResult
 from edgeseg.runtime.scale import frame_intrinsics, model_scale_size, resize_frame
+from edgeseg.runtime.stream import run_pipelined
 from edgeseg.runtime.upsample import upsample_labels
 
 # FCN-8s pools 5 times (stride 32); smaller inputs have no stride-32 cell left.
@@ -196,6 +200,34 @@ class Segmenter:
 
     def __call__(self, frame: Frame) -> SegmentationResult:
         """Segment one frame (points + RGB); see the module docstring for the stages."""
+        return self._finish(self._infer(self._prepare(frame)))
+
+    segment = __call__
+
+    def stream(self, frames: Iterable[Frame], *, queue_size: int = 1,
+               errors: Literal["raise", "yield"] = "raise"
+               ) -> Iterator[SegmentationResult | EdgesegError]:
+        """Segment ``frames`` with the stages of consecutive frames overlapped: scale +
+        preprocess, infer, and CRF + upsample each run in their own thread, joined by queues
+        of ``queue_size`` frames, so throughput is set by the slowest stage, not their sum.
+
+        Results come in the order of ``frames`` and equal ``self(frame)`` called in that order
+        (the same stage functions; the plane cache sees the frames in the same order). At most
+        about 3 x (queue_size + 1) frames are in flight, and ``frames`` is read only as fast as
+        the pipeline drains. A frame the segmenter rejects (``EdgesegError``) raises at its
+        place (``errors="raise"``: the stream ends there) or is yielded as the error in place
+        of its result (``errors="yield"``). Stopping the iteration early stops the threads.
+        """
+        if errors not in ("raise", "yield"):
+            raise InputError(f"errors: expected 'raise' or 'yield', got {errors!r}")
+        for item in run_pipelined(frames, (self._prepare, self._infer, self._finish),
+                                  queue_size=queue_size, catch=(EdgesegError,)):
+            if isinstance(item, EdgesegError) and errors == "raise":
+                raise item
+            yield item
+
+    def _prepare(self, frame: Frame) -> _InFlight:
+        """Stages 1-2: scale and preprocess."""
         if not isinstance(frame, Frame):
             raise InputError(f"expected a Frame (edgeseg.frame.Frame), got {type(frame).__name__}; "
                              "use segment_arrays(points, rgb) for plain arrays")
@@ -217,9 +249,23 @@ class Segmenter:
                              f"{size[1]}x{size[0]})")
         t1 = time.perf_counter()
         net_input = self.preprocessor.network_input(small)
-        pre = net_input.preprocessed
         t2 = time.perf_counter()
-        scores = self.run_network(net_input.rgb, net_input.depth)
+        return _InFlight(frame, small, net_input, {"scale": (t1 - t0) * 1e3,
+                                                   "preprocess": (t2 - t1) * 1e3})
+
+    def _infer(self, work: _InFlight) -> _InFlight:
+        """Stage 3: the network."""
+        t0 = time.perf_counter()
+        work.scores = self.run_network(work.net_input.rgb, work.net_input.depth)
+        work.timings_ms["infer"] = (time.perf_counter() - t0) * 1e3
+        return work
+
+    def _finish(self, work: _InFlight) -> SegmentationResult:
+        """Stages 4-5: CRF, upsample (and the probabilities), → the result."""
+        cfg = self.config
+        frame, small, scores = work.frame, work.small, work.scores
+        pre = work.net_input.preprocessed
+        size = frame.size
         t3 = time.perf_counter()
         iterations = self.crf_iterations
         logits = scores
@@ -249,13 +295,21 @@ class Segmenter:
                                   for p in probs])
             probabilities = probs
         t5 = time.perf_counter()
-        timings = {"scale": (t1 - t0) * 1e3, "preprocess": (t2 - t1) * 1e3,
-                   "infer": (t3 - t2) * 1e3, "crf": (t4 - t3) * 1e3,
-                   "upsample": (t5 - t4) * 1e3, "total": (t5 - t0) * 1e3}
+        timings = dict(work.timings_ms, crf=(t4 - t3) * 1e3, upsample=(t5 - t4) * 1e3)
+        timings["total"] = sum(timings.values())  # the frame's own work (no queue waits)
         return SegmentationResult(labels=labels, timings_ms=timings, frame=frame, plane=pre.plane,
                                   class_names=self.class_names, class_colours=self.class_colours,
-                                  model_size=model_size, probabilities=probabilities,
+                                  model_size=small.size, probabilities=probabilities,
                                   engine=self.engine.name)
 
-    segment = __call__
 
+@dataclass
+class _InFlight:
+    """One frame between stages: the frame, its model-scale copy, the network input, the
+    scores once inferred, and the stage times so far (ms)."""
+
+    frame: Frame
+    small: Frame
+    net_input: NetworkInput
+    timings_ms: dict[str, float]
+    scores: np.ndarray | None = None

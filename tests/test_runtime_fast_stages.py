@@ -1,0 +1,176 @@
+"""The faster stages around the net: guided upsampling against a per-pixel oracle, objects()
+against scipy's connected components with plain numpy statistics, on real frames, and the
+overlay as one blend. Expected values come from those independent implementations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from edgeseg.config import load_profile
+from edgeseg.data.reader import DatasetReader
+from edgeseg.io.frames import load_frame
+from edgeseg.pretrained import default_model_path
+from edgeseg.robot.segment import onnx_segmenter
+from edgeseg.runtime import RuntimeConfig, find_objects
+from edgeseg.runtime.objects import OBJECT_CLASSES, ground_frame
+from edgeseg.runtime.result import SegmentationResult
+from edgeseg.runtime.upsample import SIGMA_CELLS, _boundary_pixels, upsample_labels
+
+DATA = Path(__file__).parent / "data"
+CLASSES = ("ground", "pallet", "person", "forklift", "marker", "void")
+
+
+def _vote_oracle(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
+                 sigma_color: float) -> np.ndarray:
+    """The documented rule pixel by pixel: nearest cell's label unless the pixel's 3x3 cell
+    neighbourhood holds two labels; then argmax of Σ exp(−d_space²/2σ_s² − d_colour²/2σ_c²)."""
+    h, w = labels.shape
+    big_h, big_w = rgb.shape[:2]
+    out = np.empty((big_h, big_w), np.uint8)
+    for y in range(big_h):
+        for x in range(big_w):
+            cy, cx = (y + 0.5) * h / big_h - 0.5, (x + 0.5) * w / big_w - 0.5
+            ny, nx = min(int((y + 0.5) * h / big_h), h - 1), min(int((x + 0.5) * w / big_w), w - 1)
+            iy, ix = int(np.rint(np.float32(cy))), int(np.rint(np.float32(cx)))
+            near = labels[max(ny - 1, 0):ny + 2, max(nx - 1, 0):nx + 2]
+            if near.min() == near.max():
+                out[y, x] = labels[ny, nx]
+                continue
+            votes = np.zeros(256)
+            votes[labels[ny, nx]] = 1e-30
+            for qy in (max(iy - 1, 0), iy, min(iy + 1, h - 1)):
+                for qx in (max(ix - 1, 0), ix, min(ix + 1, w - 1)):
+                    colour = np.sum((rgb[y, x].astype(float) - rgb_small[qy, qx]) ** 2)
+                    space = (qy - cy) ** 2 + (qx - cx) ** 2
+                    votes[labels[qy, qx]] += np.exp(max(-colour / (2 * sigma_color ** 2)
+                                                        - space / (2 * SIGMA_CELLS ** 2), -80.0))
+            out[y, x] = int(np.argmax(votes))
+    return out
+
+
+@pytest.mark.parametrize("small,big", [((12, 20), (36, 60)), ((12, 20), (24, 80)),
+                                       ((13, 19), (30, 50))])
+def test_guided_upsampling_matches_the_per_pixel_oracle(small, big) -> None:
+    rng = np.random.default_rng(sum(small + big))
+    # Blocky labels and an image whose colours follow them loosely: boundaries to vote on.
+    labels = cv2.resize(rng.integers(0, 4, (4, 5), dtype=np.uint8), small[::-1],
+                        interpolation=cv2.INTER_NEAREST)
+    palette = rng.integers(0, 256, (4, 3))
+    truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_LINEAR)
+    rgb = np.clip(palette[truth] + rng.normal(0, 12, big + (3,)), 0, 255).astype(np.uint8)
+    rgb_small = cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.01  # the vote changes labels here
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_boundary_pixels_from_cells_equal_the_full_size_mask() -> None:
+    rng = np.random.default_rng(3)
+    edge = rng.random((9, 14)) < 0.3
+    for size in ((27, 42), (18, 56), (9, 14)):
+        ys, xs = _boundary_pixels(edge, size)
+        mask = cv2.resize(edge.view(np.uint8), size[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+        ey, ex = np.nonzero(mask)
+        np.testing.assert_array_equal(ys, ey)
+        np.testing.assert_array_equal(xs, ex)
+
+
+def _objects_oracle(labels: np.ndarray, points: np.ndarray, plane, min_pixels: int) -> list[dict]:
+    """scipy.ndimage's 8-connected components and numpy statistics over each whole region."""
+    from scipy import ndimage
+
+    rotation, origin = ground_frame(plane)
+    found = []
+    for name in OBJECT_CLASSES:
+        index = CLASSES.index(name)
+        components, count = ndimage.label(labels == index, structure=np.ones((3, 3)))
+        for component in range(1, count + 1):
+            ys, xs = np.nonzero(components == component)
+            if ys.size < min_pixels:
+                continue
+            pts = points[ys, xs]
+            pts = pts[np.isfinite(pts).all(axis=1)].astype(np.float64)
+            if len(pts) < 10:
+                continue
+            lo, hi = np.percentile(pts, [2, 98], axis=0)
+            d = np.linalg.norm(pts, axis=1)
+            g = (pts - origin) @ rotation.T
+            glo, ghi = np.percentile(g, [2, 98], axis=0)
+            horizontal = np.hypot(g[:, 0], g[:, 1])
+            k = int(np.argmin(horizontal))
+            found.append({
+                "class_name": name, "class_index": index, "pixels": int(ys.size),
+                "bbox_px": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
+                            int(ys.max() - ys.min() + 1)],
+                "valid_points": len(pts), "centroid_m": list(pts.mean(axis=0)),
+                "extent_m": list(hi - lo), "nearest_point_m": list(pts[int(np.argmin(d))]),
+                "distance_m": float(d.min()), "ground_centroid_m": list(g.mean(axis=0)),
+                "ground_extent_m": list(ghi - glo), "ground_nearest_point_m": list(g[k]),
+                "ground_distance_m": float(horizontal[k])})
+    return sorted(found, key=lambda o: (o["distance_m"], o["class_index"], o["bbox_px"]))
+
+
+def _real_cases() -> list[tuple[np.ndarray, np.ndarray, object]]:
+    """(labels, points, plane): two bundled warehouse frames with their true labels brought
+    to 960x540 (nearest), and the mOSD sensor frame labelled by the default model."""
+    reader = DatasetReader(DATA / "warehouse", split="test")
+    cases = []
+    for i in (0, 3):
+        frame = reader[i]
+        labels = cv2.resize(frame.labels, (960, 540), interpolation=cv2.INTER_NEAREST_EXACT)
+        labels[labels == 255] = 5
+        points = cv2.resize(frame.points, (960, 540), interpolation=cv2.INTER_NEAREST_EXACT)
+        cases.append((labels, points, frame.ground_plane))
+    seg = onnx_segmenter(default_model_path("runtime"), ground=load_profile("mosd").ground,
+                         config=RuntimeConfig(engine="onnxruntime"))  # the table-top rig's prior
+    result = seg(load_frame(DATA / "mosd" / "test0.pcd"))
+    cases.append((result.labels, result.frame.points, result.plane))
+    return cases
+
+
+def test_objects_equal_independent_connected_components_on_real_frames() -> None:
+    total = 0
+    for labels, points, plane in _real_cases():
+        min_pixels = max(20, labels.size // 10_000)
+        got = find_objects(labels, points, CLASSES, plane=plane, min_pixels=min_pixels)
+        assert [o.distance_m for o in got] == sorted(o.distance_m for o in got)
+        got = sorted((o.to_dict() for o in got),
+                     key=lambda o: (o["distance_m"], o["class_index"], o["bbox_px"]))
+        expected = _objects_oracle(labels, points, plane, min_pixels)
+        assert [(o["class_name"], o["pixels"], o["bbox_px"], o["valid_points"]) for o in got] == \
+            [(o["class_name"], o["pixels"], o["bbox_px"], o["valid_points"]) for o in expected]
+        for a, b in zip(got, expected):
+            for key in ("centroid_m", "extent_m", "nearest_point_m", "ground_centroid_m",
+                        "ground_extent_m", "ground_nearest_point_m"):
+                np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-9)
+            assert a["distance_m"] == pytest.approx(b["distance_m"], abs=1e-12)
+        total += len(got)
+    assert total >= 6  # people, pallets and forklifts were found
+
+
+def test_overlay_is_the_alpha_blend_rounded_and_colours_are_exact() -> None:
+    rng = np.random.default_rng(0)
+    labels = rng.integers(0, 7, (30, 40), dtype=np.uint8)  # 6 = unknown index: white
+    rgb = rng.integers(0, 256, (30, 40, 3), dtype=np.uint8)
+    colours = tuple(tuple(int(v) for v in rng.integers(0, 256, 3)) for _ in range(6))
+    from edgeseg.frame import Frame
+    from edgeseg.geometry.plane import GroundPlane
+
+    result = SegmentationResult(labels=labels, timings_ms={}, class_names=CLASSES,
+                                frame=Frame(points=np.zeros((30, 40, 3), np.float32), rgb=rgb),
+                                plane=GroundPlane.from_coefficients([0, -1, 0, 1.5]),
+                                class_colours=colours, model_size=(30, 40))
+    table = np.vstack([np.asarray(colours), np.full((250, 3), 255)])
+    np.testing.assert_array_equal(result.colour_labels(), table[labels])
+    for alpha in (0.0, 0.3, 0.55, 1.0):
+        blend = (1 - alpha) * rgb.astype(np.float64) + alpha * table[labels]
+        got = result.overlay(alpha).astype(np.float64)
+        assert np.abs(got - blend).max() <= 0.5 + 1e-6, alpha
+    np.testing.assert_array_equal(result.overlay(0.0), rgb)
+    np.testing.assert_array_equal(result.overlay(1.0), table[labels])
