@@ -208,6 +208,7 @@ class SeparableCRF:
         stable = self._bound < 40.0
         base = unary_g - unary_g.max(axis=1, keepdims=True) if stable else unary_g
         q = np.empty_like(unary_g)
+        q_2d = q.reshape(h, c * w)  # OpenCV reads a 3-D array's last axis as channels (<= 128)
         messages = np.empty((h, 2 * c, w), np.float32)  # [bilateral | spatial] per class
         pairwise = np.zeros_like(unary_g)
         for _ in range(cfg.iterations_infer):
@@ -215,7 +216,7 @@ class SeparableCRF:
             if not stable:
                 q -= q.max(axis=1, keepdims=True)
             np.maximum(q, _LOG_TINY, out=q)  # Q ≥ ~1e-12: no subnormals in the filters
-            cv2.exp(q, q)
+            cv2.exp(q_2d, q_2d)
             q /= q.sum(axis=1, keepdims=True)
             bilateral(q, inv_b, messages[:, :c])
             np.multiply(self._spatial(q, messages[:, c:]), inv_s, out=messages[:, c:])
