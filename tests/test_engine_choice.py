@@ -28,16 +28,18 @@ class FakeClock:
 
 
 class FakeEngine:
-    """Costs ``ms`` of fake time per call; returns SCORES with classes permuted by ``order``."""
+    """Costs ``ms`` of fake time per call; returns SCORES with classes permuted by ``order``
+    (None: NaN scores, as a graph that overflows in low precision)."""
 
     def __init__(self, name: str, clock: FakeClock, ms: float, order=range(6)) -> None:
-        self.name, self.clock, self.ms, self.order = name, clock, ms, list(order)
+        self.name, self.clock, self.ms = name, clock, ms
+        self.order = None if order is None else list(order)
         self.input_names = ("rgb",)
-        self.calls = 0
 
     def run(self, feed: dict) -> np.ndarray:
         self.clock.now += self.ms / 1e3
-        self.calls += 1
+        if self.order is None:
+            return np.full_like(SCORES, np.nan)
         return SCORES[:, self.order]
 
 
@@ -61,6 +63,14 @@ def test_auto_keeps_the_fastest_engine_whose_labels_agree() -> None:
     # The reason states every measured number.
     for text in ("10.0 ms", "25.0 ms", "4.0 ms", "1.0 ms", "agreement 1.000"):
         assert text in choice.reason
+
+
+def test_an_engine_with_non_finite_scores_is_never_kept() -> None:
+    # NaN scores argmax to class 0: were the reference's labels mostly 0, they would "agree".
+    clock = FakeClock()
+    choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "bf16"): (2.0, None)}, clock)
+    assert (choice.engine, choice.precision) == ec.REFERENCE
+    assert {t.precision: t.agreement for t in choice.timings}["bf16"] == 0.0
 
 
 def test_auto_never_keeps_an_engine_slower_than_onnx_runtime() -> None:

@@ -23,8 +23,8 @@ class RuntimeConfig:
     """Choices of the embedding process.
 
     engine: "onnxruntime", "openvino" (the ``[openvino]`` extra) or "auto": every installed
-        engine and precision is timed on two sample frames at start-up and the fastest whose
-        labels agree with ONNX Runtime's (>= 0.99) is kept, cached per model file and CPU
+        engine and precision is timed on a sample frame at start-up and the fastest whose
+        labels agree with ONNX Runtime's on two frames (>= 0.99) is kept, cached per model file and CPU
         (``engine_choice.py``; ``Segmenter.engine_reason`` states the numbers).
     threads: intra-op threads of the engine (None: the engine's default, all cores).
     precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the

@@ -24,7 +24,7 @@ import platform
 import statistics
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +45,7 @@ Feed = dict[str, np.ndarray]
 @dataclass(frozen=True)
 class EngineTiming:
     """One candidate's measurement: median ms per network call and label agreement (0..1)
-    with the reference over the sample frames."""
+    with the reference over the sample frames (0 where its scores were not all finite)."""
 
     engine: str
     precision: str
@@ -61,6 +61,7 @@ class EngineChoice:
     precision: str
     reason: str
     timings: tuple[EngineTiming, ...]
+    cache_key: str = ""  # where it is cached ("" = not cached); not part of the cached data
 
     def to_dict(self) -> dict:
         """Plain JSON data."""
@@ -75,7 +76,7 @@ class EngineChoice:
 
 
 def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
-                    feeds: Sequence[Feed], *, repeats: int = 5,
+                    feeds: Sequence[Feed], *, repeats: int = 3,
                     min_agreement: float = MIN_AGREEMENT,
                     choosable: Callable[[tuple[str, str]], bool] = lambda key: True,
                     clock: Callable[[], float] = time.perf_counter) -> EngineChoice:
@@ -86,34 +87,38 @@ def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
     ``REFERENCE`` must be among the factories. choosable: which candidates may be kept (the
     reference is measured for agreement either way; e.g. ``engine="openvino"`` with precision
     ``auto`` chooses between OpenVINO's precisions only). Each engine runs every feed once
-    untimed first (compilation, thread pools); then ``repeats`` rounds run every candidate on
-    every feed in turn, and a candidate's time is its median per call.
+    untimed first (compilation, thread pools; these runs give the labels); then ``repeats``
+    rounds run every candidate in turn on the first feed, and a candidate's time is its median.
     """
     if REFERENCE not in factories:
         raise InputError(f"engine candidates: expected {REFERENCE} among them, got {list(factories)}")
     if not feeds or repeats < 1:
         raise InputError(f"expected at least one feed and one repeat, got {len(feeds)} and {repeats}")
     engines = {key: open_engine() for key, open_engine in factories.items()}
-    labels = {key: [np.argmax(engine.run(feed)[0], axis=0) for feed in feeds]
-              for key, engine in engines.items()}
+    labels, finite = {}, {}
+    for key, engine in engines.items():
+        scores = [engine.run(feed)[0] for feed in feeds]
+        # NaN/inf scores (e.g. a CRF graph overflowing in bf16) argmax to class 0: never kept.
+        finite[key] = all(bool(np.isfinite(s).all()) for s in scores)
+        labels[key] = [np.argmax(s, axis=0) for s in scores]
     times: dict[tuple[str, str], list[float]] = {key: [] for key in engines}
-    for _ in range(repeats):
+    for _ in range(repeats):  # the agreement runs above were the warm-up
         for key, engine in engines.items():
-            for feed in feeds:
-                start = clock()
-                engine.run(feed)
-                times[key].append((clock() - start) * 1e3)
+            start = clock()
+            engine.run(feeds[0])
+            times[key].append((clock() - start) * 1e3)
     reference = labels[REFERENCE]
     timings = tuple(
         EngineTiming(key[0], key[1], statistics.median(times[key]),
-                     float(np.mean([np.mean(a == b) for a, b in zip(labels[key], reference)])))
+                     float(np.mean([np.mean(a == b) for a, b in zip(labels[key], reference)]))
+                     if finite[key] else 0.0)
         for key in engines)
     eligible = [t for t in timings if t.agreement >= min_agreement and choosable((t.engine, t.precision))]
     if not eligible:
         raise InputError(f"engine auto: expected a candidate whose labels agree with {REFERENCE[0]} "
                          f"on >= {min_agreement:.2f} of the pixels, got {_describe(timings)}")
     best = min(eligible, key=lambda t: t.median_ms)
-    reason = (f"{best.engine} {best.precision} (auto, measured on {len(feeds)} frame(s): "
+    reason = (f"{best.engine} {best.precision} (auto, labels on {len(feeds)} frame(s), measured: "
               f"{_describe(timings)}; fastest with labels agreeing >= {min_agreement:.2f})")
     return EngineChoice(best.engine, best.precision, reason, timings)
 
@@ -255,8 +260,20 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
             store_cached(key, choice)
     else:
         choice = EngineChoice(choice.engine, choice.precision,
-                              choice.reason.replace("(auto, measured", "(auto, cached: measured", 1),
+                              choice.reason.replace("(auto, labels", "(auto, cached: labels", 1),
                               choice.timings)
+    choice = replace(choice, cache_key=key if use_cache else "")
     if choice.engine == "onnxruntime":
         return reference, choice
     return opened.get(choice.precision) or OpenVinoEngine(path, threads, choice.precision), choice
+
+
+def fall_back_to_reference(choice: EngineChoice, failed: str) -> EngineChoice:
+    """The choice after the kept engine gave non-finite scores on a real frame (the sample
+    frames did not show it): ONNX Runtime as stored, re-cached so the next start keeps it."""
+    reason = (f"onnxruntime {REFERENCE[1]} (auto: {failed} gave non-finite scores on a frame, "
+              f"so it was dropped; measured: {_describe(choice.timings)})")
+    demoted = EngineChoice(REFERENCE[0], REFERENCE[1], reason, choice.timings, choice.cache_key)
+    if choice.cache_key:
+        store_cached(choice.cache_key, demoted)
+    return demoted

@@ -46,7 +46,7 @@ from edgeseg.preprocess.pipeline import FramePreprocessor, NetworkInput
 from edgeseg.reports.visualize import default_colours
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import SeparableCRF
-from edgeseg.runtime.engine_choice import EngineChoice, measured_engine
+from edgeseg.runtime.engine_choice import EngineChoice, fall_back_to_reference, measured_engine
 from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine
 from edgeseg.runtime.model_file import (
     INPUT_DEPTH,
@@ -88,6 +88,7 @@ class Segmenter:
         self.path = Path(path)
         self.engine_reason = engine_reason or engine.name
         self.engine_choice: EngineChoice | None = None  # the measurements, where auto measured
+        self._reference_engine: Engine | None = None  # ONNX Runtime, auto's fallback
         self.profile = metadata.profile
         self.class_names = metadata.class_names
         self.class_colours = tuple(tuple(c) for c in default_colours(self.class_names))
@@ -118,6 +119,7 @@ class Segmenter:
             segmenter.engine = OpenVinoEngine(path, config.threads, config.precision)
             segmenter.engine_reason = f"openvino {config.precision} (requested)"
         else:  # "auto" engine or precision: measured (engine_choice.py), cached per file and CPU
+            segmenter._reference_engine = ort_engine
             segmenter.engine, segmenter.engine_choice = measured_engine(
                 path, metadata, ort_engine, engine=config.engine, precision=config.precision,
                 threads=config.threads)
@@ -185,10 +187,26 @@ class Segmenter:
                              f"for the classes {list(self.class_names)}, got {scores.shape}")
         # NaN argmaxes to class 0 everywhere: a damaged model must not pass as "all ground".
         if not np.isfinite(scores).all():
+            if self._fall_back_to_reference():  # auto's engine overflowed (e.g. bf16): retry
+                return self.run_network(rgb, depth)
             bad = int(np.count_nonzero(~np.isfinite(scores)))
             raise ModelError(f"{self.path}: expected finite scores, got {bad} NaN/inf values (a "
                              "damaged model, or NaN/inf in its input)")
         return scores[0]
+
+    def _fall_back_to_reference(self) -> bool:
+        """Where ``auto`` kept an engine other than ONNX Runtime and it gives non-finite scores,
+        switch to ONNX Runtime for good (recorded in ``engine_reason`` and the cache)."""
+        with self._crf_lock:
+            choice = self.engine_choice
+            if (self.config.engine != "auto" or choice is None or self._reference_engine is None
+                    or self.engine is self._reference_engine):
+                return False
+            failed = f"{choice.engine} {choice.precision}"
+            self.engine_choice = fall_back_to_reference(choice, failed)
+            self.engine_reason = self.engine_choice.reason
+            self.engine = self._reference_engine
+            return True
 
     def segment_arrays(self, points: np.ndarray, rgb: np.ndarray, *,
                        intrinsics: Intrinsics | None = None, plane: GroundPlane | None = None,
