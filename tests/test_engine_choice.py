@@ -5,11 +5,12 @@ is cached per model file. Fake engines on a fake clock make the timings known by
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from edgeseg.errors import InputError
+from edgeseg.errors import InputError, ModelError
 from edgeseg.pretrained import default_model_path
 from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime import engine_choice as ec
@@ -139,3 +140,47 @@ def test_segmenter_auto_measures_once_then_uses_the_cache(monkeypatch, tmp_path)
     # engine="openvino", precision="auto": OpenVINO's precisions are measured, ORT is not kept.
     ov = Segmenter.from_onnx(model, RuntimeConfig(engine="openvino", threads=2))
     assert ov.engine.name == "openvino" and len(calls) == 2
+
+
+class NanEngine:
+    """An engine whose scores are NaN: a graph overflowing in bf16 on some real frame."""
+
+    name = "openvino"
+    precision = "bf16"
+
+    def __init__(self, input_names: tuple[str, ...]) -> None:
+        self.input_names = input_names
+
+    def run(self, feed: dict) -> np.ndarray:
+        rgb = feed["rgb"]
+        return np.full((1, 6) + rgb.shape[2:], np.nan, np.float32)
+
+
+def test_auto_drops_a_kept_engine_that_gives_non_finite_scores(monkeypatch, tmp_path) -> None:
+    import edgeseg.runtime.engines as engines
+    from edgeseg.data.reader import DatasetReader
+
+    monkeypatch.setattr(engines, "openvino_available", lambda: False)
+    seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=1))
+    reference = seg.engine
+    assert seg.engine_choice is not None and seg.engine_choice.engine == "onnxruntime"
+    # As if the measurement had kept OpenVINO bf16 (cached under "k"):
+    kept = ec.EngineChoice("openvino", "bf16", "openvino bf16 (auto, …)",
+                           (ec.EngineTiming("onnxruntime", "as stored", 10.0, 1.0),
+                            ec.EngineTiming("openvino", "bf16", 4.0, 0.999)), cache_key="k")
+    monkeypatch.setattr(ec, "cache_dir", lambda: tmp_path)
+    seg.engine_choice, seg.engine = kept, NanEngine(reference.input_names)
+    frame = DatasetReader(Path(__file__).parent / "data" / "warehouse", split="test")[0]
+    result = seg(frame)
+    assert seg.engine is reference and result.engine == "onnxruntime"
+    assert "openvino bf16 gave non-finite scores" in seg.engine_reason
+    assert ec.load_cached("k", tmp_path).engine == "onnxruntime"  # the next start keeps ORT
+    expected = Segmenter.from_onnx(default_model_path("runtime"),
+                                   RuntimeConfig(engine="onnxruntime", threads=1))(frame)
+    np.testing.assert_array_equal(result.labels, expected.labels)
+    # An explicitly requested engine is not replaced: the scores are a model error.
+    explicit = Segmenter.from_onnx(default_model_path("runtime"),
+                                   RuntimeConfig(engine="onnxruntime", threads=1))
+    explicit.engine = NanEngine(reference.input_names)
+    with pytest.raises(ModelError, match="expected finite scores"):
+        explicit(frame)
