@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.atomic import atomic_write, atomic_write_text
-from edgeseg.benchmarks.runtime_profile import has_matplotlib
+from edgeseg.atomic import atomic_write
+from edgeseg.benchmarks.runtime_profile import write_report
 from edgeseg.errors import InputError
 from edgeseg.evaluation.metrics import ConfusionAccumulator
-from edgeseg.reports.report import environment_info, markdown_table, write_json
+from edgeseg.reports.report import environment_info, markdown_table
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.model_file import read_pipeline_metadata
 from edgeseg.runtime.segmenter import Segmenter
@@ -135,8 +135,4 @@ def plot_pareto(report: dict[str, Any], path: Path) -> Path:
 
 def write_accuracy(out: Path, report: dict[str, Any]) -> list[Path]:
     """accuracy.json, accuracy.md and pareto.png (the PNG only where matplotlib is installed)."""
-    paths = [write_json(out / "accuracy.json", report),
-             atomic_write_text(out / "accuracy.md", accuracy_markdown(report))]
-    if has_matplotlib():
-        paths.append(plot_pareto(report, out / "pareto.png"))
-    return paths
+    return write_report(out, "accuracy", report, accuracy_markdown, ("pareto.png", plot_pareto))

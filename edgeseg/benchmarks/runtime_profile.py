@@ -221,11 +221,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     total = stats["total"]["p50"]
     crf_ms = stats["crf"]["p50"]
     rest = total - crf_ms
-    flags = cpu_flags()
-    env = environment_info()
-    env["openvino"] = _package_version("openvino")  # without importing it (RSS)
-    env["onnxruntime"] = _package_version("onnxruntime")
-    env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    env = runtime_environment()
     meta = seg.metadata
     sample = pool[0]
     report: dict[str, Any] = {
@@ -326,13 +322,31 @@ def plot_stages(report: dict[str, Any], path: Path) -> Path:
     return path
 
 
+def write_report(out: Path, stem: str, report: dict[str, Any],
+                 markdown: Callable[[dict[str, Any]], str],
+                 plot: tuple[str, Callable[[dict[str, Any], Path], Path]]) -> list[Path]:
+    """``stem``.json, ``stem``.md and the plot's PNG (only where matplotlib is installed)."""
+    paths = [write_json(out / f"{stem}.json", report),
+             atomic_write_text(out / f"{stem}.md", markdown(report))]
+    if has_matplotlib():
+        paths.append(plot[1](report, out / plot[0]))
+    return paths
+
+
 def write_profile(out: Path, report: dict[str, Any]) -> list[Path]:
     """profile.json, profile.md and stages.png (the PNG only where matplotlib is installed)."""
-    paths = [write_json(out / "profile.json", report),
-             atomic_write_text(out / "profile.md", profile_markdown(report))]
-    if has_matplotlib():
-        paths.append(plot_stages(report, out / "stages.png"))
-    return paths
+    return write_report(out, "profile", report, profile_markdown, ("stages.png", plot_stages))
+
+
+def runtime_environment() -> dict[str, Any]:
+    """``environment_info()`` with the engines' versions (read without importing them: RSS)
+    and the CPU flags that decide engine speed."""
+    flags = cpu_flags()
+    env = environment_info()
+    env["openvino"] = _package_version("openvino")
+    env["onnxruntime"] = _package_version("onnxruntime")
+    env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    return env
 
 
 def _package_version(name: str) -> str | None:
@@ -408,11 +422,7 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
     wall_s = time.perf_counter() - t_warm
     lat = np.asarray(latencies)
     p50, p90, p99 = (float(v) for v in np.percentile(lat, [50, 90, 99]))
-    flags = cpu_flags()
-    env = environment_info()
-    env["openvino"] = _package_version("openvino")
-    env["onnxruntime"] = _package_version("onnxruntime")
-    env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    env = runtime_environment()
     return {
         "command": "profile --stream", "model": str(model),
         "variant": seg.metadata.variant or model.stem, "engine": seg.engine.name,
@@ -477,8 +487,4 @@ def plot_stream(report: dict[str, Any], path: Path) -> Path:
 
 def write_stream(out: Path, report: dict[str, Any]) -> list[Path]:
     """stream.json, stream.md and stream.png (the PNG only where matplotlib is installed)."""
-    paths = [write_json(out / "stream.json", report),
-             atomic_write_text(out / "stream.md", stream_markdown(report))]
-    if has_matplotlib():
-        paths.append(plot_stream(report, out / "stream.png"))
-    return paths
+    return write_report(out, "stream", report, stream_markdown, ("stream.png", plot_stream))
