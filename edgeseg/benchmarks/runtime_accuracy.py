@@ -15,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.atomic import atomic_write
-from edgeseg.benchmarks.runtime_profile import write_report
+from edgeseg.benchmarks.runtime_profile import save_png, write_report
 from edgeseg.errors import InputError
 from edgeseg.evaluation.metrics import ConfusionAccumulator
 from edgeseg.reports.report import environment_info, markdown_table
@@ -127,10 +126,7 @@ def plot_pareto(report: dict[str, Any], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{report['frames']} frames, {report['input_size'][0]}x{report['input_size'][1]}")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def write_accuracy(out: Path, report: dict[str, Any]) -> list[Path]:

@@ -316,6 +316,13 @@ def plot_stages(report: dict[str, Any], path: Path) -> Path:
     ax.set_xlabel("p50 latency per 960x540 frame [ms] (log scale above 10)")
     ax.legend(fontsize=7, ncol=2, loc="lower right")
     ax.grid(alpha=0.3, axis="x")
+    return save_png(fig, path)
+
+
+def save_png(fig: Any, path: Path) -> Path:
+    """Lay out, write atomically (100 dpi) and close a matplotlib figure."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
     plt.close(fig)
@@ -479,10 +486,7 @@ def plot_stream(report: dict[str, Any], path: Path) -> Path:
     ax.set_title(f"stream: {report['frames_per_s']:.1f} frames/s, p50 {report['latency_ms']['p50']:.0f}"
                  f" ms, p99 {report['latency_ms']['p99']:.0f} ms", fontsize=9)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def write_stream(out: Path, report: dict[str, Any]) -> list[Path]:
