@@ -59,10 +59,11 @@ def test_auto_keeps_the_fastest_engine_whose_labels_agree() -> None:
     assert (choice.engine, choice.precision) == ("openvino", "bf16")
     by_key = {(t.engine, t.precision): t for t in choice.timings}
     assert by_key[ec.REFERENCE].median_ms == pytest.approx(10.0)
+    assert by_key[ec.REFERENCE].best_ms == pytest.approx(10.0)
     assert by_key[("openvino", "fp32")].median_ms == pytest.approx(25.0)
     assert by_key[("fake", "wrong")].agreement < 0.99 and by_key[ec.REFERENCE].agreement == 1.0
     # The reason states every measured number.
-    for text in ("10.0 ms", "25.0 ms", "4.0 ms", "1.0 ms", "agreement 1.000"):
+    for text in ("10.0 ms", "25.0 ms", "4.0 ms", "1.0 ms", "median 25.0", "agreement 1.000"):
         assert text in choice.reason
 
 
@@ -132,8 +133,8 @@ def test_segmenter_auto_measures_once_then_uses_the_cache(monkeypatch, tmp_path)
     kept = next(t for t in choice.timings if (t.engine, t.precision) == (choice.engine,
                                                                          choice.precision))
     reference = next(t for t in choice.timings if (t.engine, t.precision) == ec.REFERENCE)
-    assert kept.agreement >= 0.99 and kept.median_ms <= reference.median_ms
-    assert first.engine.name == choice.engine and "ms (agreement" in first.engine_reason
+    assert kept.agreement >= 0.99 and kept.best_ms <= reference.best_ms
+    assert first.engine.name == choice.engine and ", agreement" in first.engine_reason
     second = Segmenter.from_onnx(model, RuntimeConfig(threads=2))
     assert len(calls) == 1 and "cached" in second.engine_reason
     assert second.engine.name == first.engine.name
@@ -166,8 +167,8 @@ def test_auto_drops_a_kept_engine_that_gives_non_finite_scores(monkeypatch, tmp_
     assert seg.engine_choice is not None and seg.engine_choice.engine == "onnxruntime"
     # As if the measurement had kept OpenVINO bf16 (cached under "k"):
     kept = ec.EngineChoice("openvino", "bf16", "openvino bf16 (auto, …)",
-                           (ec.EngineTiming("onnxruntime", "as stored", 10.0, 1.0),
-                            ec.EngineTiming("openvino", "bf16", 4.0, 0.999)), cache_key="k")
+                           (ec.EngineTiming("onnxruntime", "as stored", 10.0, 10.0, 1.0),
+                            ec.EngineTiming("openvino", "bf16", 4.0, 4.0, 0.999)), cache_key="k")
     monkeypatch.setattr(ec, "cache_dir", lambda: tmp_path)
     seg.engine_choice, seg.engine = kept, NanEngine(reference.input_names)
     frame = DatasetReader(Path(__file__).parent / "data" / "warehouse", split="test")[0]

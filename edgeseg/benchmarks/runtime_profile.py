@@ -381,7 +381,7 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
     """``Segmenter.stream`` on ``warmup + frames`` frames (a pool of 8 distinct ones, cycled):
     sustained frames/s after the warm-up, latency per frame (read from the input → result
     out) p50/p90/p99, RSS along the run; beside it in the same run, sequential calls on the
-    same frames (frames/s), and whether the first ``check_frames`` labels of the stream equal
+    same frames (frames/s, measured before and after the stream), and whether the first ``check_frames`` labels of the stream equal
     those of sequential calls (a fresh segmenter each, so both see the same plane cache)."""
     from collections import deque
 
@@ -396,11 +396,16 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
     check = min(check_frames, total)
     sequential = Segmenter.from_onnx(model, config)
     reference = [sequential(pool[i % len(pool)]).labels for i in range(check)]
-    timed_sequential = min(frames, 50)
-    start = time.perf_counter()
-    for i in range(timed_sequential):
-        sequential(pool[i % len(pool)])
-    sequential_fps = timed_sequential / (time.perf_counter() - start)
+    timed_sequential = min(frames, 100)
+
+    def sequential_fps() -> float:
+        start = time.perf_counter()
+        for i in range(timed_sequential):
+            sequential(pool[i % len(pool)])
+        return timed_sequential / (time.perf_counter() - start)
+
+    # Sequential calls before and after the stream: the same machine state brackets it.
+    sequential_before = sequential_fps()
     seg = Segmenter.from_onnx(model, config)
     pulled: deque[float] = deque()
 
@@ -427,6 +432,8 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
         if progress is not None:
             progress(i)
     wall_s = time.perf_counter() - t_warm
+    sequential_after = sequential_fps()
+    sequential_mean = 0.5 * (sequential_before + sequential_after)
     lat = np.asarray(latencies)
     p50, p90, p99 = (float(v) for v in np.percentile(lat, [50, 90, 99]))
     env = runtime_environment()
@@ -437,8 +444,9 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
         "threads": threads, "crf_iterations": seg.crf_iterations, "queue_size": queue_size,
         "input_size": [pool[0].size[1], pool[0].size[0]], "frames": frames, "warmup": warmup,
         "source": str(data) if data else "synthetic",
-        "frames_per_s": frames / wall_s, "sequential_frames_per_s": sequential_fps,
-        "speedup_over_sequential": frames / wall_s / sequential_fps,
+        "frames_per_s": frames / wall_s, "sequential_frames_per_s": sequential_mean,
+        "sequential_frames_per_s_before_after": [sequential_before, sequential_after],
+        "speedup_over_sequential": frames / wall_s / sequential_mean,
         "latency_ms": {"p50": p50, "p90": p90, "p99": p99, "mean": float(lat.mean()),
                        "max": float(lat.max())},
         "p99_over_p50": p99 / p50,
@@ -455,7 +463,8 @@ def stream_markdown(report: dict[str, Any]) -> str:
     """The ``profile --stream`` report as Markdown."""
     lat, env, rss = report["latency_ms"], report["environment"], report["rss_mb"]
     rows = [["stream (sustained)", report["frames_per_s"], lat["p50"], lat["p90"], lat["p99"]],
-            ["sequential calls, same run", report["sequential_frames_per_s"], "", "", ""]]
+            ["sequential calls, same run (mean of before/after)",
+             report["sequential_frames_per_s"], "", "", ""]]
     return (f"# edgeseg profile --stream: {report['variant']}\n\n"
             f"`{report['model']}` on {report['engine_reason']}, {report['threads']} thread(s); "
             f"input {report['input_size'][0]}x{report['input_size'][1]}, CRF "

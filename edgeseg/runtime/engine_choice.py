@@ -37,18 +37,20 @@ from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, PipelineMetadata
 MIN_AGREEMENT = 0.99
 REFERENCE = ("onnxruntime", "as stored")
 CACHE_FILE = "engine_choice.json"
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 Feed = dict[str, np.ndarray]
 
 
 @dataclass(frozen=True)
 class EngineTiming:
-    """One candidate's measurement: median ms per network call and label agreement (0..1)
-    with the reference over the sample frames (0 where its scores were not all finite)."""
+    """One candidate's measurement: the fastest and the median ms per network call over the
+    timed rounds, and label agreement (0..1) with the reference over the sample frames (0
+    where its scores were not all finite)."""
 
     engine: str
     precision: str
+    best_ms: float
     median_ms: float
     agreement: float
 
@@ -76,7 +78,7 @@ class EngineChoice:
 
 
 def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
-                    feeds: Sequence[Feed], *, repeats: int = 3,
+                    feeds: Sequence[Feed], *, repeats: int = 5,
                     min_agreement: float = MIN_AGREEMENT,
                     choosable: Callable[[tuple[str, str]], bool] = lambda key: True,
                     clock: Callable[[], float] = time.perf_counter) -> EngineChoice:
@@ -88,7 +90,8 @@ def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
     reference is measured for agreement either way; e.g. ``engine="openvino"`` with precision
     ``auto`` chooses between OpenVINO's precisions only). Each engine runs every feed once
     untimed first (compilation, thread pools; these runs give the labels); then ``repeats``
-    rounds run every candidate in turn on the first feed, and a candidate's time is its median.
+    rounds run every candidate in turn on the first feed; candidates are ranked by their
+    fastest round (the median is reported beside it).
     """
     if REFERENCE not in factories:
         raise InputError(f"engine candidates: expected {REFERENCE} among them, got {list(factories)}")
@@ -109,7 +112,7 @@ def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
             times[key].append((clock() - start) * 1e3)
     reference = labels[REFERENCE]
     timings = tuple(
-        EngineTiming(key[0], key[1], statistics.median(times[key]),
+        EngineTiming(key[0], key[1], min(times[key]), statistics.median(times[key]),
                      float(np.mean([np.mean(a == b) for a, b in zip(labels[key], reference)]))
                      if finite[key] else 0.0)
         for key in engines)
@@ -117,15 +120,16 @@ def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
     if not eligible:
         raise InputError(f"engine auto: expected a candidate whose labels agree with {REFERENCE[0]} "
                          f"on >= {min_agreement:.2f} of the pixels, got {_describe(timings)}")
-    best = min(eligible, key=lambda t: t.median_ms)
+    # By the fastest round: other processes on the cores only ever add time.
+    best = min(eligible, key=lambda t: t.best_ms)
     reason = (f"{best.engine} {best.precision} (auto, labels on {len(feeds)} frame(s), measured: "
               f"{_describe(timings)}; fastest with labels agreeing >= {min_agreement:.2f})")
     return EngineChoice(best.engine, best.precision, reason, timings)
 
 
 def _describe(timings: Sequence[EngineTiming]) -> str:
-    return ", ".join(f"{t.engine} {t.precision} {t.median_ms:.1f} ms (agreement {t.agreement:.3f})"
-                     for t in timings)
+    return ", ".join(f"{t.engine} {t.precision} {t.best_ms:.1f} ms (median {t.median_ms:.1f}, "
+                     f"agreement {t.agreement:.3f})" for t in timings)
 
 
 def cache_dir() -> Path:
