@@ -381,8 +381,9 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
     """``Segmenter.stream`` on ``warmup + frames`` frames (a pool of 8 distinct ones, cycled):
     sustained frames/s after the warm-up, latency per frame (read from the input → result
     out) p50/p90/p99, RSS along the run; beside it in the same run, sequential calls on the
-    same frames (frames/s, measured before and after the stream), and whether the first ``check_frames`` labels of the stream equal
-    those of sequential calls (a fresh segmenter each, so both see the same plane cache)."""
+    same frames (frames/s, measured before and after the stream), and whether the first
+    ``check_frames`` labels of the stream equal those of sequential calls (a fresh segmenter
+    each, so both see the same plane cache)."""
     from collections import deque
 
     if frames < 1 or warmup < 0:
