@@ -75,6 +75,13 @@ def test_an_engine_with_non_finite_scores_is_never_kept() -> None:
     assert {t.precision: t.agreement for t in choice.timings}["bf16"] == 0.0
 
 
+def test_non_finite_reference_scores_keep_onnx_runtime() -> None:
+    # A damaged model: the segmenter's own finite-score check refuses it at the first frame.
+    clock = FakeClock()
+    choice = _measure({ec.REFERENCE: (10.0, None), ("openvino", "bf16"): (2.0, None)}, clock)
+    assert (choice.engine, choice.precision) == ec.REFERENCE and "not all finite" in choice.reason
+
+
 def test_auto_never_keeps_an_engine_slower_than_onnx_runtime() -> None:
     clock = FakeClock()
     choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "fp32"): (12.0, range(6)),

@@ -116,6 +116,10 @@ def measure_engines(factories: Mapping[tuple[str, str], Callable[[], Engine]],
                      float(np.mean([np.mean(a == b) for a, b in zip(labels[key], reference)]))
                      if finite[key] else 0.0)
         for key in engines)
+    if not finite[REFERENCE]:  # nothing to compare against: the run itself will refuse it
+        reason = (f"{REFERENCE[0]} {REFERENCE[1]} (auto: its scores on the sample frames are not "
+                  f"all finite, so no engine could be compared; measured: {_describe(timings)})")
+        return EngineChoice(REFERENCE[0], REFERENCE[1], reason, timings)
     eligible = [t for t in timings if t.agreement >= min_agreement and choosable((t.engine, t.precision))]
     if not eligible:
         raise InputError(f"engine auto: expected a candidate whose labels agree with {REFERENCE[0]} "
