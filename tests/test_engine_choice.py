@@ -101,6 +101,31 @@ def test_choosable_restricts_the_choice_and_no_agreeing_candidate_is_an_error() 
         _measure({("openvino", "fp32"): (1.0, range(6))}, clock)
 
 
+class NoisyEngine(FakeEngine):
+    """Costs the next value of ``costs_ms`` per call (other processes stealing the cores)."""
+
+    def __init__(self, clock: FakeClock, costs_ms: list[float]) -> None:
+        super().__init__("openvino", clock, 0.0)
+        self.costs = iter(costs_ms)
+
+    def run(self, feed: dict) -> np.ndarray:
+        self.ms = next(self.costs)
+        return super().run(feed)
+
+
+def test_candidates_are_ranked_by_their_fastest_round() -> None:
+    # Contention only adds time: a candidate that ran 6 ms once can do 6 ms; its median (40)
+    # says how busy the machine was. Two untimed agreement runs come first.
+    clock = FakeClock()
+    noisy = NoisyEngine(clock, [90, 90, 40, 6, 40, 45, 40])
+    steady = FakeEngine("onnxruntime", clock, 10.0)
+    choice = ec.measure_engines({ec.REFERENCE: lambda: steady, ("openvino", "bf16"): lambda: noisy},
+                                FEEDS, clock=clock)
+    timing = {t.precision: t for t in choice.timings}["bf16"]
+    assert (timing.best_ms, timing.median_ms) == (pytest.approx(6.0), pytest.approx(40.0))
+    assert (choice.engine, choice.precision) == ("openvino", "bf16")
+
+
 def test_cache_round_trip_and_damaged_cache_is_ignored(tmp_path) -> None:
     clock = FakeClock()
     choice = _measure({ec.REFERENCE: (10.0, range(6)), ("openvino", "bf16"): (4.0, range(6))}, clock)
