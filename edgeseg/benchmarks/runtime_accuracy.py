@@ -15,11 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from edgeseg.atomic import atomic_write, atomic_write_text
-from edgeseg.benchmarks.runtime_profile import has_matplotlib
+from edgeseg.benchmarks.runtime_profile import save_png, write_report
 from edgeseg.errors import InputError
 from edgeseg.evaluation.metrics import ConfusionAccumulator
-from edgeseg.reports.report import environment_info, markdown_table, write_json
+from edgeseg.reports.report import environment_info, markdown_table
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.model_file import read_pipeline_metadata
 from edgeseg.runtime.segmenter import Segmenter
@@ -127,16 +126,9 @@ def plot_pareto(report: dict[str, Any], path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{report['frames']} frames, {report['input_size'][0]}x{report['input_size'][1]}")
-    fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def write_accuracy(out: Path, report: dict[str, Any]) -> list[Path]:
     """accuracy.json, accuracy.md and pareto.png (the PNG only where matplotlib is installed)."""
-    paths = [write_json(out / "accuracy.json", report),
-             atomic_write_text(out / "accuracy.md", accuracy_markdown(report))]
-    if has_matplotlib():
-        paths.append(plot_pareto(report, out / "pareto.png"))
-    return paths
+    return write_report(out, "accuracy", report, accuracy_markdown, ("pareto.png", plot_pareto))

@@ -23,27 +23,31 @@ training preprocessing exactly. Stages, each timed:
    iterations; skipped when the CRF is inside the graph or the model has none.
 5. upsample: labels back to the input size, colour-guided at boundaries (``upsample.py``).
 
-One segmenter may be called from several threads at once.
+One segmenter may be called from several threads at once. ``Segmenter.stream(frames)`` runs
+stages 1-2, 3 and 4-5 of consecutive frames in three threads (order kept, same labels).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from dataclasses import replace
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
-from edgeseg.errors import InputError, ModelError, describe_array
+from edgeseg.errors import EdgesegError, InputError, ModelError, describe_array
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics, mask_invalid_points
 from edgeseg.geometry.plane import GroundPlane
-from edgeseg.preprocess.pipeline import FramePreprocessor
+from edgeseg.preprocess.pipeline import FramePreprocessor, NetworkInput
 from edgeseg.reports.visualize import default_colours
 from edgeseg.runtime.config import RuntimeConfig
 from edgeseg.runtime.crf import SeparableCRF
-from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine, choose_engine
+from edgeseg.runtime.engine_choice import EngineChoice, fall_back_to_reference, measured_engine
+from edgeseg.runtime.engines import Engine, OnnxRuntimeEngine, OpenVinoEngine
 from edgeseg.runtime.model_file import (
     INPUT_DEPTH,
     INPUT_RGB,
@@ -52,6 +56,7 @@ from edgeseg.runtime.model_file import (
 )
 from edgeseg.runtime.result import SegmentationResult
 from edgeseg.runtime.scale import frame_intrinsics, plan_model_scale, resize_frame
+from edgeseg.runtime.stream import run_pipelined
 from edgeseg.runtime.upsample import upsample_labels
 
 # FCN-8s pools 5 times (stride 32); smaller inputs have no stride-32 cell left.
@@ -70,7 +75,9 @@ class Segmenter:
 
     Attributes: ``metadata`` (``PipelineMetadata``), ``profile``, ``class_names``,
     ``config`` (``RuntimeConfig``), ``engine`` (its ``name``: "onnxruntime"/"openvino"),
-    ``engine_reason`` (why ``auto`` chose it), ``crf_placement`` ("graph"/"stage"/"none").
+    ``engine_reason`` (why it runs: requested, or what ``auto`` measured), ``engine_choice``
+    (``EngineChoice`` with every measurement, None unless measured), ``crf_placement``
+    ("graph"/"stage"/"none").
     """
 
     def __init__(self, engine: Engine, metadata: PipelineMetadata, config: RuntimeConfig,
@@ -80,6 +87,8 @@ class Segmenter:
         self.config = config
         self.path = Path(path)
         self.engine_reason = engine_reason or engine.name
+        self.engine_choice: EngineChoice | None = None  # the measurements, where auto measured
+        self._reference_engine: Engine | None = None  # ONNX Runtime, auto's fallback
         self.profile = metadata.profile
         self.class_names = metadata.class_names
         self.class_colours = tuple(tuple(c) for c in default_colours(self.class_names))
@@ -100,13 +109,21 @@ class Segmenter:
         config = RuntimeConfig() if config is None else config
         if not isinstance(config, RuntimeConfig):
             raise InputError(f"config: expected a RuntimeConfig, got {type(config).__name__}")
-        name, reason = choose_engine(config.engine)
         # The metadata is read through ONNX Runtime in both cases: one parser, one contract.
         ort_engine = OnnxRuntimeEngine(path, config.threads)
         metadata = metadata_from_map(ort_engine.metadata_map(), path)
-        segmenter = cls(ort_engine, metadata, config, path=path, engine_reason=reason)
-        if name == "openvino":
+        segmenter = cls(ort_engine, metadata, config, path=path)
+        if config.engine == "onnxruntime":
+            segmenter.engine_reason = "onnxruntime (requested)"
+        elif config.engine == "openvino" and config.precision != "auto":
             segmenter.engine = OpenVinoEngine(path, config.threads, config.precision)
+            segmenter.engine_reason = f"openvino {config.precision} (requested)"
+        else:  # "auto" engine or precision: measured (engine_choice.py), cached per file and CPU
+            segmenter._reference_engine = ort_engine
+            segmenter.engine, segmenter.engine_choice = measured_engine(
+                path, metadata, ort_engine, engine=config.engine, precision=config.precision,
+                threads=config.threads)
+            segmenter.engine_reason = segmenter.engine_choice.reason
         return segmenter
 
     @property
@@ -177,10 +194,26 @@ class Segmenter:
                              f"for the classes {list(self.class_names)}, got {scores.shape}")
         # NaN argmaxes to class 0 everywhere: a damaged model must not pass as "all ground".
         if not np.isfinite(scores).all():
+            if self._fall_back_to_reference():  # auto's engine overflowed (e.g. bf16): retry
+                return self.run_network(rgb, depth)
             bad = int(np.count_nonzero(~np.isfinite(scores)))
             raise ModelError(f"{self.path}: expected finite scores, got {bad} NaN/inf values (a "
                              "damaged model, or NaN/inf in its input)")
         return scores[0]
+
+    def _fall_back_to_reference(self) -> bool:
+        """Where ``auto`` kept an engine other than ONNX Runtime and it gives non-finite scores,
+        switch to ONNX Runtime for good (recorded in ``engine_reason`` and the cache)."""
+        with self._crf_lock:
+            choice = self.engine_choice
+            if (self.config.engine != "auto" or choice is None or self._reference_engine is None
+                    or self.engine is self._reference_engine):
+                return False
+            failed = f"{choice.engine} {choice.precision}"
+            self.engine_choice = fall_back_to_reference(choice, failed)
+            self.engine_reason = self.engine_choice.reason
+            self.engine = self._reference_engine
+            return True
 
     def segment_arrays(self, points: np.ndarray, rgb: np.ndarray, *,
                        intrinsics: Intrinsics | None = None, plane: GroundPlane | None = None,
@@ -232,21 +265,61 @@ class Segmenter:
 
     def __call__(self, frame: Frame) -> SegmentationResult:
         """Segment one frame (points + RGB); see the module docstring for the stages."""
+        return self._finish(self._infer(self._prepare(frame)))
+
+    segment = __call__
+
+    def stream(self, frames: Iterable[Frame], *, queue_size: int = 1,
+               errors: Literal["raise", "yield"] = "raise"
+               ) -> Iterator[SegmentationResult | EdgesegError]:
+        """Segment ``frames`` with the stages of consecutive frames overlapped: scale +
+        preprocess, infer, and CRF + upsample each run in their own thread, joined by queues
+        of ``queue_size`` frames, so throughput is set by the slowest stage, not their sum.
+
+        Results come in the order of ``frames`` and equal ``self(frame)`` called in that order
+        (the same stage functions; the plane cache sees the frames in the same order). At most
+        about 3 x (queue_size + 1) frames are in flight, and ``frames`` is read only as fast as
+        the pipeline drains. A frame the segmenter rejects (``EdgesegError``) raises at its
+        place (``errors="raise"``: the stream ends there) or is yielded as the error in place
+        of its result (``errors="yield"``). Stopping the iteration early stops the threads.
+        """
+        if errors not in ("raise", "yield"):
+            raise InputError(f"errors: expected 'raise' or 'yield', got {errors!r}")
+        for item in run_pipelined(frames, (self._prepare, self._infer, self._finish),
+                                  queue_size=queue_size, catch=(EdgesegError,)):
+            if isinstance(item, EdgesegError) and errors == "raise":
+                raise item
+            yield item
+
+    def _prepare(self, frame: Frame) -> _InFlight:
+        """Stages 1-2: scale and preprocess."""
         if not isinstance(frame, Frame):
             raise InputError(f"expected a Frame (edgeseg.frame.Frame), got {type(frame).__name__}; "
                              "use segment_arrays(points, rgb) for plain arrays")
         if frame.rgb is None:
             raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
-        cfg = self.config
         t0 = time.perf_counter()
-        size = frame.size
         small, scale_warnings = self._model_frame(frame)
-        model_size = small.size
         t1 = time.perf_counter()
         net_input = self.preprocessor.network_input(small)
-        pre = net_input.preprocessed
         t2 = time.perf_counter()
-        scores = self.run_network(net_input.rgb, net_input.depth)
+        return _InFlight(frame, small, net_input, {"scale": (t1 - t0) * 1e3,
+                                                   "preprocess": (t2 - t1) * 1e3},
+                         warnings=scale_warnings)
+
+    def _infer(self, work: _InFlight) -> _InFlight:
+        """Stage 3: the network."""
+        t0 = time.perf_counter()
+        work.scores = self.run_network(work.net_input.rgb, work.net_input.depth)
+        work.timings_ms["infer"] = (time.perf_counter() - t0) * 1e3
+        return work
+
+    def _finish(self, work: _InFlight) -> SegmentationResult:
+        """Stages 4-5: CRF, upsample (and the probabilities), → the result."""
+        cfg = self.config
+        frame, small, scores = work.frame, work.small, work.scores
+        pre = work.net_input.preprocessed
+        size = frame.size
         t3 = time.perf_counter()
         iterations = self.crf_iterations
         logits = scores
@@ -276,13 +349,22 @@ class Segmenter:
                                   for p in probs])
             probabilities = probs
         t5 = time.perf_counter()
-        timings = {"scale": (t1 - t0) * 1e3, "preprocess": (t2 - t1) * 1e3,
-                   "infer": (t3 - t2) * 1e3, "crf": (t4 - t3) * 1e3,
-                   "upsample": (t5 - t4) * 1e3, "total": (t5 - t0) * 1e3}
+        timings = dict(work.timings_ms, crf=(t4 - t3) * 1e3, upsample=(t5 - t4) * 1e3)
+        timings["total"] = sum(timings.values())  # the frame's own work (no queue waits)
         return SegmentationResult(labels=labels, timings_ms=timings, frame=frame, plane=pre.plane,
                                   class_names=self.class_names, class_colours=self.class_colours,
-                                  model_size=model_size, probabilities=probabilities,
-                                  engine=self.engine.name, warnings=scale_warnings)
+                                  model_size=small.size, probabilities=probabilities,
+                                  engine=self.engine.name, warnings=work.warnings)
 
-    segment = __call__
 
+@dataclass
+class _InFlight:
+    """One frame between stages: the frame, its model-scale copy, the network input, the
+    scores once inferred, and the stage times so far (ms)."""
+
+    frame: Frame
+    small: Frame
+    net_input: NetworkInput
+    timings_ms: dict[str, float]
+    scores: np.ndarray | None = None
+    warnings: tuple[str, ...] = ()  # a capped scale (plan_model_scale), for the result
