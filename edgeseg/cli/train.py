@@ -24,7 +24,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "checkpoints, CSV logs and learning curves under --out; Ctrl-C or SIGTERM "
                     "writes a checkpoint first, and --resume RUN continues exactly.")
     add_profile_arguments(p)
-    p.add_argument("--data", type=Path, help="dataset folder (dataset.yaml + rgb/depth/label)")
+    p.add_argument("--data", nargs="+", metavar="DIR", help="dataset folder (dataset.yaml + "
+                   "rgb/depth/label), then NAME=DIR for each of the profile's "
+                   "data.resampled_sources (high-resolution folders resampled by the runtime's "
+                   "scale stage into part of every batch)")
     p.add_argument("--out", type=Path, help="run folder to create (new or empty)")
     p.add_argument("--stage", choices=STAGE_CHOICES, default="all",
                    help="one stage, or all of train.stages (default: all)")
@@ -42,6 +45,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="training device (default: CUDA if available)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
+
+
+def parse_data_arguments(values: list[str]) -> tuple[Path, tuple[tuple[str, Path], ...]]:
+    """``--data MAIN [NAME=DIR ...]`` → (MAIN, ((NAME, DIR), ...))."""
+    main, *rest = values
+    if "=" in main:
+        raise InputError(f"--data: expected the main dataset folder first, got {main!r} (then "
+                         "NAME=DIR for each resampled source)")
+    pairs: dict[str, Path] = {}
+    for item in rest:
+        name, sep, folder = item.partition("=")
+        if not sep or not name or not folder:
+            raise InputError(f"--data: expected NAME=DIR after the main folder, got {item!r}")
+        if name in pairs:
+            raise InputError(f"--data: expected each source name once, got {name!r} twice")
+        pairs[name] = Path(folder)
+    return Path(main), tuple(pairs.items())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,9 +99,10 @@ def run(args: argparse.Namespace) -> int:
         if created:  # writable: checked; the run makes it once its inputs pass the preflight
             args.out.rmdir()
         stages = profile.train.stages if args.stage == "all" else (args.stage,)
-        spec = RunSpec(profile=profile, data_dir=args.data, out_dir=args.out, stages=tuple(stages),
+        main, resampled = parse_data_arguments(args.data)
+        spec = RunSpec(profile=profile, data_dir=main, out_dir=args.out, stages=tuple(stages),
                        init_path=args.init, class_map=args.class_map, device=args.device,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, resampled_dirs=resampled)
     model_path = train_run(spec)
     print(f"train: done; model {model_path} (evaluate with: edgeseg eval --model {model_path} "
           f"--data DIR --split test --out DIR)")

@@ -25,6 +25,32 @@ def check_span(name: str, span: tuple[float, float], lo: float, hi: float) -> No
 
 
 @dataclass(frozen=True)
+class ResampledSource:
+    """A high-resolution dataset resampled to the training scale for part of every batch.
+
+    name: how ``edgeseg train --data MAIN NAME=DIR`` names its folder (letters, digits, ``_``,
+        ``-``); fraction: the share of training samples drawn from it (stratified per optimiser
+        step: each step of S samples takes floor or ceil of fraction x S of them);
+    split: the folder's split to read. Its frames (e.g. 640x360 or 960x540 renders of the same
+    scenes) go through the runtime's scale stage (``edgeseg.preprocess.resample``) to the main
+    folder's pixel scale before augmentation, so the net sees the colour statistics the
+    runtime gives it (area-averaged colour) rather than only native low-resolution renders.
+    """
+
+    name: str
+    fraction: float
+    split: str = "train"
+
+    def __post_init__(self) -> None:
+        if not self.name or not all(c.isalnum() or c in "_-" for c in self.name):
+            raise ConfigError(f"name: expected letters, digits, '_' or '-', got {self.name!r}")
+        if not 0.0 < self.fraction < 1.0:
+            raise ConfigError(f"fraction: expected a share in (0, 1), got {self.fraction}")
+        if not self.split:
+            raise ConfigError("split: expected a split name, got ''")
+
+
+@dataclass(frozen=True)
 class DataConfig:
     """Where training frames come from and how they are read.
 
@@ -32,6 +58,8 @@ class DataConfig:
     training data is generated with ``edgeseg synth``; ``frames``/``seed``/``resolution`` are
     that generation's size, seed and (width, height). ``depth_scale_m`` is used for folders
     whose ``dataset.yaml`` does not state it. ``validate``: check every file before training.
+    ``resampled_sources``: high-resolution folders mixed into every batch after the runtime's
+    scale stage (``ResampledSource``); fractions sum to less than 1 (the rest: the main folder).
     """
 
     scene: str = "warehouse"
@@ -40,8 +68,16 @@ class DataConfig:
     resolution: tuple[int, int] = (960, 540)
     depth_scale_m: float = 0.001
     validate: bool = True
+    resampled_sources: tuple[ResampledSource, ...] = ()
 
     def __post_init__(self) -> None:
+        names = [s.name for s in self.resampled_sources]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"resampled_sources: expected distinct names, got {names}")
+        total = sum(s.fraction for s in self.resampled_sources)
+        if total >= 1.0:
+            raise ConfigError(f"resampled_sources: expected fractions summing to less than 1 (the "
+                              f"rest comes from the main --data folder), got {total:g}")
         if not self.scene:
             raise ConfigError("scene: expected a scene name or YAML path, got ''")
         check_range("frames", self.frames, 1, 10_000_000)

@@ -17,6 +17,7 @@ from edgeseg.data.balance import check_balance_config, subsample_ignore
 from edgeseg.data.reader import DatasetReader
 from edgeseg.frame import Frame
 from edgeseg.preprocess.pipeline import FramePreprocessor
+from edgeseg.preprocess.resample import resize_frame, scaled_size
 
 # contract: keys of every sample; training code and collate functions rely on them.
 SAMPLE_KEYS = ("rgb", "depth", "labels", "index")
@@ -29,16 +30,21 @@ class SegmentationDataset(torch.utils.data.Dataset):
     augment: apply the profile's ``augment`` section (with cut-and-paste donors from this
     split); balance_labels: apply ``balance.method: ignore_subsample`` to the labels.
     Randomness is a function of (seed, epoch, index): call ``set_epoch`` each epoch.
+    target_focal_px: (fx, fy) in pixels: frames are first resampled to that camera's pixel
+    scale by the runtime's scale stage (``edgeseg.preprocess.resample``; a resampled source of
+    ``data.resampled_sources``), then augmented; None reads them at their own size.
     """
 
     def __init__(self, reader: DatasetReader, profile: Profile, *, augment: bool = False,
-                 balance_labels: bool = False, seed: int = 0) -> None:
+                 balance_labels: bool = False, seed: int = 0,
+                 target_focal_px: tuple[float, float] | None = None) -> None:
         names = tuple(profile.classes.names)
         profile.classes.require(reader.info.class_names, reader.info.root)
         check_balance_config(profile.balance, len(names))
         self.reader = reader
         self.profile = profile
         self.seed = seed
+        self.target_focal_px = target_focal_px
         self.epoch = 0
         self.preprocessor = FramePreprocessor(profile.ground, profile.encoding,
                                               plane_policy="per_frame")
@@ -62,11 +68,18 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.epoch = int(epoch)
 
     def load_frame(self, index: int) -> Frame:
-        """Frame ``index`` as read, with a ground plane (fitted if the folder has none)."""
+        """Frame ``index`` as read (resampled to ``target_focal_px``), with a ground plane
+        (fitted if the folder has none)."""
         cached = self._cache.get(index)
         if cached is not None:
             return cached
-        frame = self.preprocessor.with_ground_plane(self.reader[index])
+        frame = self.reader[index]
+        if self.target_focal_px is not None:
+            # The runtime's order: scale first, then the plane fit (on the cloud the net sees).
+            assert frame.intrinsics is not None  # the reader gives every frame intrinsics
+            size = scaled_size(frame.size, frame.intrinsics, *self.target_focal_px)
+            frame = resize_frame(frame, size, frame.intrinsics)
+        frame = self.preprocessor.with_ground_plane(frame)
         if self.cache_frames:
             self._cache[index] = frame
         return frame

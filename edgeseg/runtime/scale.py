@@ -6,24 +6,22 @@ larger and loses a third of its mIU. The stage resizes the frame by s = fx_train
 (both from intrinsics: the model file's ``train_camera`` and the frame's), so a 640x360 or
 960x540 camera works with a 320x180 model. The cloud is resampled at pixel centres (nearest,
 exact), which for an integer factor keeps exactly the rays a camera of the smaller size would
-have measured; colour is area-averaged.
+have measured; colour is area-averaged. The resampling itself lives in
+``edgeseg.preprocess.resample``, shared with training (``data.resampled_sources``).
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
+from edgeseg.preprocess.resample import resize_frame, scaled_size
 from edgeseg.runtime.model_file import TrainCamera
 
-# Scales this close to 1 are not worth a resize (the net is not that scale-sensitive).
-SCALE_TOLERANCE = 0.03
-# Beyond these the intrinsics are wrong rather than the camera unusual.
-MIN_SCALE, MAX_SCALE = 1.0 / 32, 32.0
-MAX_MODEL_PIXELS = 4096 * 4096
+__all__ = ["estimate_intrinsics", "frame_intrinsics", "model_scale_size", "resize_frame"]
+
 MIN_FIT_POINTS = 10
 
 
@@ -68,32 +66,4 @@ def model_scale_size(size: tuple[int, int], intrinsics: Intrinsics, camera: Trai
                      zoom: float = 1.0) -> tuple[int, int]:
     """(height, width) of a frame of ``size`` resampled to ``zoom`` times the training
     camera's pixel scale."""
-    h, w = size
-    scale = 0.5 * (camera.fx / intrinsics.fx + camera.fy / intrinsics.fy)
-    if not MIN_SCALE <= scale <= MAX_SCALE:
-        raise InputError(f"expected a focal length within {MAX_SCALE:g}x of the training camera's "
-                         f"fx = {camera.fx:.1f} px, got fx = {intrinsics.fx:.4g} px (wrong "
-                         "intrinsics? pass them with the frame or RuntimeConfig(intrinsics=...))")
-    scale *= zoom
-    if abs(scale - 1.0) < SCALE_TOLERANCE:
-        return h, w
-    out = max(1, int(round(h * scale))), max(1, int(round(w * scale)))
-    if out[0] * out[1] > MAX_MODEL_PIXELS:
-        raise InputError(f"expected at most {MAX_MODEL_PIXELS} pixels at the model's scale, got "
-                         f"{out[1]}x{out[0]} from {w}x{h} (scale {scale:.3g})")
-    return out
-
-
-def resize_frame(frame: Frame, size: tuple[int, int], intrinsics: Intrinsics) -> Frame:
-    """``frame`` resampled to (height, width) = ``size``: points nearest at pixel centres,
-    rgb area-averaged (linear when enlarging), intrinsics scaled; the plane is kept."""
-    h, w = size
-    if (h, w) == frame.size:
-        return frame
-    dsize = (w, h)
-    points = cv2.resize(frame.points, dsize, interpolation=cv2.INTER_NEAREST_EXACT)
-    shrink = h < frame.size[0]
-    rgb = None if frame.rgb is None else cv2.resize(
-        frame.rgb, dsize, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    return Frame(points=points, rgb=rgb, intrinsics=intrinsics.scaled(w, h),
-                 ground_plane=frame.ground_plane, timestamp_s=frame.timestamp_s, name=frame.name)
+    return scaled_size(size, intrinsics, camera.fx, camera.fy, zoom)

@@ -57,7 +57,7 @@ from edgeseg.train.logs import TrainLog, validation_row
 from edgeseg.train.loss import segmentation_loss
 from edgeseg.train.optim import build_optimizer, build_scheduler
 from edgeseg.train.preflight import TrainingData, check_training_inputs
-from edgeseg.train.samples import PositionSampler, SampleStream, dropout_seed
+from edgeseg.train.samples import PositionSampler, SampleStream, StreamSource, dropout_seed
 from edgeseg.train.stages import initialize_from, initialize_from_file, stage_profile
 from edgeseg.train.validation import validate
 
@@ -84,6 +84,8 @@ class RunSpec:
     class_map: str | None = None  # --init is a model of other classes: its class map (or "voc")
     device: str = "auto"
     progress: bool = True
+    # {name: folder} of the profile's data.resampled_sources (``--data MAIN NAME=DIR``).
+    resampled_dirs: tuple[tuple[str, Path], ...] = ()
 
 
 @dataclass
@@ -145,9 +147,13 @@ def read_run_spec(run_dir: Path, *, device: str = "auto", progress: bool = True)
     if not profile_path.is_file():
         raise InputError(f"--resume {run_dir}: expected the run's {RESOLVED_PROFILE_NAME}, got none")
     profile = load_profile(profile_path)
+    resampled = info.get("resampled_data", {})
+    if not (isinstance(resampled, dict) and all(isinstance(v, str) for v in resampled.values())):
+        raise InputError(f"{path}: resampled_data: expected {{name: folder}}, got {resampled!r}")
     return RunSpec(profile=profile, data_dir=Path(info["data"]), out_dir=run_dir,
                    stages=tuple(stages), init_path=Path(init) if init else None,
-                   class_map=info.get("class_map"), device=device, progress=progress)
+                   class_map=info.get("class_map"), device=device, progress=progress,
+                   resampled_dirs=tuple((k, Path(v)) for k, v in resampled.items()))
 
 
 def train_run(spec: RunSpec, *, should_stop: StopHook | None = None) -> Path:
@@ -165,7 +171,7 @@ def train_run(spec: RunSpec, *, should_stop: StopHook | None = None) -> Path:
 def _train_run(spec: RunSpec, ctx: DistContext, flag: threading.Event,
                should_stop: StopHook | None) -> Path:
     data = check_training_inputs(spec.profile, spec.data_dir, stages=spec.stages,
-                                 world_size=ctx.world_size)
+                                 world_size=ctx.world_size, resampled_dirs=dict(spec.resampled_dirs))
     out = spec.out_dir
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
@@ -173,7 +179,9 @@ def _train_run(spec: RunSpec, ctx: DistContext, flag: threading.Event,
         atomic_write_text(out / RUN_FILE, json.dumps({
             "stages": list(spec.stages), "init": str(spec.init_path) if spec.init_path else None,
             "class_map": spec.class_map,
-            "data": str(Path(spec.data_dir).resolve()), "world_size": ctx.world_size}, indent=2))
+            "data": str(Path(spec.data_dir).resolve()), "world_size": ctx.world_size,
+            "resampled_data": {k: str(Path(v).resolve()) for k, v in spec.resampled_dirs}},
+            indent=2))
     ctx.barrier()
     init_state = load_state_dict_file(spec.init_path) if spec.init_path else None
     previous: StageResult | None = None
@@ -302,16 +310,22 @@ class StageRun:
                            else SegmentationDataset(data.val, profile, seed=cfg.seed))
         self.class_pixels = (data.train.class_pixels()
                              if self.balance.method == "median_frequency" else None)
+        sources = [StreamSource(r.name, r.fraction, SegmentationDataset(
+            r.reader, profile, augment=cfg.augment, balance_labels=stage_cfg.balance,
+            seed=cfg.seed + i + 1, target_focal_px=r.target_focal_px))
+            for i, r in enumerate(data.resampled)]
         self.stream = SampleStream(self.frames, seed=cfg.seed, stage_index=self.stage_index,
                                    crop_size=cfg.crop_size, ignore_index=profile.classes.ignore_index,
                                    crop_schedule=cfg.crop_schedule, iterations=self.iterations,
-                                   positions_per_step=cfg.batch_size * cfg.accumulate_steps)
+                                   positions_per_step=cfg.batch_size * cfg.accumulate_steps,
+                                   sources=sources)
         self.micro_steps = cfg.accumulate_steps // self.ctx.world_size
         self.loss_scale = self.ctx.world_size / cfg.accumulate_steps
         saved = resume["extra"].get("levers") if resume is not None else None
         # A resumed stage keeps the levers it started with: the same arithmetic, bit for bit.
         self.levers = LeverChoice.from_state(saved) if saved else self._choose_levers()
-        self.frames.cache_frames = self.levers.data_cache
+        for frames in [self.frames] + [source.frames for source in self.stream.sources]:
+            frames.cache_frames = self.levers.data_cache
         self.net.fcn_autocast = torch.bfloat16 if self.levers.bf16 else None
         if self.levers.channels_last:
             self.net.to(memory_format=torch.channels_last)

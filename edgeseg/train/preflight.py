@@ -4,34 +4,104 @@ A run that would fail after an hour fails now, with one ``InputError`` listing e
 problem: the dataset's class list against the profile's, empty or missing splits, label
 values outside the class list and other bad files (``validate_dataset``), a crop larger than
 the frames, stages that do not chain, a process count that does not divide the
-accumulation. (``--init`` weights are checked against the network when it is built, also
-before the first step.)
+accumulation, resampled sources (``data.resampled_sources``) without a folder or folders
+without a source, and their frames' classes, splits and size at the training scale.
+(``--init`` weights are checked against the network when it is built, also before the
+first step.)
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from edgeseg.config.schema import Profile
-from edgeseg.data.format import read_dataset_info
+from edgeseg.data.format import DatasetInfo, FrameRecord, read_dataset_info, resolve_intrinsics
 from edgeseg.data.reader import DatasetReader, read_image_header, validate_dataset
 from edgeseg.errors import InputError
+from edgeseg.geometry.camera import Intrinsics
+from edgeseg.preprocess.resample import scaled_size
 from edgeseg.train.stages import chain_problems
+
+
+@dataclass(frozen=True)
+class ResampledData:
+    """A resampled source's reader, its share, and the (fx, fy) px it is resampled to."""
+
+    name: str
+    fraction: float
+    reader: DatasetReader
+    target_focal_px: tuple[float, float]
 
 
 @dataclass
 class TrainingData:
-    """Readers of the training split and (None when absent) the validation split."""
+    """Readers of the training split and (None when absent) the validation split, and the
+    resampled sources of ``data.resampled_sources`` in profile order."""
 
     train: DatasetReader
     val: DatasetReader | None
+    resampled: tuple[ResampledData, ...] = field(default=())
+
+
+def _record_intrinsics(info: DatasetInfo, record: FrameRecord) -> Intrinsics | None:
+    """The intrinsics of ``record`` at its RGB image's size (None: missing file or intrinsics,
+    which the dataset validation reports)."""
+    path = info.root / record.rgb
+    data = record.intrinsics or info.intrinsics
+    if data is None or not path.is_file():
+        return None
+    header = read_image_header(path)
+    try:
+        return resolve_intrinsics(data, header.width, header.height, where=str(path))
+    except InputError:
+        return None
+
+
+def _check_resampled(profile: Profile, info: DatasetInfo, folders: Mapping[str, Path],
+                     problems: list[str]) -> list[tuple[str, float, DatasetInfo, str]]:
+    """Check the resampled folders against ``data.resampled_sources``; the usable ones."""
+    sources = profile.data.resampled_sources
+    wanted = {s.name for s in sources}
+    for name in sorted(set(folders) - wanted):
+        problems.append(f"--data {name}={folders[name]}: expected a name of data.resampled_sources "
+                        f"({sorted(wanted) or 'none in this profile'}), got {name!r}")
+    usable = []
+    for source in sources:
+        if source.name not in folders:
+            problems.append(f"data.resampled_sources {source.name!r}: expected its folder as --data "
+                            f"MAIN {source.name}=DIR, got none")
+            continue
+        try:
+            extra = read_dataset_info(folders[source.name])
+        except InputError as err:
+            problems.append(str(err))
+            continue
+        mismatch = profile.classes.mismatch(extra.class_names, extra.root)
+        if mismatch is not None:
+            problems.append(mismatch)
+        if not extra.frames_in(source.split):
+            problems.append(f"{extra.root}: expected frames in the split {source.split!r} of "
+                            f"data.resampled_sources {source.name!r}, got none (splits: "
+                            f"{extra.split_names() or 'none'})")
+            continue
+        if profile.data.validate:
+            report = validate_dataset(extra, source.split)
+            if not report.ok:
+                problems.append(report.summary(max_lines=10).replace("\n", "\n  "))
+        usable.append((source.name, source.fraction, extra, source.split))
+    return usable
 
 
 def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Sequence[str],
-                          world_size: int = 1) -> TrainingData:
-    """Open the splits and check them and the profile; ``InputError`` listing all problems."""
+                          world_size: int = 1,
+                          resampled_dirs: Mapping[str, Path] | None = None) -> TrainingData:
+    """Open the splits and check them and the profile; ``InputError`` listing all problems.
+
+    resampled_dirs: {name: folder} of ``data.resampled_sources`` (``edgeseg train --data MAIN
+    NAME=DIR``); their frames are resampled to the main training split's first frame's camera.
+    """
     cfg = profile.train
     problems = chain_problems(profile, stages)
     if cfg.accumulate_steps % world_size:
@@ -87,9 +157,36 @@ def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Seq
             problems.append(f"train.crop_size {crop[0]}x{crop[1]}: expected frames at least that "
                             f"large, got {len(small)} smaller: {', '.join(small[:5])}"
                             f"{' …' if len(small) > 5 else ''}")
+    usable = _check_resampled(profile, info, resampled_dirs or {}, problems)
+    target = _record_intrinsics(info, train_records[0]) if train_records else None
+    resampled = []
+    for name, fraction, extra, split in usable:
+        if target is None:
+            break  # the main split's problem is reported already
+        focal = (target.fx, target.fy)
+        small = []
+        for record in extra.frames_in(split):
+            k = _record_intrinsics(extra, record)
+            if k is None:
+                continue  # reported by the validation
+            try:
+                h, w = scaled_size((k.height, k.width), k, *focal)
+            except InputError as err:
+                problems.append(f"{extra.root}: {record.name}: {err}")
+                break
+            if crop is not None and size_of is None and (w < crop[0] or h < crop[1]):
+                small.append(f"{record.name} ({k.width}x{k.height} → {w}x{h})")
+        if small:
+            problems.append(f"train.crop_size {crop[0]}x{crop[1]}: expected frames of {name!r} at "
+                            f"least that large at the training scale, got {len(small)} smaller: "
+                            f"{', '.join(small[:5])}")
+        resampled.append((name, fraction, extra.root, split, focal))
     if problems:
         raise InputError("training cannot start:\n  " + "\n  ".join(problems))
+    sources = tuple(ResampledData(name, fraction, DatasetReader(root, split=split, validate=False,
+                                                                depth_scale_m=None), focal)
+                    for name, fraction, root, split, focal in resampled)
     train = DatasetReader(info.root, split=cfg.train_split, validate=False,
                           depth_scale_m=None)
     val = DatasetReader(info.root, split=cfg.val_split, validate=False) if has_val else None
-    return TrainingData(train, val)
+    return TrainingData(train, val, sources)

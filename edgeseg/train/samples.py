@@ -5,11 +5,18 @@ a run with DataLoader workers and a DDP run with N processes all see exactly the
 an uninterrupted single-process run: position p of stage s is frame ``order(s, p // F)[p % F]``
 of a seeded permutation (F frames), augmented with the frame dataset's (seed, epoch, index)
 randomness and cropped at a seeded offset.
+
+With resampled sources (``data.resampled_sources``), slot k of optimiser step t (S positions a
+step) draws u = ((k + 0.5) / S + t·φ) mod 1 (φ the golden-ratio fraction): source i takes the
+slots whose u falls in its share of [0, 1), so every step holds floor or ceil of fraction x S
+samples of it and the long-run share is exact; its frame is ``order_i(p // F_i)[p % F_i]`` of
+its own seeded permutation. Still a pure function of the position.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -29,6 +36,33 @@ def dropout_seed(seed: int, stage_index: int, position: int) -> int:
     return int(sample_seed(seed, stage_index, position, 2).generate_state(1, np.uint64)[0] >> 1)
 
 
+# The fractional part of the golden ratio: the step-to-step rotation of the slot pattern
+# (a Weyl sequence), so no slot of a step is always the same source.
+GOLDEN_FRACTION = 0.6180339887498949
+
+
+@dataclass(frozen=True)
+class StreamSource:
+    """A resampled source of the stream: its frames (already at the training scale) and share."""
+
+    name: str
+    fraction: float
+    frames: SegmentationDataset
+
+
+def source_of_slot(step: int, slot: int, positions_per_step: int,
+                   fractions: Sequence[float]) -> int:
+    """Which source slot ``slot`` of optimiser step ``step`` reads: 0 the main folder, i + 1
+    the resampled source with share ``fractions[i]`` (see the module docstring)."""
+    u = ((slot + 0.5) / positions_per_step + step * GOLDEN_FRACTION) % 1.0
+    edge = 0.0
+    for i, fraction in enumerate(fractions):
+        edge += fraction
+        if u < edge:
+            return i + 1
+    return 0
+
+
 class SampleStream(torch.utils.data.Dataset):
     """Dataset over stream positions: ``stream[p]`` is the sample at position ``p``.
 
@@ -37,14 +71,16 @@ class SampleStream(torch.utils.data.Dataset):
     ((until_fraction, width, height), ...) of ``train.crop_schedule``: position p belongs to
     optimiser step p // positions_per_step of ``iterations``, and steps before until_fraction x
     iterations take that crop (so every crop of one batch has one size). Samples are those of
-    ``SegmentationDataset`` plus ``"position"``.
+    ``SegmentationDataset`` plus ``"position"`` and ``"source"`` (0 main, i + 1 ``sources[i]``).
+    sources: resampled sources mixed into every step (``StreamSource``; empty: the stream of
+    the main frames alone, position for position).
     """
 
     def __init__(self, frames: SegmentationDataset, *, seed: int, stage_index: int,
                  crop_size: tuple[int, int] | None, ignore_index: int = 255,
                  crop_schedule: tuple[tuple[float, int, int], ...] = (), iterations: int = 1,
-                 positions_per_step: int = 1) -> None:
-        if len(frames) == 0:
+                 positions_per_step: int = 1, sources: Sequence[StreamSource] = ()) -> None:
+        if len(frames) == 0 or any(len(source.frames) == 0 for source in sources):
             raise InputError("training split: expected at least one frame, got none")
         self.frames = frames
         self.seed = seed
@@ -54,7 +90,8 @@ class SampleStream(torch.utils.data.Dataset):
         self.crop_schedule = crop_schedule
         self.iterations = iterations
         self.positions_per_step = positions_per_step
-        self._orders: dict[int, np.ndarray] = {}
+        self.sources = tuple(sources)
+        self._orders: dict[tuple[int, int], np.ndarray] = {}
 
     def crop_of(self, position: int) -> tuple[int, int] | None:
         """The (width, height) crop of stream position ``position`` (None: whole frames)."""
@@ -67,20 +104,34 @@ class SampleStream(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return 2**62  # positions are unbounded; samplers say which ones to read
 
-    def frame_of(self, position: int) -> tuple[int, int]:
-        """(epoch, frame index) of stream position ``position``."""
-        n = len(self.frames)
+    def source_of(self, position: int) -> int:
+        """The source of stream position ``position``: 0 main, i + 1 ``sources[i]``."""
+        if not self.sources:
+            return 0
+        step, slot = divmod(position, self.positions_per_step)
+        return source_of_slot(step, slot, self.positions_per_step,
+                              [source.fraction for source in self.sources])
+
+    def frame_of(self, position: int, source: int = 0) -> tuple[int, int]:
+        """(epoch, frame index) of stream position ``position`` in ``source``'s frames."""
+        n = len(self.frames if source == 0 else self.sources[source - 1].frames)
         epoch = position // n
-        if epoch not in self._orders:
-            rng = np.random.default_rng(np.random.SeedSequence([self.seed, self.stage_index, epoch]))
-            self._orders = {epoch: rng.permutation(n)}  # one epoch cached at a time
-        return epoch, int(self._orders[epoch][position % n])
+        if (source, epoch) not in self._orders:
+            # The main folder's seed is that of a stream without sources (runs stay comparable).
+            key = [self.seed, self.stage_index, epoch] + ([source] if source else [])
+            rng = np.random.default_rng(np.random.SeedSequence(key))
+            self._orders = {k: v for k, v in self._orders.items() if k[0] != source}
+            self._orders[(source, epoch)] = rng.permutation(n)  # one epoch a source cached
+        return epoch, int(self._orders[(source, epoch)][position % n])
 
     def __getitem__(self, position: int) -> dict[str, torch.Tensor | int]:
-        epoch, index = self.frame_of(position)
-        self.frames.set_epoch(epoch)
-        sample = dict(self.frames[index])
+        source = self.source_of(position)
+        epoch, index = self.frame_of(position, source)
+        frames = self.frames if source == 0 else self.sources[source - 1].frames
+        frames.set_epoch(epoch)
+        sample = dict(frames[index])
         sample["position"] = position
+        sample["source"] = source
         crop = self.crop_of(position)
         if crop is None:
             return sample
