@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	@# torch first, pinned: a looser requirement with no torch installed pulls a CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e ".[train,data,robot,dev]"
+	$(BIN)/python -m pip install -q -e ".[train,data,robot,tune,dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)

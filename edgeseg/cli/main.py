@@ -23,10 +23,12 @@ from edgeseg.cli import (
     segment,
     synth,
     train,
+    tune_crf,
 )
 from edgeseg.errors import EdgesegError
 
-SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, bench)
+SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, bench,
+               tune_crf)
 
 
 def build_parser() -> argparse.ArgumentParser:
