@@ -180,6 +180,39 @@ def write_crf_model(model_in: Path, model_out: Path, meta: PipelineMetadata) -> 
     return atomic_write(model_out, lambda tmp: onnx.save(model, str(tmp)))
 
 
+def write_crf_checkpoint(checkpoint_in: Path, checkpoint_out: Path, meta: PipelineMetadata,
+                         values: CRFValues) -> Path:
+    """Copy the edgeseg checkpoint the ONNX file of ``meta`` was exported from to
+    ``checkpoint_out`` (atomically) with ``values``: θ in its profile's ``crf`` section, the
+    CRF weights (of ``model`` and ``ema``) scaled. Optimiser state is dropped (a model copy,
+    as ``RUN/model.pt``). ``InputError`` when its CRF weights are not the file's."""
+    import torch
+
+    from edgeseg.train.checkpoint import load_checkpoint, save_checkpoint
+
+    payload = load_checkpoint(checkpoint_in)
+    states = {key: payload[key] for key in ("model", "ema") if payload.get(key) is not None}
+    exported = payload.get("ema") or payload["model"]
+    stage = meta.crf.parameters
+    assert stage is not None
+    mine = exported.get("crf.spatial_weight")
+    if mine is None or mine.shape != stage.spatial_weight.shape or not np.allclose(
+            mine.float().numpy(), stage.spatial_weight, atol=1e-6):
+        raise InputError(f"--checkpoint {checkpoint_in}: expected the checkpoint the ONNX file was "
+                         "exported from (the same CRF weights), got different or no CRF weights")
+    for state in states.values():
+        for name, scale in (("crf.spatial_weight", values.spatial_scale),
+                            ("crf.bilateral_weight", values.bilateral_scale)):
+            state[name] = state[name] * torch.tensor(scale, dtype=state[name].dtype)
+    profile = payload["profile"]
+    profile = replace(profile, crf=replace(profile.crf, theta_alpha_px=values.theta_alpha_px,
+                                           theta_beta=values.theta_beta,
+                                           theta_gamma_px=values.theta_gamma_px))
+    return save_checkpoint(checkpoint_out, profile=profile, model=states["model"],
+                           step=payload["step"], extra={**payload["extra"], "crf_tuned": asdict(values)},
+                           ema=states.get("ema"))
+
+
 def _suggest(trial: Any, tune_weights: bool) -> CRFValues:
     values = {"theta_alpha_px": trial.suggest_float("theta_alpha_px", *THETA_ALPHA_PX, log=True),
               "theta_beta": trial.suggest_float("theta_beta", *THETA_BETA, log=True),
@@ -203,7 +236,7 @@ def _import_optuna() -> Any:
 def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: int = 30,
              objective: Objective = "mIU", tune_weights: bool = False, seed: int = 0,
              max_frames: int = 0, trimap_width_px: float = 20.0, threads: int | None = None,
-             model_out: Path | None = None, progress: bool = False,
+             model_out: Path | None = None, checkpoint: Path | None = None,
              on_trial: Callable[[CRFTrial], None] | None = None) -> TuneResult:
     """Search the CRF of ``model`` on ``data``/``split`` for ``trials`` trials (the first is the
     file's current values) and write the best into ``model_out`` (default ``out/<model name>``)
@@ -211,6 +244,8 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
 
     objective: "mIU" (whole image) or "trimap_mIU" (the ``trimap_width_px`` band); see the
     module docstring. tune_weights: also scale the trained spatial and bilateral weights.
+    checkpoint: the edgeseg checkpoint the file was exported from; a copy with the best values
+    is written to ``out/<its name>`` (``write_crf_checkpoint``).
     """
     if not isinstance(trials, int) or trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
@@ -221,6 +256,9 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
     optuna = _import_optuna()
     model = Path(model)
     engine, meta = read_crf_stage_model(model)
+    if checkpoint is not None and not Path(checkpoint).is_file():
+        raise InputError(f"--checkpoint: expected the edgeseg checkpoint the model was exported "
+                         f"from, got missing path {checkpoint}")
     reader = DatasetReader(data, split=split, validate=True)
     cached = CachedEngine(engine)
     config = RuntimeConfig(engine="onnxruntime", threads=threads, plane_policy="per_frame")
@@ -253,8 +291,13 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
         write_json(out / "tune_crf.json", report)  # after every trial: Ctrl-C keeps the record
     best = _best(done, objective)
     written = write_crf_model(model, model_out, with_crf_values(meta, best.values))
+    extra_files: tuple[Path, ...] = ()
+    if checkpoint is not None:
+        extra_files = (write_crf_checkpoint(checkpoint, out / Path(checkpoint).name, meta,
+                                            best.values),)
+        report["checkpoint_out"] = str(extra_files[0])
     report["written"] = True
-    files = (written, write_json(out / "tune_crf.json", report),
+    files = (written, *extra_files, write_json(out / "tune_crf.json", report),
              atomic_write_text(out / "tune_crf.md", _markdown(report)))
     png = _plot(report, out / "tune_crf.png")
     return TuneResult(tuple(done), best, written, report, files + ((png,) if png else ()))

@@ -15,6 +15,7 @@ from edgeseg.evaluation.job import evaluate_model
 from edgeseg.export.crf_tuning import CRFValues, tune_crf, with_crf_values, write_crf_model
 from edgeseg.pretrained import default_model_path
 from edgeseg.runtime.model_file import read_pipeline_metadata
+from edgeseg.train.checkpoint import load_checkpoint
 
 DATA = Path(__file__).parent / "data"
 WAREHOUSE = DATA / "warehouse"  # six generator frames; their one split is named "test"
@@ -69,13 +70,23 @@ def test_in_place_replaces_the_model_file(bad_model: Path, tmp_path: Path, capsy
     model = tmp_path / "m.onnx"
     model.write_bytes(bad_model.read_bytes())
     code = main(["tune-crf", "--model", str(model), "--data", str(WAREHOUSE), "--split", "test",
-                 "--trials", "2", "--max-frames", "2", "--tune-weights", "--in-place",
+                 "--trials", "3", "--max-frames", "2", "--tune-weights", "--in-place",
+                 "--checkpoint", str(default_model_path("checkpoint")),
                  "--out", str(tmp_path / "out")])
-    assert code == 0 and "tune-crf: 2 trial(s) on 2 frame(s)" in capsys.readouterr().out
+    assert code == 0 and "tune-crf: 3 trial(s) on 2 frame(s)" in capsys.readouterr().out
     best = json.loads((tmp_path / "out/tune_crf.json").read_text())["best"]
-    assert read_pipeline_metadata(model).crf.config.theta_alpha_px == pytest.approx(
-        best["theta_alpha_px"])
+    written = read_pipeline_metadata(model)
+    assert written.crf.config.theta_alpha_px == pytest.approx(best["theta_alpha_px"])
     assert not (tmp_path / "out/m.onnx").exists()
+    # The checkpoint copy: the same values in its profile, its CRF weights scaled alike.
+    copy = load_checkpoint(tmp_path / "out" / default_model_path("checkpoint").name)
+    original = load_checkpoint(default_model_path("checkpoint"))
+    assert copy["profile"].crf.theta_beta == pytest.approx(best["theta_beta"])
+    assert copy["extra"]["crf_tuned"]["theta_gamma_px"] == pytest.approx(best["theta_gamma_px"])
+    ratio = copy["model"]["crf.bilateral_weight"] / original["model"]["crf.bilateral_weight"]
+    assert ratio.numpy() == pytest.approx(best["bilateral_scale"], rel=1e-5)
+    assert written.crf.parameters.bilateral_weight == pytest.approx(
+        copy["model"]["crf.bilateral_weight"].numpy(), rel=1e-6)
 
 
 @pytest.mark.parametrize("args, needle", [
@@ -86,6 +97,7 @@ def test_in_place_replaces_the_model_file(bad_model: Path, tmp_path: Path, capsy
     (["--trials", "0"], "--trials: expected at least 1, got 0"),
     (["--split", "val"], "val"),
     (["--max-frames", "-1"], "--max-frames: expected 0 (all) or more"),
+    (["--checkpoint", "{tmp}/none.pt"], "--checkpoint: expected the edgeseg checkpoint"),
 ])
 def test_bad_inputs_are_one_line_errors(args: list[str], needle: str, tmp_path: Path,
                                         capsys) -> None:

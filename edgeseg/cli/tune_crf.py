@@ -26,6 +26,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="folder for the reports and the tuned model copy (OUT/<model name>)")
     p.add_argument("--in-place", action="store_true",
                    help="write the best values into --model itself instead of a copy")
+    p.add_argument("--checkpoint", type=Path, metavar="CKPT",
+                   help="the checkpoint the model was exported from: also write OUT/<its name> "
+                        "with the best values (its profile's crf section, scaled CRF weights)")
     p.add_argument("--objective", choices=("mIU", "trimap_mIU"), default="mIU",
                    help="what to maximise: whole-image mIU (default) or the trimap band's mIU")
     p.add_argument("--trimap-width", type=float, default=20.0,
@@ -53,7 +56,8 @@ def run(args: argparse.Namespace) -> int:
     result = tune_crf(args.model, args.data, args.out, split=args.split, trials=args.trials,
                       objective=args.objective, tune_weights=args.tune_weights, seed=args.seed,
                       max_frames=args.max_frames, trimap_width_px=args.trimap_width,
-                      threads=args.threads, model_out=args.model if args.in_place else None)
+                      threads=args.threads, model_out=args.model if args.in_place else None,
+                      checkpoint=args.checkpoint)
     best, start = result.report["best"], result.report["start"]
     print(f"tune-crf: {len(result.trials)} trial(s) on {result.report['frames']} frame(s) of "
           f"{args.split!r}: start mIU {start['mIU']:.4f} (trimap {start['trimap_mIU']:.4f}), best "
