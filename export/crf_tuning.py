@@ -180,26 +180,36 @@ def write_crf_model(model_in: Path, model_out: Path, meta: PipelineMetadata) -> 
     return atomic_write(model_out, lambda tmp: onnx.save(model, str(tmp)))
 
 
-def write_crf_checkpoint(checkpoint_in: Path, checkpoint_out: Path, meta: PipelineMetadata,
-                         values: CRFValues) -> Path:
-    """Copy the edgeseg checkpoint the ONNX file of ``meta`` was exported from to
-    ``checkpoint_out`` (atomically) with ``values``: θ in its profile's ``crf`` section, the
-    CRF weights (of ``model`` and ``ema``) scaled. Optimiser state is dropped (a model copy,
-    as ``RUN/model.pt``). ``InputError`` when its CRF weights are not the file's."""
-    import torch
+def read_exported_checkpoint(path: Path, meta: PipelineMetadata) -> dict[str, Any]:
+    """The edgeseg checkpoint ``path`` (``load_checkpoint``'s payload) after checking it is the
+    one the ONNX file of ``meta`` was exported from (the same CRF weights); ``InputError``
+    otherwise."""
+    from edgeseg.train.checkpoint import load_checkpoint
 
-    from edgeseg.train.checkpoint import load_checkpoint, save_checkpoint
-
-    payload = load_checkpoint(checkpoint_in)
-    states = {key: payload[key] for key in ("model", "ema") if payload.get(key) is not None}
+    if not Path(path).is_file():
+        raise InputError(f"--checkpoint: expected the edgeseg checkpoint the model was exported "
+                         f"from, got missing path {path}")
+    payload = load_checkpoint(path)
     exported = payload.get("ema") or payload["model"]
     stage = meta.crf.parameters
     assert stage is not None
     mine = exported.get("crf.spatial_weight")
-    if mine is None or mine.shape != stage.spatial_weight.shape or not np.allclose(
+    if mine is None or tuple(mine.shape) != stage.spatial_weight.shape or not np.allclose(
             mine.float().numpy(), stage.spatial_weight, atol=1e-6):
-        raise InputError(f"--checkpoint {checkpoint_in}: expected the checkpoint the ONNX file was "
-                         "exported from (the same CRF weights), got different or no CRF weights")
+        raise InputError(f"--checkpoint {path}: expected the checkpoint the ONNX file was exported "
+                         "from (the same CRF weights), got different or no CRF weights")
+    return payload
+
+
+def write_crf_checkpoint(payload: dict[str, Any], checkpoint_out: Path, values: CRFValues) -> Path:
+    """Write the checkpoint ``payload`` (``read_exported_checkpoint``) to ``checkpoint_out``
+    (atomically) with ``values``: θ in its profile's ``crf`` section, the CRF weights (of
+    ``model`` and ``ema``) scaled. Optimiser state is dropped (a model copy, as ``RUN/model.pt``)."""
+    import torch
+
+    from edgeseg.train.checkpoint import save_checkpoint
+
+    states = {key: dict(payload[key]) for key in ("model", "ema") if payload.get(key) is not None}
     for state in states.values():
         for name, scale in (("crf.spatial_weight", values.spatial_scale),
                             ("crf.bilateral_weight", values.bilateral_scale)):
@@ -244,8 +254,8 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
 
     objective: "mIU" (whole image) or "trimap_mIU" (the ``trimap_width_px`` band); see the
     module docstring. tune_weights: also scale the trained spatial and bilateral weights.
-    checkpoint: the edgeseg checkpoint the file was exported from; a copy with the best values
-    is written to ``out/<its name>`` (``write_crf_checkpoint``).
+    checkpoint: the edgeseg checkpoint the file was exported from (checked first); a copy with
+    the best values is written to ``out/<its name>`` (``write_crf_checkpoint``).
     """
     if not isinstance(trials, int) or trials < 1:
         raise InputError(f"--trials: expected at least 1, got {trials}")
@@ -256,9 +266,8 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
     optuna = _import_optuna()
     model = Path(model)
     engine, meta = read_crf_stage_model(model)
-    if checkpoint is not None and not Path(checkpoint).is_file():
-        raise InputError(f"--checkpoint: expected the edgeseg checkpoint the model was exported "
-                         f"from, got missing path {checkpoint}")
+    # Checked before the search: a wrong checkpoint must not cost the trials.
+    payload = None if checkpoint is None else read_exported_checkpoint(checkpoint, meta)
     reader = DatasetReader(data, split=split, validate=True)
     cached = CachedEngine(engine)
     config = RuntimeConfig(engine="onnxruntime", threads=threads, plane_policy="per_frame")
@@ -292,9 +301,8 @@ def tune_crf(model: Path, data: Path, out: Path, *, split: str = "val", trials: 
     best = _best(done, objective)
     written = write_crf_model(model, model_out, with_crf_values(meta, best.values))
     extra_files: tuple[Path, ...] = ()
-    if checkpoint is not None:
-        extra_files = (write_crf_checkpoint(checkpoint, out / Path(checkpoint).name, meta,
-                                            best.values),)
+    if payload is not None:
+        extra_files = (write_crf_checkpoint(payload, out / Path(checkpoint).name, best.values),)
         report["checkpoint_out"] = str(extra_files[0])
     report["written"] = True
     files = (written, *extra_files, write_json(out / "tune_crf.json", report),

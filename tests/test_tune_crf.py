@@ -109,3 +109,20 @@ def test_bad_inputs_are_one_line_errors(args: list[str], needle: str, tmp_path: 
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
+
+
+def test_a_checkpoint_of_another_model_is_refused(tmp_path: Path, capsys) -> None:
+    from edgeseg.train.checkpoint import save_checkpoint
+
+    original = load_checkpoint(default_model_path("checkpoint"))
+    model = dict(original["model"])
+    model["crf.spatial_weight"] = model["crf.spatial_weight"] + 0.5  # not the exported weights
+    other = save_checkpoint(tmp_path / "other.pt", profile=original["profile"], model=model,
+                            step=original["step"])
+    argv = ["tune-crf", "--model", str(STAGE_MODEL), "--data", str(WAREHOUSE), "--split", "test",
+            "--trials", "1", "--max-frames", "1", "--checkpoint", str(other),
+            "--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "expected the checkpoint the ONNX file was exported" in err
+    assert not (tmp_path / "out" / "tune_crf.json").exists()  # refused before the first trial
