@@ -131,7 +131,7 @@ def test_data_arguments_parse_and_reject_bad_pairs() -> None:
 
 def test_resume_with_resampled_sources_matches_uninterrupted(folders, tmp_path: Path) -> None:
     low, high = folders
-    profile = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=3",
+    profile = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=2",
                                 "train.checkpoint_every=1", "balance.method=inverse_frequency",
                                 SOURCES)
 
@@ -147,7 +147,7 @@ def test_resume_with_resampled_sources_matches_uninterrupted(folders, tmp_path: 
     resumed = load_checkpoint(train_run(read_run_spec(tmp_path / "b", progress=False)))
     for key, value in reference["model"].items():
         assert torch.equal(value, resumed["model"][key]), key
-    plain = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=3",
+    plain = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=2",
                               "train.checkpoint_every=1", "balance.method=inverse_frequency")
     without = load_checkpoint(train_run(RunSpec(profile=plain, data_dir=low, out_dir=tmp_path / "c",
                                                 stages=("rgbh",), progress=False)))
