@@ -18,7 +18,7 @@ $(STAMP): pyproject.toml
 	@# torch first, pinned: a looser requirement with no torch installed pulls a CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
 	@# openvino: the second runtime engine, so its parity and engine-choice tests run in CI.
-	$(BIN)/python -m pip install -q -e ".[train,data,robot,cluster,annotate,openvino,dev]"
+	$(BIN)/python -m pip install -q -e ".[train,data,robot,cluster,annotate,openvino,tune,dev]"
 	touch $(STAMP)
 
 demo: $(STAMP)

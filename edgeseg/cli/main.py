@@ -24,11 +24,12 @@ from edgeseg.cli import (
     segment,
     synth,
     train,
+    tune_crf,
 )
 from edgeseg.errors import EdgesegError
 
 SUBCOMMANDS = (encode, synth, train, evaluate, export, segment, profiling, run, extract, annotate,
-               bench)
+               bench, tune_crf)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -6,7 +6,8 @@ larger and loses a third of its mIU. The stage resizes the frame by s = fx_train
 (both from intrinsics: the model file's ``train_camera`` and the frame's), so a 640x360 or
 960x540 camera works with a 320x180 model. The cloud is resampled at pixel centres (nearest,
 exact), which for an integer factor keeps exactly the rays a camera of the smaller size would
-have measured; colour is area-averaged.
+have measured; colour is area-averaged. The resampling itself lives in
+``edgeseg.preprocess.resample``, shared with training (``data.resampled_sources``).
 
 Bounds (docs/runtime.md "Frame sizes the scale stage accepts"): a scale factor outside
 [1/32, 8] is an ``InputError`` (the intrinsics are wrong, or the camera has under an eighth of
@@ -21,13 +22,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
+from edgeseg.preprocess.resample import resize_frame
 from edgeseg.runtime.model_file import TrainCamera
+
+__all__ = ["estimate_intrinsics", "frame_intrinsics", "model_scale_size", "resize_frame"]
 
 # Scales this close to 1 are not worth a resize (the net is not that scale-sensitive).
 SCALE_TOLERANCE = 0.03
@@ -142,18 +145,3 @@ def model_scale_size(size: tuple[int, int], intrinsics: Intrinsics, camera: Trai
     """(height, width) of a frame of ``size`` resampled to ``zoom`` times the training
     camera's pixel scale (``plan_model_scale(...).size``)."""
     return plan_model_scale(size, intrinsics, camera, zoom).size
-
-
-def resize_frame(frame: Frame, size: tuple[int, int], intrinsics: Intrinsics) -> Frame:
-    """``frame`` resampled to (height, width) = ``size``: points nearest at pixel centres,
-    rgb area-averaged (linear when enlarging), intrinsics scaled; the plane is kept."""
-    h, w = size
-    if (h, w) == frame.size:
-        return frame
-    dsize = (w, h)
-    points = cv2.resize(frame.points, dsize, interpolation=cv2.INTER_NEAREST_EXACT)
-    shrink = h < frame.size[0]
-    rgb = None if frame.rgb is None else cv2.resize(
-        frame.rgb, dsize, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-    return Frame(points=points, rgb=rgb, intrinsics=intrinsics.scaled(w, h),
-                 ground_plane=frame.ground_plane, timestamp_s=frame.timestamp_s, name=frame.name)
