@@ -49,8 +49,8 @@ train:
   validate_every: 250
   val_max_frames: 20
   checkpoint_every: 50
-  rgbh: {iterations: 4000, learning_rate: 0.002}
-  crf: {iterations: 300, learning_rate: 0.0002, balance: false}
+  rgbh: {iterations: 6000, learning_rate: 0.002}
+  crf: {iterations: 600, learning_rate: 0.0002, balance: false}
   crf_lr_multiplier: 50.0
   num_workers: auto
   data_cache: auto
