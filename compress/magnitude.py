@@ -2,8 +2,9 @@
 and its storage: pruned weights as packed keep-bits + the kept values, rebuilt in the graph.
 
 The schedule is Zhu & Gupta's cubic ramp s_t = s · (1 − (1 − t/T_ramp)³), raised every
-``T/10`` steps over the first 3/4 of fine-tuning and held at ``s`` for the last quarter; masks
-are re-applied after every optimiser step so pruned weights stay zero. Without fine-tuning
+``T_ramp/10`` steps over the first ``compress.prune_ramp_fraction`` of the step budget, then
+held at ``s`` while fine-tuning continues until the validation loss stops falling; the masks
+are kept (a weight once pruned stays pruned) and re-applied after every optimiser step. Without fine-tuning
 the net is pruned once. Sparsity counts the prunable weights: every ``Conv2d`` kernel of the
 FCN (not biases, BatchNorm, the upsamplers or the CRF). The default scope is global: ranked
 over all layers together, the small early layers lose less than the big late ones (on the
@@ -48,13 +49,17 @@ def sparsity(net: torch.nn.Module) -> float:
     return zeros / max(total, 1)
 
 
-def cubic_schedule(target: float, steps: int) -> Callable[[int], float]:
-    """Sparsity after step t (0-based count of steps done) of a ``steps``-step fine-tune."""
-    ramp = max(1, int(round(0.75 * steps)))
-    every = max(1, steps // 10)
+def cubic_schedule(target: float, ramp_steps: int, every: int | None = None) -> Callable[[int], float]:
+    """Sparsity after step t (0-based count of steps done): Zhu & Gupta's cubic ramp
+    s(t) = target · (1 − (1 − t/ramp)³), raised every ``every`` steps (default ramp/10),
+    reaching ``target`` at ``ramp_steps`` and staying there."""
+    ramp = max(1, int(ramp_steps))
+    every = max(1, ramp // 10 if every is None else every)
 
     def at(t: int) -> float:
-        t = min(ramp, (t // every) * every)
+        if t >= ramp:
+            return target
+        t = (t // every) * every
         return target * (1.0 - (1.0 - t / ramp) ** 3)
 
     return at
@@ -63,9 +68,11 @@ def cubic_schedule(target: float, steps: int) -> Callable[[int], float]:
 class MagnitudePruner:
     """Keep-masks for the prunable weights of ``net`` and their application.
 
-    ``prune_to(s)`` recomputes masks at sparsity ``s`` (weights already pruned stay pruned
-    because they are zero, the smallest magnitude) and zeroes the rest; ``apply()`` re-zeroes
-    pruned weights after an optimiser step.
+    ``prune_to(s)`` recomputes masks at sparsity ``s`` among the weights still kept: a weight
+    once pruned stays pruned (the new mask is ANDed with the old one), as in gradual pruning;
+    ``apply()`` re-zeroes pruned weights after an optimiser step. ``state()`` /
+    ``load_state()`` carry the masks and the current sparsity across an interrupted
+    fine-tuning (``edgeseg.compress.finetune.Resumable``).
     """
 
     def __init__(self, net: torch.nn.Module, scope: Scope = "global") -> None:
@@ -74,12 +81,22 @@ class MagnitudePruner:
         self.params = dict(prunable_weights(net))
         self.scope = scope
         self.masks: dict[str, torch.Tensor] = {}
+        self.current = 0.0
 
     @torch.no_grad()
     def prune_to(self, target: float) -> None:
-        arrays = {n: p.detach().cpu().numpy() for n, p in self.params.items()}
+        # Pruned weights count as magnitude 0, the lowest: at a rising target they are the
+        # first ones pruned again, and the AND with the old mask makes "stays pruned" exact.
+        arrays = {}
+        for name, param in self.params.items():
+            values = np.abs(param.detach().cpu().numpy())
+            if name in self.masks:
+                values = np.where(self.masks[name].numpy(), values, 0.0)
+            arrays[name] = values
         masks = magnitude_prune_masks(arrays, target, scope=self.scope)
-        self.masks = {n: torch.from_numpy(m) for n, m in masks.items()}
+        self.masks = {n: torch.from_numpy(m & self.masks[n].numpy() if n in self.masks else m)
+                      for n, m in masks.items()}
+        self.current = target
         self.apply()
 
     @torch.no_grad()
@@ -87,37 +104,47 @@ class MagnitudePruner:
         for name, mask in self.masks.items():
             self.params[name].mul_(mask.to(self.params[name].dtype))
 
+    def state(self) -> dict[str, Any]:
+        return {"masks": dict(self.masks), "current": self.current}
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        self.masks = dict(state["masks"])
+        self.current = float(state["current"])
+        self.apply()
+
 
 def magnitude_prune(net: torch.nn.Module, target: float, *, scope: Scope = "global",
-                    finetune: Callable[[Callable[[int], None], int], Any] | None = None,
-                    steps: int = 0) -> float:
-    """Prune ``net`` in place to ``target`` sparsity; returns the achieved sparsity.
+                    finetune: Callable[..., Any] | None = None, steps: int = 0,
+                    ramp_fraction: float = 0.5) -> tuple[float, Any]:
+    """Prune ``net`` in place to ``target`` sparsity with gradual magnitude pruning over the
+    fine-tuning; returns (achieved sparsity, what ``finetune`` returned or None).
 
-    finetune(after_step, steps): runs the fine-tuning (``edgeseg.compress.finetune.finetune``
-    bound to its data) calling ``after_step(step)`` after each optimiser step; the schedule
-    raises the sparsity there. Without it (or ``steps == 0``) the net is pruned once.
+    finetune(after_step=…, steps=…, resumable=…, stop_from_step=…): runs the fine-tuning
+    (``edgeseg.compress.finetune.finetune`` bound to its data), calling ``after_step(step)``
+    after each optimiser step, where the cubic schedule raises the sparsity until
+    ``ramp_fraction · steps`` and the masks are re-applied; validation may stop the run only
+    after the ramp (``stop_from_step``). Without it (or ``steps == 0``) the net is pruned once.
     """
     if not 0.0 <= target < 1.0:
         raise InputError(f"--prune: expected a sparsity in [0, 1), got {target}")
     pruner = MagnitudePruner(net, scope)
     if finetune is None or steps <= 0:
         pruner.prune_to(target)
-        return sparsity(net)
-    schedule = cubic_schedule(target, steps)
+        return sparsity(net), None
+    ramp = max(1, int(round(ramp_fraction * steps)))
+    schedule = cubic_schedule(target, ramp)
     pruner.prune_to(schedule(0))
-    current = [schedule(0)]
 
     def after_step(step: int) -> None:
-        wanted = schedule(step) if step < steps else target
-        if wanted != current[0]:
+        wanted = schedule(step)
+        if wanted != pruner.current:
             pruner.prune_to(wanted)
-            current[0] = wanted
         else:
             pruner.apply()
 
-    finetune(after_step, steps)
-    pruner.prune_to(target)  # exact final sparsity whatever the schedule's rounding
-    return sparsity(net)
+    result = finetune(after_step=after_step, steps=steps, resumable=pruner, stop_from_step=ramp)
+    pruner.prune_to(target)  # exact final sparsity whatever the schedule's rounding or the stop
+    return sparsity(net), result
 
 
 # Initializers smaller than this stay dense (the mask and the rebuild ops would cost more).

@@ -4,12 +4,19 @@ Removing filter k of a convolution also removes channel k of its BatchNorm and i
 of every consumer: the next convolution, and for pool3 / pool4 / fc7 the score classifier,
 whose input is [features, pooled height] (RGB-H early fusion). ``torch_pruning``'s dependency
 graph traces the net and finds those groups. Filters are ranked by L1 norm within each layer,
-the same fraction ``ratio`` per layer; the decoder (classifiers over a fixed class count, the
+the same fraction ``ratio`` per layer, removed in rounds with fine-tuning between them
+(iterative pruning, as Torch-Pruning and NNCF do), kept counts rounded to a multiple the
+engines' convolution kernels block by (``compress.channel_multiple``; docs/export.md has the
+8 / 16 / 32 measurement); the decoder (classifiers over a fixed class count, the
 fixed bilinear upsamplers) and the CRF keep their shapes. The graph stays dense, so MACs and
 measured latency fall (the manifest measures both).
 """
 
 from __future__ import annotations
+
+import contextlib
+import warnings
+from collections.abc import Iterator
 
 import torch
 from torch import nn
@@ -17,32 +24,90 @@ from torch import nn
 from edgeseg.errors import InputError
 
 
-def prune_filters(net: nn.Module, ratio: float, *, example_size: tuple[int, int] = (96, 128)) -> nn.Module:
-    """Remove ``ratio`` of the filters of every convolution of ``net.fcn``'s VGG16 streams and
-    fc6/fc7 in place; returns ``net``. ``example_size`` (H, W): the tracing input."""
-    import warnings
+def round_channels(kept: int, current: int, multiple: int) -> int:
+    """The filter count to keep: ``kept`` rounded to the nearest multiple of ``multiple`` (halves
+    up), at
+    least one multiple, never more than the ``current`` count (layers thinner than one
+    multiple keep what they have)."""
+    if multiple <= 1:
+        return min(max(kept, 1), current)
+    rounded = max(multiple, int(kept / multiple + 0.5) * multiple)  # halves round up
+    return min(rounded, current)
 
-    import torch_pruning as tp
 
-    if not 0.0 < ratio < 1.0:
-        raise InputError(f"--structured: expected a filter fraction in (0, 1), got {ratio}")
-    fcn = net.fcn
-    h, w = example_size
-    inputs: tuple[torch.Tensor, ...] = (torch.randn(1, 3, h, w),)
-    if net.depth_channels:
-        inputs = inputs + (torch.randn(1, net.depth_channels, h, w),)
-    ignored = [m for name, m in fcn.named_modules() if name.endswith("decoder")]
-    was_training = fcn.training
-    fcn.eval()
-    with warnings.catch_warnings():
-        # torch-pruning warns about the decoder's per-class scale parameters, which are ignored.
-        warnings.simplefilter("ignore")
-        pruner = tp.pruner.MagnitudePruner(fcn, example_inputs=inputs,
-                                           importance=tp.importance.MagnitudeImportance(p=1),
-                                           pruning_ratio=ratio, ignored_layers=ignored)
-        pruner.step()
-    fcn.train(was_training)
+class IterativeFilterPruner:
+    """Removes ``ratio`` of the filters of every convolution of ``net.fcn``'s VGG16 streams
+    and fc6/fc7 in ``rounds`` equal rounds (Torch-Pruning's linear schedule: after round k
+    each layer keeps C₀ · (1 − ratio · k / rounds) filters, C₀ its original count, rounded by
+    ``round_channels`` to ``channel_multiple``). Between rounds the caller fine-tunes.
+
+    The counts after round k depend only on (C₀, ratio, k, rounds, multiple), not on the
+    weights, so a resumed run can rebuild the shapes of round k on a fresh copy of the parent
+    and load the saved weights into them. ``example_size`` (H, W): the tracing input.
+    """
+
+    def __init__(self, net: nn.Module, ratio: float, *, rounds: int = 1, channel_multiple: int = 1,
+                 example_size: tuple[int, int] = (96, 128)) -> None:
+        import torch_pruning as tp
+
+        if not 0.0 < ratio < 1.0:
+            raise InputError(f"--structured: expected a filter fraction in (0, 1), got {ratio}")
+        if rounds < 1:
+            raise InputError(f"compress.structured_rounds: expected at least 1, got {rounds}")
+        self.net, self.rounds, self.done = net, rounds, 0
+        fcn = net.fcn
+        h, w = example_size
+        inputs: tuple[torch.Tensor, ...] = (torch.randn(1, 3, h, w),)
+        if net.depth_channels:
+            inputs = inputs + (torch.randn(1, net.depth_channels, h, w),)
+        ignored = [m for name, m in fcn.named_modules() if name.endswith("decoder")]
+
+        class _NearestMultiple(tp.pruner.MagnitudePruner):
+            # Torch-Pruning rounds the kept count down, which can leave a thin layer with 0
+            # filters at a large multiple; nearest with one multiple at least.
+            def _round_to(self, n_pruned: int, current_channels: int, round_to: int) -> int:
+                kept = round_channels(current_channels - n_pruned, current_channels, round_to)
+                return current_channels - kept
+
+        with _quiet():
+            self.pruner = _NearestMultiple(
+                fcn, example_inputs=inputs, importance=tp.importance.MagnitudeImportance(p=1),
+                pruning_ratio=ratio, iterative_steps=rounds, ignored_layers=ignored,
+                round_to=channel_multiple if channel_multiple > 1 else None)
+
+    def step(self) -> None:
+        """Run the next round (L1-norm ranking within each layer on the current weights)."""
+        if self.done >= self.rounds:
+            raise InputError(f"structured pruning: expected at most {self.rounds} rounds, got another")
+        fcn = self.net.fcn
+        was_training = fcn.training
+        fcn.eval()
+        with _quiet():
+            self.pruner.step()
+        fcn.train(was_training)
+        self.done += 1
+
+
+def prune_filters(net: nn.Module, ratio: float, *, channel_multiple: int = 1,
+                  example_size: tuple[int, int] = (96, 128)) -> nn.Module:
+    """Remove ``ratio`` of the filters of every FCN convolution at once (one round of
+    ``IterativeFilterPruner``) in place; returns ``net``."""
+    IterativeFilterPruner(net, ratio, rounds=1, channel_multiple=channel_multiple,
+                          example_size=example_size).step()
     return net
+
+
+def filter_counts(net: nn.Module) -> dict[str, int]:
+    """Output channels of every Conv2d of ``net.fcn`` by module name."""
+    return {name: m.out_channels for name, m in net.fcn.named_modules() if type(m) is nn.Conv2d}
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    # torch-pruning warns about the decoder's per-class scale parameters, which are ignored.
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        yield
 
 
 def fcn_macs(net: nn.Module, height: int, width: int) -> int:

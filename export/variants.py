@@ -15,6 +15,7 @@ interrupted or failed export leaves nothing (and never a half-written file).
 from __future__ import annotations
 
 import copy
+import json
 import os
 import platform
 import shutil
@@ -67,7 +68,10 @@ class ExportOptions:
     ``hash_layers``; finetune_steps > 0 needs ``data_dir`` (its train split); calibration
     frames come from ``calib_dir`` (its train split); scores from ``eval_dir`` (default:
     data_dir or calib_dir) split ``eval_split``; parity on its first ``parity_frames`` frames.
-    latency_sizes: (width, height) pairs.
+    latency_sizes: (width, height) pairs. finetune_steps is the budget: fine-tuning stops
+    earlier when the validation loss stops falling (``profile.compress``); distill: the FP32
+    parent's scores as soft targets (False: label loss only); channel_multiple: rounding of
+    structured pruning's filter counts (None: ``profile.compress.channel_multiple``).
     """
 
     variants: tuple[str, ...] = ("fp32",)
@@ -80,6 +84,8 @@ class ExportOptions:
     calib_frames: int = 32
     finetune_steps: int = 0
     finetune_lr: float | None = None
+    distill: bool = True
+    channel_multiple: int | None = None
     data_dir: Path | None = None
     eval_dir: Path | None = None
     eval_split: str = "val"
@@ -113,6 +119,8 @@ class ExportOptions:
         low, high = SUPPORTED_OPSETS
         if not low <= self.opset <= high:
             problems.append(f"--opset: expected {low}..{high}, got {self.opset}")
+        if self.channel_multiple is not None and not 1 <= self.channel_multiple <= 256:
+            problems.append(f"--channel-multiple: expected 1..256, got {self.channel_multiple}")
         if self.finetune_steps < 0:
             problems.append(f"--finetune-steps: expected ≥ 0, got {self.finetune_steps}")
         if self.finetune_steps > 0 and self.data_dir is None:
@@ -150,7 +158,8 @@ def export_folder(checkpoint: str | Path, out_dir: str | Path, options: ExportOp
     out_dir = Path(out_dir)
     check_out_dir(out_dir, overwrite)
     net, profile, _ = load_trained_net(checkpoint)
-    run = _Run(net, profile, Path(checkpoint), options, log)
+    work = finetune_work_dir(out_dir)
+    run = _Run(net, profile, Path(checkpoint), options, log, work)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
     shutil.rmtree(partial, ignore_errors=True)
     partial.mkdir(parents=True)
@@ -160,17 +169,27 @@ def export_folder(checkpoint: str | Path, out_dir: str | Path, options: ExportOp
         if out_dir.exists():
             shutil.rmtree(out_dir)
         os.replace(partial, out_dir)
+        shutil.rmtree(work, ignore_errors=True)  # complete: nothing left to resume
     finally:
         shutil.rmtree(partial, ignore_errors=True)
     return manifest
+
+
+def finetune_work_dir(out_dir: Path) -> Path:
+    """The hidden folder beside ``out_dir`` holding the fine-tuning states of an export in
+    progress: an interrupted export run again with the same options resumes from it."""
+    return out_dir.parent / f".{out_dir.name}.finetune"
 
 
 class _Run:
     """One export run: the parent net, the frames, and the rows of the manifest."""
 
     def __init__(self, net: Any, profile: Profile, checkpoint: Path, options: ExportOptions,
-                 log: Log) -> None:
+                 log: Log, work_dir: Path) -> None:
+        from edgeseg.export.sources import dataset_command
+
         self.net, self.profile, self.checkpoint, self.o, self.log = net, profile, checkpoint, options, log
+        self.work_dir = work_dir
         self.names = tuple(profile.classes.names)
         eval_dir = options.eval_dir or options.data_dir or options.calib_dir
         self.eval_frames: list[NetFrame] = []
@@ -178,11 +197,11 @@ class _Run:
         if eval_dir is not None:
             self.eval_frames = load_net_frames(eval_dir, profile, split=options.eval_split,
                                                max_frames=options.eval_frames)
-            self.metrics_split = (f"{eval_dir} split {options.eval_split!r}, "
+            self.metrics_split = (f"`{dataset_command(eval_dir)}` split {options.eval_split!r}, "
                                   f"{len(self.eval_frames)} frames")
         if self.eval_frames:
             self.parity = self.eval_frames[:options.parity_frames]
-            self.parity_what = f"{len(self.parity)} real frames of {eval_dir} split {options.eval_split!r}"
+            self.parity_what = f"{len(self.parity)} real frames of the scored split"
         else:
             self.parity = _noise_frames(net, profile, options.parity_frames)
             self.parity_what = (f"{len(self.parity)} seeded random inputs (no data given: pass "
@@ -196,20 +215,42 @@ class _Run:
         self.checks: dict[str, dict[str, Any]] = {}
         self.scores: dict[str, list[np.ndarray]] = {}
         self.simplification: dict[str, Any] | None = None
+        self.nets: dict[str, tuple[Any, Profile]] = {"fp32": (net, profile)}
+        self.val_frames: list[NetFrame] = []
+        self.teacher = None
+        if options.finetune_steps > 0 and options.data_dir is not None:
+            from edgeseg.compress.distill import TeacherCache
+
+            self.val_frames = load_net_frames(options.data_dir, profile, split=profile.train.val_split,
+                                              max_frames=profile.compress.val_frames)
+            if options.distill and profile.compress.distill_weight > 0:
+                self.teacher = TeacherCache(copy.deepcopy(net))
+        self.checkpoint_sha = file_sha256(checkpoint)
 
     # -- helpers ---------------------------------------------------------------------------
-    def _finetune(self, net: Any, profile: Profile, after_step: Callable[[int], None] | None = None
-                  ) -> list[float]:
+    def _finetune(self, name: str, net: Any, profile: Profile, *, steps: int | None = None,
+                  first_step: int = 0, **keywords: Any) -> Any:
+        """Fine-tune ``net`` for the variant ``name`` (budget ``steps``, default the option),
+        resumable from the export's work folder; returns the ``FinetuneResult`` or None."""
         from edgeseg.compress.finetune import finetune
 
-        if self.o.finetune_steps <= 0:
-            return []
-        losses = finetune(net, profile, self.o.data_dir, steps=self.o.finetune_steps,
-                          learning_rate=self.o.finetune_lr, after_step=after_step,
-                          progress=self.o.progress)
-        self.log(f"export: fine-tuned {self.o.finetune_steps} steps, loss {losses[0]:.3f} → "
-                 f"{losses[-1]:.3f}")
-        return losses
+        steps = self.o.finetune_steps if steps is None else steps
+        if steps <= 0:
+            return None
+        self.work_dir.mkdir(parents=True, exist_ok=True)
+        fingerprint = (f"{name} {self.checkpoint_sha} data={self.o.data_dir} "
+                       f"{json.dumps(_profile_compress(profile), sort_keys=True)}")
+        result = finetune(net, profile, self.o.data_dir, steps=steps, learning_rate=self.o.finetune_lr,
+                          progress=self.o.progress, teacher=self.teacher, val_frames=self.val_frames,
+                          first_step=first_step, state_path=self.work_dir / f"{name}.pt",
+                          fingerprint=fingerprint, desc=f"fine-tune {name}", **keywords)
+        if result.resumed_from:
+            self.log(f"export: {name}: resumed fine-tuning at step {result.resumed_from}")
+        best = "" if result.best_val_loss is None else (
+            f", best validation loss {result.best_val_loss:.3f} at step {result.best_step}")
+        self.log(f"export: {name}: fine-tuned {result.steps_run} of {steps} steps "
+                 f"({result.stop_reason}), loss {result.losses[0]:.3f} → {result.losses[-1]:.3f}{best}")
+        return result
 
     def _torch_metrics(self, net: Any) -> dict[str, Any] | None:
         if not self.eval_frames:
@@ -336,48 +377,77 @@ class _Run:
 
         small, small_profile = reduce_fc6(self.net, self.profile)
         before = self._torch_metrics(small)
-        self._finetune(small, small_profile)
+        result = self._finetune("fc6-reduced", small, small_profile)
         after = self._torch_metrics(small)
-        params = {"fc6": "3x3 dilation 3, every 4th filter (decimated)",
-                  "finetune_steps": self.o.finetune_steps}
+        params = {"fc6": "3x3 dilation 3, every 4th filter (decimated)", **self._ft_params(result)}
         path = self._export(folder, "fc6-reduced", small, small_profile, params)
+        self.nets["fc6-reduced"] = (small, small_profile)
         notes = []
         if before is not None and after is not None:
             notes.append(f"mIU before fine-tuning {before['mIU']:.3f}, after {after['mIU']:.3f}")
         self._row("fc6-reduced", path, params, parent="fp32", macs=self._macs(small),
                   sparsity=sparsity(small), notes=notes,
-                  extra={"mIU_before_finetune": None if before is None else before["mIU"]})
+                  extra={"mIU_before_finetune": None if before is None else before["mIU"],
+                         "finetune": None if result is None else result.as_dict()})
 
     def _structured(self, folder: Path) -> None:
+        """Iterative filter pruning: ``compress.structured_rounds`` rounds of pruning then
+        fine-tuning, each round with the learning-rate schedule rewound to its start (Renda et
+        al. 2020) over its share of the budget; the last round runs until the validation loss
+        stops falling."""
         from edgeseg.compress.magnitude import sparsity
-        from edgeseg.compress.structured import prune_filters
+        from edgeseg.compress.structured import IterativeFilterPruner, filter_counts
 
-        net = prune_filters(copy.deepcopy(self.net), self.o.structured)
-        before = self._torch_metrics(net)
-        self._finetune(net, self.profile)
+        cfg = self.profile.compress
+        multiple = cfg.channel_multiple if self.o.channel_multiple is None else self.o.channel_multiple
+        rounds = cfg.structured_rounds if self.o.finetune_steps >= cfg.structured_rounds else 1
+        net = copy.deepcopy(self.net)
+        pruner = IterativeFilterPruner(net, self.o.structured, rounds=rounds, channel_multiple=multiple)
+        share = self.o.finetune_steps // rounds
+        results, before = [], None
+        for k in range(rounds):
+            pruner.step()
+            if k == 0:
+                before = self._torch_metrics(net)
+            last = k == rounds - 1
+            steps = self.o.finetune_steps - share * k if last else share
+            # Rounds before the last run their whole share: stopping early there would hand
+            # the next round a net that has not recovered yet.
+            results.append(self._finetune(f"structured-round{k + 1}", net, self.profile, steps=steps,
+                                          first_step=share * k,
+                                          stop_from_step=0 if last else steps + 1))
+        done = [r for r in results if r is not None]
         params = {"filters_removed_per_layer": self.o.structured, "importance": "L1",
-                  "finetune_steps": self.o.finetune_steps}
+                  "rounds": rounds, "channel_multiple": multiple, "lr_rewinding": True,
+                  "filters_kept": filter_counts(net), **self._ft_params(done[-1] if done else None)}
+        params["finetune_steps_run"] = sum(r.steps_run for r in done)
         path = self._export(folder, "structured", net, self.profile, params)
-        notes = [] if before is None else [f"mIU before fine-tuning {before['mIU']:.3f}"]
+        self.nets["structured"] = (net, self.profile)
+        notes = [] if before is None else [f"mIU after the first round's removal {before['mIU']:.3f}"]
         self._row("structured", path, params, parent="fp32", macs=self._macs(net),
-                  sparsity=sparsity(net), notes=notes)
+                  sparsity=sparsity(net), notes=notes,
+                  extra={"finetune": [r.as_dict() for r in done] or None})
 
     def _pruned(self, folder: Path) -> None:
         from edgeseg.compress.magnitude import magnitude_prune, store_sparse
 
         net = copy.deepcopy(self.net)
 
-        def run_finetune(after_step: Callable[[int], None], steps: int) -> None:
-            self._finetune(net, self.profile, after_step)
+        def run_finetune(**keywords: Any) -> Any:
+            return self._finetune("pruned", net, self.profile, **keywords)
 
-        achieved = magnitude_prune(net, self.o.prune, scope=self.o.prune_scope,  # type: ignore[arg-type]
-                                   finetune=run_finetune if self.o.finetune_steps > 0 else None,
-                                   steps=self.o.finetune_steps)
-        params = {"sparsity": self.o.prune, "scope": self.o.prune_scope, "schedule": "cubic",
-                  "finetune_steps": self.o.finetune_steps, "storage": "packed keep-bits + values"}
+        ramp = self.profile.compress.prune_ramp_fraction
+        achieved, result = magnitude_prune(
+            net, self.o.prune, scope=self.o.prune_scope,  # type: ignore[arg-type]
+            finetune=run_finetune if self.o.finetune_steps > 0 else None,
+            steps=self.o.finetune_steps, ramp_fraction=ramp)
+        params = {"sparsity": self.o.prune, "scope": self.o.prune_scope,
+                  "schedule": f"cubic over {ramp:g} of the budget, masks kept",
+                  "storage": "packed keep-bits + values", **self._ft_params(result)}
         path = self._export(folder, "pruned", net, self.profile, params, transform=store_sparse)
         self._row("pruned", path, params, parent="fp32", macs=self._macs(net), sparsity=achieved,
-                  notes=["saves file size, not time: the convolutions run dense (same MACs)"])
+                  notes=["saves file size, not time: the convolutions run dense (same MACs)"],
+                  extra={"finetune": None if result is None else result.as_dict()})
 
     def _hashed(self, folder: Path) -> None:
         from edgeseg.compress.hashing import dense_copy, hash_layers, hashed_buckets, hashed_graph
@@ -385,58 +455,128 @@ class _Run:
 
         net = copy.deepcopy(self.net)
         specs = hash_layers(net, self.o.hash_ratio, self.o.hash_layers)
-        self._finetune(net, self.profile)
+        result = self._finetune("hashed", net, self.profile)  # in hashed form: the buckets train
         buckets = hashed_buckets(net)
         params = {"ratio": self.o.hash_ratio, "layers": {k: s.as_dict() for k, s in specs.items()},
-                  "finetune_steps": self.o.finetune_steps}
+                  **self._ft_params(result)}
         dense = dense_copy(net)
         path = self._export(folder, "hashed", dense, self.profile, params,
                             transform=lambda m: hashed_graph(m, specs, buckets))
         layer_bytes = _hashed_layer_bytes(path, specs)
         self._row("hashed", path, params, parent="fp32", macs=self._macs(net),
-                  sparsity=sparsity(dense), extra={"hashed_layers": layer_bytes},
+                  sparsity=sparsity(dense),
+                  extra={"hashed_layers": layer_bytes,
+                         "finetune": None if result is None else result.as_dict()},
                   notes=[f"{k}: {v['dense_bytes'] / 1e6:.2f} → {v['stored_bytes'] / 1e6:.3f} MB "
                          f"({v['ratio']:.1f}x)" for k, v in layer_bytes.items()])
 
     def _int8(self, folder: Path, base: str) -> None:
+        """Static INT8 of ``base``; quantisation-aware fine-tuning first where the static graph
+        loses more than ``compress.qat_above_points`` mIU points against its parent."""
         import onnx
 
-        from edgeseg.compress.int8 import accuracy_guard, quantize_int8
+        from edgeseg.compress.int8 import accuracy_guard
 
         name = "int8" if base == "fp32" else f"{base}+int8"
         parent_path = self.files[base]
-        model = quantize_int8(onnx.load(str(parent_path)), self.calib)
+        parent_row = next(r for r in self.rows if r["variant"] == base)
         params = {"format": "QDQ", "activations": "uint8", "weights": "int8 per channel",
                   "ops": "Conv of the FCN except the classifiers",
                   "calibration": f"{len(self.calib)} frames, min/max"}
-        add_compression_step(model, variant="int8", parameters=params,
-                             parent_sha256=file_sha256(parent_path))
+        path, parity = self._quantize(folder, name, onnx.load(str(parent_path)), base, params)
+        notes: list[str] = []
+        qat = None
+        cfg = self.profile.compress
+        loss_points = None
+        if self.eval_frames and parent_row["metrics"] is not None:
+            child = split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
+            loss_points = 100.0 * (parent_row["metrics"]["mIU"] - child["mIU"])
+        if (loss_points is not None and loss_points > cfg.qat_above_points
+                and self.o.finetune_steps > 0 and base in self.nets):
+            qat, path, parity = self._qat(folder, name, base, params, loss_points)
+            notes.append(f"static calibration lost {loss_points:.2f} mIU points (> "
+                         f"{cfg.qat_above_points:g}): quantisation-aware fine-tuning "
+                         f"{qat['finetune']['steps_run']} steps, then calibrated again")
+        self.files[name] = path
+        self.checks[name] = parity.as_dict()
+        guard = None
+        if self.eval_frames:
+            child = split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
+            result = accuracy_guard(parent_row["metrics"]["IU"], child["IU"])
+            guard = {"iu_change_points": result.iu_change_points, "warnings": list(result.warnings)}
+            for warning in result.warnings:
+                self.log(f"export: WARNING {name}: {warning}")
+            notes += [f"guard: {w}" for w in result.warnings] or ["guard: person/pallet IU within 2 points"]
+        self._row(name, path, params, parent=base, macs=parent_row["macs"],
+                  sparsity=parent_row["sparsity"], notes=notes,
+                  extra={"accuracy_guard": guard, "static_mIU_loss_points": loss_points,
+                         "qat": qat, "finetune": None if qat is None else qat["finetune"]})
+
+    def _quantize(self, folder: Path, name: str, model: Any, base: str, params: dict[str, Any]
+                  ) -> tuple[Path, ParityReport]:
+        """Quantise an FP32 ModelProto into ``folder/name.onnx``, checked against ``base``."""
+        from edgeseg.compress.int8 import quantize_int8
+
+        quantized = quantize_int8(model, self.calib)
+        add_compression_step(quantized, variant="int8", parameters=params,
+                             parent_sha256=file_sha256(self.files[base]))
         reference = self.scores[base]
 
         def check(tmp: Path) -> ParityReport:
             return compare_scores(onnx_scores(ort_session(tmp), self.parity), reference, f"parent {base}")
 
         path = folder / f"{name}.onnx"
-        parity = write_checked(model, path, check=check, max_abs_diff=None,
+        parity = write_checked(quantized, path, check=check, max_abs_diff=None,
                                min_agreement=INT8_MIN_AGREEMENT)
-        self.files[name] = path
-        self.checks[name] = parity.as_dict()
-        notes: list[str] = []
-        guard = None
-        if self.eval_frames:
-            parent_scores = next(r["metrics"] for r in self.rows if r["variant"] == base)
-            child = split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
-            result = accuracy_guard(parent_scores["IU"], child["IU"])
-            guard = {"iu_change_points": result.iu_change_points, "warnings": list(result.warnings)}
-            for warning in result.warnings:
-                self.log(f"export: WARNING {name}: {warning}")
-            notes += [f"guard: {w}" for w in result.warnings] or ["guard: person/pallet IU within 2 points"]
-        parent_row = next(r for r in self.rows if r["variant"] == base)
-        self._row(name, path, params, parent=base, macs=parent_row["macs"],
-                  sparsity=parent_row["sparsity"], extra={"accuracy_guard": guard}, notes=notes)
+        return path, parity
+
+    def _qat(self, folder: Path, name: str, base: str, params: dict[str, Any], static_loss: float
+             ) -> tuple[dict[str, Any], Path, ParityReport]:
+        """Fine-tune a copy of ``base``'s torch net with simulated INT8 rounding, export its FP32
+        weights to a temporary graph and quantise that (replacing the static graph)."""
+        import tempfile
+
+        import onnx
+
+        from edgeseg.compress.qat import attach_fake_quant, detach_fake_quant
+
+        net, profile = self.nets[base]
+        student = copy.deepcopy(net)
+        attach_fake_quant(student, len(self.names))
+        result = self._finetune(f"{name}-qat", student, profile)
+        detach_fake_quant(student)
+        with tempfile.TemporaryDirectory(prefix="edgeseg-qat-") as tmp:
+            report = export_onnx(student, profile, Path(tmp) / "qat_fp32.onnx", opset=self.o.opset,
+                                 verify=True, frames=self.parity, simplify=self.o.simplify,
+                                 **self.o.extra_export_options)
+            params["qat"] = True
+            path, parity = self._quantize(folder, name, onnx.load(str(report.path)), base, params)
+        return {"static_mIU_loss_points": static_loss, "finetune": result.as_dict()}, path, parity
+
+    def _ft_params(self, result: Any) -> dict[str, Any]:
+        """The fine-tuning parameters recorded with a variant (budget, steps run, distillation)."""
+        out: dict[str, Any] = {"finetune_steps": self.o.finetune_steps}
+        if result is not None:
+            out["finetune_steps_run"] = result.steps_run
+            out["finetune_stop"] = result.stop_reason
+            kd = self.profile.compress
+            out["distillation"] = ({"weight": kd.distill_weight, "temperature": kd.distill_temperature}
+                                   if self.teacher is not None else None)
+        return out
 
     def _context(self) -> dict[str, Any]:
-        return {"checkpoint": str(self.checkpoint), "checkpoint_sha256": file_sha256(self.checkpoint),
+        from edgeseg.export.sources import checkpoint_name, dataset_command
+        from edgeseg.reports.report import environment_info
+        from edgeseg.runtime.engines import cpu_flags
+
+        data = {flag: dataset_command(folder) for flag, folder in (
+            ("data", self.o.data_dir), ("calib", self.o.calib_dir), ("eval_data", self.o.eval_dir))
+            if folder is not None}
+        simd = sorted(f for f in cpu_flags() if f.startswith(("avx", "amx", "fma", "vnni")))
+        return {"checkpoint": checkpoint_name(self.checkpoint, self.profile.name,
+                                              sha256=self.checkpoint_sha),
+                "checkpoint_sha256": self.checkpoint_sha, "data": data,
+                "environment": {**environment_info(), "cpu_flags": simd},
                 "profile": self.profile.name, "metrics_split": self.metrics_split,
                 "parity_frames": self.parity_what, "latency_sizes": [list(s) for s in self.o.latency_sizes],
                 "threads": self.o.threads, "repeats": self.o.repeats,
@@ -456,6 +596,26 @@ def measure_latency(manifest: dict[str, Any], folder: Path, *, threads: int, rep
         row["latency_ms"] = latency[row["variant"]]
     manifest["context"]["latency_method"] = (f"interleaved rounds over the {len(paths)} graphs, "
                                              f"median of {repeats} after a warm-up")
+    if hasattr(os, "getloadavg"):
+        manifest["context"]["load_average"] = [round(v, 2) for v in os.getloadavg()]
+    annotate_tradeoffs(manifest)
+    return manifest
+
+
+def annotate_tradeoffs(manifest: dict[str, Any]) -> dict[str, Any]:
+    """Add ``time_vs_macs`` (``edgeseg.export.pareto.time_against_macs``) and every row's
+    ``pareto`` flags {engine: {size: bool}} to a measured manifest; returns it."""
+    from edgeseg.export.pareto import ENGINES, pareto_flags, time_against_macs
+
+    rows = manifest["variants"]
+    sizes = [f"{w}x{h}" for w, h in manifest["context"]["latency_sizes"]]
+    manifest["time_vs_macs"] = time_against_macs(rows, sizes)
+    for row in rows:
+        row["pareto"] = {}
+    for engine in ENGINES:
+        for size in sizes:
+            for name, flag in pareto_flags(rows, engine, size).items():
+                next(r for r in rows if r["variant"] == name)["pareto"].setdefault(engine, {})[size] = flag
     return manifest
 
 
@@ -489,3 +649,9 @@ def _noise_frames(net: Any, profile: Profile, count: int) -> list[NetFrame]:
                  if net.depth_channels else None)
         frames.append(NetFrame(f"noise{k}", rgb, depth, np.full((height, width), 255, np.uint8)))
     return frames
+
+
+def _profile_compress(profile: Profile) -> dict[str, Any]:
+    from edgeseg.config.loader import section_to_dict
+
+    return section_to_dict(profile.compress)

@@ -67,6 +67,7 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
                             prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
                             calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
                             parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
+                            channel_multiple=1,  # the MAC test below counts exact halves
                             simplify=False)  # onnxslim is half the time; the CLI test covers it
     manifest = export_folder(model, out, options, log=lambda _: None)
     return out, manifest

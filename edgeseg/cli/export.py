@@ -62,9 +62,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--calib", type=Path, metavar="DATA", help="dataset folder for INT8 calibration")
     g.add_argument("--calib-frames", type=int, default=32, help="calibration frames (default 32)")
     g.add_argument("--finetune-steps", type=int, default=0, metavar="N",
-                   help="fine-tune each weight-changing variant N steps (needs --data)")
+                   help="fine-tuning budget: at most N steps per weight-changing variant, fewer when "
+                        "the validation loss stops falling (needs --data; an interrupted export "
+                        "run again with the same options resumes)")
     g.add_argument("--finetune-lr", type=float, help="fine-tuning learning rate (default: the "
                                                      "profile's last stage)")
+    g.add_argument("--no-distill", action="store_true",
+                   help="fine-tune on the labels alone (default: plus distillation from the FP32 "
+                        "parent, the profile's compress.distill_weight / distill_temperature)")
+    g.add_argument("--channel-multiple", type=int, metavar="M",
+                   help="structured pruning keeps filter counts that are multiples of M (default: "
+                        "the profile's compress.channel_multiple)")
     g.add_argument("--data", type=Path, metavar="DATA", help="dataset folder for fine-tuning (train split)")
     g.add_argument("--eval-data", type=Path, metavar="DATA",
                    help="dataset folder for scores and parity (default: --data or --calib)")
@@ -126,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
         hash_ratio=8.0 if args.hash_ratio is None else args.hash_ratio,
         hash_layers=tuple(x.strip() for x in args.hash_layers.split(",") if x.strip()),
         calib_dir=args.calib, calib_frames=args.calib_frames, finetune_steps=args.finetune_steps,
-        finetune_lr=args.finetune_lr, data_dir=args.data, eval_dir=args.eval_data,
+        finetune_lr=args.finetune_lr, distill=not args.no_distill,
+        channel_multiple=args.channel_multiple, data_dir=args.data, eval_dir=args.eval_data,
         eval_split=args.eval_split, eval_frames=args.eval_frames, opset=args.opset,
         simplify=not args.no_simplify, latency_sizes=_sizes(args.latency_sizes),
         threads=args.threads, repeats=args.repeats, progress=not args.no_progress,

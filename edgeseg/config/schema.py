@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from edgeseg.config.checks import check_interval, check_range
+from edgeseg.config.compress import CompressConfig
 from edgeseg.config.data import AugmentConfig, BalanceConfig, DataConfig
 from edgeseg.config.model import ENCODING_CHANNELS, CRFConfig, ModelConfig
 from edgeseg.config.train import TrainConfig
@@ -164,7 +165,7 @@ class EncodingConfig:
 @dataclass(frozen=True)
 class Profile:
     """A whole recipe: classes, ground plane, encoding, data, augmentation, balancing, model,
-    CRF and training, one frozen section each."""
+    CRF, training and the fine-tuning of compressed variants, one frozen section each."""
 
     name: str = "thesis"
     description: str = ""
@@ -177,6 +178,7 @@ class Profile:
     model: ModelConfig = field(default_factory=ModelConfig)
     crf: CRFConfig = field(default_factory=CRFConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    compress: CompressConfig = field(default_factory=CompressConfig)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("-", "_").replace(".", "_").isidentifier():

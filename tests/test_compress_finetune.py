@@ -1,0 +1,190 @@
+"""Fine-tuning of compressed variants (issue 23): distillation from the parent, the teacher's
+cache, stopping when the validation loss stops falling, and resume after an interruption.
+
+Expected values come from a numpy KL written out per pixel, from counting calls, and from
+runs whose answer is known by construction (a zero learning rate keeps the validation loss
+constant; an uninterrupted run is the reference of a resumed one).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from edgeseg.compress.distill import TeacherCache, combined_loss, distillation_kl
+from edgeseg.compress.finetune import STOP_BUDGET, STOP_PLATEAU, finetune
+from edgeseg.config import load_profile
+from edgeseg.errors import ConfigError
+from edgeseg.export.parity import load_net_frames
+from edgeseg.model import build_model_from_profile
+
+from .train_data import make_dataset, tiny_rgbh_profile
+
+TINY_FT = ("train.crop_size=[48, 32]", "train.batch_size=2", "train.accumulate_steps=1",
+           "augment.enabled=false", "model.norm=batch", "train.optimizer=adam",
+           "compress.validate_every=2", "compress.patience=2", "compress.val_frames=2")
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("ft_data") / "data", frames=10)
+
+
+def tiny_profile(*overrides: str):
+    return tiny_rgbh_profile(*TINY_FT, *overrides)
+
+
+def numpy_kl(student: np.ndarray, teacher: np.ndarray, t: float) -> float:
+    """T² · mean over pixels of Σ_c p_t (log p_t − log p_s), one pixel at a time."""
+    n, c, h, w = student.shape
+    total = 0.0
+    for i in range(n):
+        for y in range(h):
+            for x in range(w):
+                s = student[i, :, y, x] / t
+                q = teacher[i, :, y, x] / t
+                log_s = s - np.log(np.exp(s - s.max()).sum()) - s.max()
+                log_q = q - np.log(np.exp(q - q.max()).sum()) - q.max()
+                total += float((np.exp(log_q) * (log_q - log_s)).sum())
+    return t * t * total / (n * h * w)
+
+
+@pytest.mark.parametrize("temperature", [1.0, 2.0, 4.0])
+def test_distillation_kl_matches_a_per_pixel_numpy_kl(temperature):
+    rng = np.random.default_rng(0)
+    student = rng.normal(0, 3, (2, 4, 3, 5)).astype(np.float64)
+    teacher = rng.normal(0, 3, (2, 4, 3, 5)).astype(np.float64)
+    got = float(distillation_kl(torch.from_numpy(student), torch.from_numpy(teacher), temperature))
+    assert got == pytest.approx(numpy_kl(student, teacher, temperature), rel=1e-9)
+
+
+def test_distillation_is_zero_for_the_teacher_itself_and_pulls_towards_it():
+    teacher = torch.randn(1, 6, 4, 4)
+    assert float(distillation_kl(teacher.clone(), teacher, 2.0)) == pytest.approx(0.0, abs=1e-6)
+    student = torch.zeros(1, 6, 4, 4, requires_grad=True)
+    distillation_kl(student, teacher, 2.0).backward()
+    # A gradient step lowers the KL: the soft targets pull the student towards the teacher.
+    with torch.no_grad():
+        stepped = student - 0.5 * student.grad
+    before = float(distillation_kl(student.detach(), teacher, 2.0))
+    assert float(distillation_kl(stepped, teacher, 2.0)) < before
+
+
+def test_combined_loss_weights_the_two_terms():
+    label = torch.tensor(2.0)
+    s, t = torch.randn(1, 3, 2, 2), torch.randn(1, 3, 2, 2)
+    kl = float(distillation_kl(s, t, 3.0))
+    assert float(combined_loss(label, s, t, weight=0.25, temperature=3.0)) == pytest.approx(
+        0.75 * 2.0 + 0.25 * kl)
+    assert float(combined_loss(label, s, None, weight=0.25, temperature=3.0)) == 2.0
+    assert float(combined_loss(label, s, t, weight=0.0, temperature=3.0)) == 2.0
+
+
+class CountingNet(torch.nn.Module):
+    """A 'SegmentationNet' whose FCN scores are the rgb channels; counts its forward calls."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls = 0
+        self.scale = torch.nn.Parameter(torch.tensor(1.0))
+
+    def forward_fcn(self, rgb, depth=None):
+        self.calls += rgb.shape[0]
+        return rgb * self.scale
+
+
+def test_teacher_cache_runs_the_teacher_once_per_position_within_its_budget():
+    net = CountingNet()
+    rgb = torch.randn(2, 3, 4, 4)
+    cache = TeacherCache(net, max_bytes=3 * 4 * 4 * 2 * 2)  # room for two float16 samples
+    first = cache.scores([7, 8], rgb, None)
+    again = cache.scores([7, 8], rgb, None)
+    assert net.calls == 2 and torch.equal(first, again)
+    assert torch.allclose(first, rgb, atol=1e-2)  # float16 storage
+    cache.scores([9, 10], rgb, None)  # over the budget: computed, not stored
+    cache.scores([9, 10], rgb, None)
+    assert net.calls == 6
+    assert cache.summary() == {"teacher_runs": 6, "teacher_cache_hits": 2, "cached_samples": 2,
+                               "cached_bytes": 192}
+
+
+def test_compress_profile_keys_are_checked():
+    profile = load_profile("edge", ["compress.distill_temperature=3", "compress.distill_weight=0.7"])
+    assert (profile.compress.distill_temperature, profile.compress.distill_weight) == (3.0, 0.7)
+    with pytest.raises(ConfigError, match="compress.distill_weight"):
+        load_profile("edge", ["compress.distill_weight=1.5"])
+    with pytest.raises(ConfigError, match="did you mean 'distill_temperature'"):
+        load_profile("edge", ["compress.distil_temperature=2"])
+
+
+def test_finetune_stops_when_the_validation_loss_stops_falling(tiny_data):
+    profile = tiny_profile()
+    net = build_model_from_profile(profile, seed=0)
+    val = load_net_frames(tiny_data, profile, split="val", max_frames=2)
+    # Learning rate 0: the validation loss never falls, so the first validation is the best
+    # and `patience` (2) more end the run: validations at steps 2, 4, 6 of a 40-step budget.
+    result = finetune(net, profile, tiny_data, steps=40, learning_rate=0.0, val_frames=val)
+    assert result.stop_reason == STOP_PLATEAU
+    assert result.steps_run == 6 and [c["step"] for c in result.curve] == [2, 4, 6]
+    assert result.best_step == 2
+    assert len(result.losses) == 6 and not net.training
+
+
+def test_finetune_without_validation_runs_the_budget_and_distils(tiny_data):
+    profile = tiny_profile()
+    net = build_model_from_profile(profile, seed=0)
+    teacher = TeacherCache(build_model_from_profile(profile, seed=1))
+    result = finetune(net, profile, tiny_data, steps=3, teacher=teacher)
+    assert result.stop_reason == STOP_BUDGET and result.steps_run == 3 and result.curve == []
+    # 3 steps x batch 2, each sample's teacher scores computed once.
+    assert result.distillation["teacher_runs"] == 6
+    assert result.distillation["weight"] == profile.compress.distill_weight
+
+
+def _interrupt_at(step_to_stop: int):
+    def after_step(step: int) -> None:
+        if step == step_to_stop:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    return after_step
+
+
+def test_interrupted_finetune_resumes_to_the_uninterrupted_weights(tiny_data, tmp_path):
+    profile = tiny_profile()
+    val = load_net_frames(tiny_data, profile, split="val", max_frames=2)
+    reference = build_model_from_profile(profile, seed=0)
+    expected = finetune(reference, profile, tiny_data, steps=5, val_frames=val)
+
+    net = build_model_from_profile(profile, seed=0)
+    state = tmp_path / "ft.pt"
+    with pytest.raises(KeyboardInterrupt):
+        finetune(net, profile, tiny_data, steps=5, val_frames=val, state_path=state,
+                 after_step=_interrupt_at(3))
+    assert state.is_file()
+    resumed_net = build_model_from_profile(profile, seed=0)
+    resumed = finetune(resumed_net, profile, tiny_data, steps=5, val_frames=val, state_path=state)
+    assert resumed.resumed_from == 3
+    assert resumed.losses == pytest.approx(expected.losses, rel=1e-5)
+    assert [c["step"] for c in resumed.curve] == [c["step"] for c in expected.curve] == [2, 4, 5]
+    assert [c["val_loss"] for c in resumed.curve] == pytest.approx([c["val_loss"] for c in expected.curve])
+    for (name, a), b in zip(reference.state_dict().items(), resumed_net.state_dict().values()):
+        assert torch.allclose(a.float(), b.float(), atol=1e-6), name
+    # A finished state is not run again: a third call returns at once with the same weights.
+    again_net = build_model_from_profile(profile, seed=0)
+    again = finetune(again_net, profile, tiny_data, steps=5, val_frames=val, state_path=state)
+    assert again.resumed_from == 5 and again.steps_run == 5
+    for a, b in zip(reference.state_dict().values(), again_net.state_dict().values()):
+        assert torch.allclose(a.float(), b.float(), atol=1e-6)
+
+
+def test_a_state_of_other_options_is_not_resumed(tiny_data, tmp_path):
+    profile = tiny_profile()
+    state = tmp_path / "ft.pt"
+    finetune(build_model_from_profile(profile, seed=0), profile, tiny_data, steps=2, state_path=state)
+    other = finetune(build_model_from_profile(profile, seed=0), profile, tiny_data, steps=3,
+                     state_path=state)
+    assert other.resumed_from == 0 and other.steps_run == 3
