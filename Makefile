@@ -44,6 +44,10 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/edgeseg encode --benchmark --out bench_out --overwrite
+	@# Compression: the default model's variants fine-tuned, measured in one interleaved pass,
+	@# the goals asserted as ratios of that run (bench_out/compression/: manifest.md, pareto.png).
+	$(BIN)/python -m pip install -q -e ".[openvino]"
+	$(BIN)/python -m pytest -q -m perf tests/test_perf_compression.py
 
 clean:
 	rm -rf $(VENV) demo_out bench_out build dist *.egg-info

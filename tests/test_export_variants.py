@@ -190,6 +190,35 @@ def test_fp32_graphs_run_in_opencv_or_name_the_op(exported):
             assert (cv["loads"] and cv["argmax_agreement_vs_ort"] > 0.999) or cv["missing_ops"]
 
 
+def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported, tiny_trained):
+    out, manifest = exported
+    by_name = rows(manifest)
+    # 2 steps of batch 2 per variant: the parent ran once per sample (4 samples) for the first
+    # variant fine-tuned (fc6-reduced); structured, pruned, hashed read the same 4 from the cache.
+    first = by_name["fc6-reduced"]["finetune"]
+    assert first["steps_run"] == 2 and [c["step"] for c in first["curve"]] == [2]
+    assert (first["distillation"]["teacher_runs"], first["distillation"]["teacher_cache_hits"]) == (4, 0)
+    hashed = by_name["hashed"]["finetune"]["distillation"]
+    assert (hashed["teacher_runs"], hashed["teacher_cache_hits"]) == (4, 12)
+    assert by_name["structured"]["finetune"][0]["steps_run"] == 2
+    # Time against MACs, and Pareto flags recomputed from the rows' own numbers.
+    entry = manifest["time_vs_macs"]["structured"]
+    assert entry["reference"] == "fp32"
+    assert entry["mac_ratio"] == pytest.approx(by_name["fp32"]["macs"] / by_name["structured"]["macs"])
+    size = "96x64"
+    points = {n: (r["latency_ms"]["ort"][size], r["metrics"]["mIU"]) for n, r in by_name.items()}
+    for name, (t, miu) in points.items():
+        beaten = any(t2 <= t and m2 >= miu and (t2 < t or m2 > miu)
+                     for other, (t2, m2) in points.items() if other != name)
+        assert by_name[name]["pareto"]["ort"][size] is (not beaten), name
+    assert (out / "pareto.png").stat().st_size > 0
+    # Data named by the command that makes it, never by this machine's folders.
+    command = "edgeseg synth --frames 12 --seed 3 --resolution 96x64 --split train=0.6,val=0.2,test=0.2"
+    assert manifest["context"]["data"] == {"data": command, "calib": command}
+    text = (out / "manifest.md").read_text()
+    assert command in text and str(tiny_trained[1]) not in text and str(tiny_trained[0]) not in text
+
+
 def test_cubic_schedule_rises_to_target():
     at = cubic_schedule(0.8, 100)
     values = [at(t) for t in range(0, 101)]

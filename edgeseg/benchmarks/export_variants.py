@@ -17,7 +17,7 @@ from typing import Any
 from edgeseg.atomic import atomic_write_text
 from edgeseg.export.manifest import MANIFEST_JSON, write_manifest
 from edgeseg.export.measure import interleaved_latency
-from edgeseg.export.variants import ExportOptions, export_folder
+from edgeseg.export.variants import ExportOptions, annotate_tradeoffs, export_folder
 
 
 def benchmark_networks(networks: dict[str, tuple[Path, ExportOptions]], out_dir: str | Path, *,
@@ -50,6 +50,7 @@ def remeasure_latency(out_dir: str | Path, names: tuple[str, ...], *, threads: i
             f"one interleaved pass over the {len(paths)} graphs of {', '.join(names)}, median of "
             f"{repeats} after a warm-up")
         manifest["context"]["threads"], manifest["context"]["repeats"] = threads, repeats
+        annotate_tradeoffs(manifest)
         write_manifest(out_dir / n, manifest)
     table = {"networks": manifests}
     atomic_write_text(out_dir / "export_benchmark.json", json.dumps(table, indent=2, sort_keys=True))
