@@ -71,7 +71,9 @@ class ExportOptions:
     latency_sizes: (width, height) pairs. finetune_steps is the budget: fine-tuning stops
     earlier when the validation loss stops falling (``profile.compress``); distill: the FP32
     parent's scores as soft targets (False: label loss only); channel_multiple: rounding of
-    structured pruning's filter counts (None: ``profile.compress.channel_multiple``).
+    structured pruning's filter counts (None: ``profile.compress.channel_multiple``);
+    compress_overrides: ``compress.KEY=VALUE`` settings replacing the checkpoint profile's
+    (distillation weight and temperature, patience, rounds …; nothing else may change).
     """
 
     variants: tuple[str, ...] = ("fp32",)
@@ -86,6 +88,7 @@ class ExportOptions:
     finetune_lr: float | None = None
     distill: bool = True
     channel_multiple: int | None = None
+    compress_overrides: tuple[str, ...] = ()
     data_dir: Path | None = None
     eval_dir: Path | None = None
     eval_split: str = "val"
@@ -158,6 +161,7 @@ def export_folder(checkpoint: str | Path, out_dir: str | Path, options: ExportOp
     out_dir = Path(out_dir)
     check_out_dir(out_dir, overwrite)
     net, profile, _ = load_trained_net(checkpoint)
+    profile = with_compress_overrides(profile, options.compress_overrides)
     work = finetune_work_dir(out_dir)
     run = _Run(net, profile, Path(checkpoint), options, log, work)
     partial = out_dir.parent / f".{out_dir.name}.partial-{os.getpid()}"
@@ -173,6 +177,20 @@ def export_folder(checkpoint: str | Path, out_dir: str | Path, options: ExportOp
     finally:
         shutil.rmtree(partial, ignore_errors=True)
     return manifest
+
+
+def with_compress_overrides(profile: Profile, overrides: tuple[str, ...]) -> Profile:
+    """``profile`` with ``compress.KEY=VALUE`` overrides applied (checked by the schema);
+    ``InputError`` for any other key: the checkpoint fixes the network and its recipe."""
+    from edgeseg.config.loader import apply_overrides, profile_from_dict, profile_to_dict
+
+    others = [o for o in overrides if not o.startswith("compress.")]
+    if others:
+        raise InputError(f"--set: expected compress.KEY=VALUE (the checkpoint fixes the rest), got "
+                         f"{others}")
+    if not overrides:
+        return profile
+    return profile_from_dict(apply_overrides(profile_to_dict(profile), list(overrides)))
 
 
 def finetune_work_dir(out_dir: Path) -> Path:
@@ -315,9 +333,25 @@ class _Run:
                "notes": notes or []}
         if extra:
             row.update(extra)
+        row["accuracy_guard"] = self._guard(variant, parent, metrics, row["notes"])
         self.rows.append(row)
         m = "–" if metrics is None else f"{metrics['mIU']:.3f}"
         self.log(f"export: {variant}: {row['bytes'] / 1e6:.2f} MB, mIU {m}")
+
+    def _guard(self, variant: str, parent: str | None, metrics: dict[str, Any] | None,
+               notes: list[str]) -> dict[str, Any] | None:
+        """Per-class IU change against the parent; warns (log and notes) when person or pallet
+        IU drops by more than 2 points (``edgeseg.compress.int8.accuracy_guard``)."""
+        from edgeseg.compress.int8 import accuracy_guard
+
+        parent_row = next((r for r in self.rows if r["variant"] == parent), None)
+        if metrics is None or parent_row is None or parent_row["metrics"] is None:
+            return None
+        result = accuracy_guard(parent_row["metrics"]["IU"], metrics["IU"])
+        for warning in result.warnings:
+            self.log(f"export: WARNING {variant}: {warning}")
+        notes += [f"guard: {w}" for w in result.warnings] or ["guard: person/pallet IU within 2 points"]
+        return {"iu_change_points": result.iu_change_points, "warnings": list(result.warnings)}
 
     def _macs(self, net: Any) -> int:
         from edgeseg.compress.structured import fcn_macs
@@ -475,8 +509,6 @@ class _Run:
         loses more than ``compress.qat_above_points`` mIU points against its parent."""
         import onnx
 
-        from edgeseg.compress.int8 import accuracy_guard
-
         name = "int8" if base == "fp32" else f"{base}+int8"
         parent_path = self.files[base]
         parent_row = next(r for r in self.rows if r["variant"] == base)
@@ -499,18 +531,10 @@ class _Run:
                          f"{qat['finetune']['steps_run']} steps, then calibrated again")
         self.files[name] = path
         self.checks[name] = parity.as_dict()
-        guard = None
-        if self.eval_frames:
-            child = split_scores(path, self.eval_frames, self.names, self.profile.classes.ignore_index)
-            result = accuracy_guard(parent_row["metrics"]["IU"], child["IU"])
-            guard = {"iu_change_points": result.iu_change_points, "warnings": list(result.warnings)}
-            for warning in result.warnings:
-                self.log(f"export: WARNING {name}: {warning}")
-            notes += [f"guard: {w}" for w in result.warnings] or ["guard: person/pallet IU within 2 points"]
         self._row(name, path, params, parent=base, macs=parent_row["macs"],
                   sparsity=parent_row["sparsity"], notes=notes,
-                  extra={"accuracy_guard": guard, "static_mIU_loss_points": loss_points,
-                         "qat": qat, "finetune": None if qat is None else qat["finetune"]})
+                  extra={"static_mIU_loss_points": loss_points, "qat": qat,
+                         "finetune": None if qat is None else qat["finetune"]})
 
     def _quantize(self, folder: Path, name: str, model: Any, base: str, params: dict[str, Any]
                   ) -> tuple[Path, ParityReport]:

@@ -188,3 +188,16 @@ def test_a_state_of_other_options_is_not_resumed(tiny_data, tmp_path):
     other = finetune(build_model_from_profile(profile, seed=0), profile, tiny_data, steps=3,
                      state_path=state)
     assert other.resumed_from == 0 and other.steps_run == 3
+
+
+def test_export_overrides_only_the_compress_section():
+    from edgeseg.errors import InputError
+    from edgeseg.export.variants import with_compress_overrides
+
+    profile = load_profile("edge")
+    changed = with_compress_overrides(profile, ("compress.distill_temperature=4",))
+    assert changed.compress.distill_temperature == 4.0 and changed.model == profile.model
+    with pytest.raises(InputError, match="expected compress.KEY=VALUE"):
+        with_compress_overrides(profile, ("model.width_multiplier=0.5",))
+    with pytest.raises(ConfigError, match="compress.patience"):
+        with_compress_overrides(profile, ("compress.patience=0",))

@@ -68,6 +68,7 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
                             calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
                             parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
                             channel_multiple=1,  # the MAC test below counts exact halves
+                            compress_overrides=("compress.qat_above_points=-1",),  # QAT always
                             simplify=False)  # onnxslim is half the time; the CLI test covers it
     manifest = export_folder(model, out, options, log=lambda _: None)
     return out, manifest
@@ -219,6 +220,17 @@ def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported, 
     assert command in text and str(tiny_trained[1]) not in text and str(tiny_trained[0]) not in text
 
 
+def test_int8_quantisation_aware_fine_tuning_replaces_the_static_graph(exported):
+    out, manifest = exported
+    for name in ("int8", "fc6-reduced+int8", "structured+int8"):
+        row = rows(manifest)[name]
+        assert row["qat"]["finetune"]["steps_run"] == 2, name
+        assert row["parameters"]["qat"] is True
+        assert any("quantisation-aware" in note for note in row["notes"]), row["notes"]
+        chain = compression_chain(onnx.load(str(out / row["file"])))
+        assert chain[-1]["variant"] == "int8" and chain[-1]["parameters"]["qat"] is True
+
+
 def test_cubic_schedule_rises_to_target():
     at = cubic_schedule(0.8, 100)
     values = [at(t) for t in range(0, 101)]
@@ -270,6 +282,9 @@ def test_single_file_form_still_works(tmp_path, tiny_trained, capsys):
     (["--finetune-steps", "5"], "expected training data (--data DATA)"),
     (["--opset", "5"], "--opset: expected 13..20"),
     (["--opset", "99"], "--opset: expected 13..20"),
+    (["--channel-multiple", "0"], "--channel-multiple: expected 1..256"),
+    (["--set", "model.width_multiplier=1"], "--set: expected compress.KEY=VALUE"),
+    (["--set", "compress.distill_weight=2"], "compress.distill_weight: expected a value in [0.0, 1.0]"),
 ])
 def test_bad_options_one_line_exit_2(tmp_path, tiny_trained, capsys, extra, message):
     model, _ = tiny_trained

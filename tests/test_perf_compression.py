@@ -110,10 +110,10 @@ def test_pareto_flags_agree_with_the_measured_points(bench):
         assert rows(bench[1])[name]["pareto"]["ort"][SIZE] is (not dominated), name
 
 
-def test_guard_flags_exactly_the_int8_variants_losing_person_or_pallet(bench):
+def test_guard_flags_exactly_the_variants_losing_person_or_pallet(bench):
     by_name = rows(bench[1])
     for name, row in by_name.items():
-        if not name.endswith("int8"):
+        if row["parent"] is None:
             continue
         parent = by_name[row["parent"]]["metrics"]["IU"]
         child = row["metrics"]["IU"]

@@ -70,6 +70,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--no-distill", action="store_true",
                    help="fine-tune on the labels alone (default: plus distillation from the FP32 "
                         "parent, the profile's compress.distill_weight / distill_temperature)")
+    g.add_argument("--set", action="append", default=[], metavar="compress.KEY=VALUE",
+                   help="override the fine-tuning settings of the checkpoint's profile, e.g. "
+                        "compress.distill_temperature=4 (repeatable; see docs/export.md)")
     g.add_argument("--channel-multiple", type=int, metavar="M",
                    help="structured pruning keeps filter counts that are multiples of M (default: "
                         "the profile's compress.channel_multiple)")
@@ -135,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
         hash_layers=tuple(x.strip() for x in args.hash_layers.split(",") if x.strip()),
         calib_dir=args.calib, calib_frames=args.calib_frames, finetune_steps=args.finetune_steps,
         finetune_lr=args.finetune_lr, distill=not args.no_distill,
-        channel_multiple=args.channel_multiple, data_dir=args.data, eval_dir=args.eval_data,
+        channel_multiple=args.channel_multiple, compress_overrides=tuple(args.set),
+        data_dir=args.data, eval_dir=args.eval_data,
         eval_split=args.eval_split, eval_frames=args.eval_frames, opset=args.opset,
         simplify=not args.no_simplify, latency_sizes=_sizes(args.latency_sizes),
         threads=args.threads, repeats=args.repeats, progress=not args.no_progress,

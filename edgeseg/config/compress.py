@@ -36,7 +36,8 @@ class CompressConfig:
     prune_ramp_fraction: gradual magnitude pruning reaches its sparsity after this fraction
         of the step budget; the rest fine-tunes at the final masks.
     qat_above_points: INT8 is fine-tuned quantisation-aware (within the same step budget)
-        when static calibration loses more than this many mIU points against its FP32 parent.
+        when static calibration loses more than this many mIU points against its FP32 parent
+        (a negative value: always).
     """
 
     distill_temperature: float = 2.0
@@ -60,4 +61,4 @@ class CompressConfig:
         check_range("structured_rounds", self.structured_rounds, 1, 100)
         check_range("channel_multiple", self.channel_multiple, 1, 256)
         check_range("prune_ramp_fraction", self.prune_ramp_fraction, 0.0, 1.0)
-        check_range("qat_above_points", self.qat_above_points, 0.0, 100.0)
+        check_range("qat_above_points", self.qat_above_points, -100.0, 100.0)
