@@ -19,7 +19,7 @@ from torch import nn
 
 from edgeseg.errors import InputError
 
-DEFAULT_CACHE_BYTES = 2 * 1024**3
+DEFAULT_CACHE_BYTES = 1024**3
 
 
 def distillation_kl(student: torch.Tensor, teacher: torch.Tensor, temperature: float) -> torch.Tensor:
