@@ -47,7 +47,7 @@ class CompressConfig:
     patience: int = 3
     min_improvement: float = 0.002
     structured_rounds: int = 3
-    channel_multiple: int = 8
+    channel_multiple: int = 16
     prune_ramp_fraction: float = 0.5
     qat_above_points: float = 0.5
 
