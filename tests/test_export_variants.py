@@ -67,6 +67,8 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
                             prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
                             calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
                             parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
+                            channel_multiple=1,  # the MAC test below counts exact halves
+                            compress_overrides=("compress.qat_above_points=-1",),  # QAT always
                             simplify=False)  # onnxslim is half the time; the CLI test covers it
     manifest = export_folder(model, out, options, log=lambda _: None)
     return out, manifest
@@ -189,6 +191,46 @@ def test_fp32_graphs_run_in_opencv_or_name_the_op(exported):
             assert (cv["loads"] and cv["argmax_agreement_vs_ort"] > 0.999) or cv["missing_ops"]
 
 
+def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported, tiny_trained):
+    out, manifest = exported
+    by_name = rows(manifest)
+    # 2 steps of batch 2 per variant: the parent ran once per sample (4 samples) for the first
+    # variant fine-tuned (fc6-reduced); structured, pruned, hashed read the same 4 from the cache.
+    first = by_name["fc6-reduced"]["finetune"]
+    assert first["steps_run"] == 2 and [c["step"] for c in first["curve"]] == [2]
+    assert (first["distillation"]["teacher_runs"], first["distillation"]["teacher_cache_hits"]) == (4, 0)
+    hashed = by_name["hashed"]["finetune"]["distillation"]
+    assert (hashed["teacher_runs"], hashed["teacher_cache_hits"]) == (4, 12)
+    assert by_name["structured"]["finetune"][0]["steps_run"] == 2
+    # Time against MACs, and Pareto flags recomputed from the rows' own numbers.
+    entry = manifest["time_vs_macs"]["structured"]
+    assert entry["reference"] == "fp32"
+    assert entry["mac_ratio"] == pytest.approx(by_name["fp32"]["macs"] / by_name["structured"]["macs"])
+    size = "96x64"
+    points = {n: (r["latency_ms"]["ort"][size], r["metrics"]["mIU"]) for n, r in by_name.items()}
+    for name, (t, miu) in points.items():
+        beaten = any(t2 <= t and m2 >= miu and (t2 < t or m2 > miu)
+                     for other, (t2, m2) in points.items() if other != name)
+        assert by_name[name]["pareto"]["ort"][size] is (not beaten), name
+    assert (out / "pareto.png").stat().st_size > 0
+    # Data named by the command that makes it, never by this machine's folders.
+    command = "edgeseg synth --frames 12 --seed 3 --resolution 96x64 --split train=0.6,val=0.2,test=0.2"
+    assert manifest["context"]["data"] == {"data": command, "calib": command}
+    text = (out / "manifest.md").read_text()
+    assert command in text and str(tiny_trained[1]) not in text and str(tiny_trained[0]) not in text
+
+
+def test_int8_quantisation_aware_fine_tuning_replaces_the_static_graph(exported):
+    out, manifest = exported
+    for name in ("int8", "fc6-reduced+int8", "structured+int8"):
+        row = rows(manifest)[name]
+        assert row["qat"]["finetune"]["steps_run"] == 2, name
+        assert row["parameters"]["qat"] is True
+        assert any("quantisation-aware" in note for note in row["notes"]), row["notes"]
+        chain = compression_chain(onnx.load(str(out / row["file"])))
+        assert chain[-1]["variant"] == "int8" and chain[-1]["parameters"]["qat"] is True
+
+
 def test_cubic_schedule_rises_to_target():
     at = cubic_schedule(0.8, 100)
     values = [at(t) for t in range(0, 101)]
@@ -241,6 +283,9 @@ def test_single_file_form_still_works(tmp_path, tiny_trained, capsys):
     (["--finetune-steps", "5"], "expected training data (--data DATA)"),
     (["--opset", "5"], "--opset: expected 13..20"),
     (["--opset", "99"], "--opset: expected 13..20"),
+    (["--channel-multiple", "0"], "--channel-multiple: expected 1..256"),
+    (["--set", "model.width_multiplier=1"], "--set: expected compress.KEY=VALUE"),
+    (["--set", "compress.distill_weight=2"], "compress.distill_weight: expected a value in [0.0, 1.0]"),
 ])
 def test_bad_options_one_line_exit_2(tmp_path, tiny_trained, capsys, extra, message):
     model, _ = tiny_trained
