@@ -37,3 +37,9 @@ train:
   validate_every: 250
   val_max_frames: 20
   checkpoint_every: 50
+  # Speed levers (issue 18, docs/training.md "Training speed"): each measured at the start of a
+  # stage and kept only where it is faster on the CPU at hand; bf16 only with AVX512_BF16 / AMX.
+  num_workers: auto
+  data_cache: auto
+  channels_last: auto
+  bf16: auto

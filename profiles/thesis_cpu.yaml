@@ -9,8 +9,9 @@
 # so 90 minutes held 500 + 350 + 80 steps (11 % of the edge recipe's 8600; 66 minutes, val mIU
 # 0.647, test 0.676). At 1/2 width (about twice the step time) they hold under 500 steps, too
 # few to train VGG16 from scratch through three stages; full width under 150. bf16 autocast
-# does not help on this CPU: without AMX / AVX512-BF16 a bf16 step is ~20x slower than FP32
-# (docs/export.md). Everything else is the edge recipe (BatchNorm, Adam, 320x180 frames, an
+# did not help on that CPU: without AMX / AVX512-BF16 a bf16 step is ~20x slower than FP32
+# (docs/export.md); `bf16: auto` below turns it on only where the CPU has native bf16 and it
+# measures faster (issue 18). Everything else is the edge recipe (BatchNorm, Adam, 320x180 frames, an
 # unbalanced last stage), with shorter stages.
 # (one level of `extends` only, so edge.yaml's departures are repeated here, each explained there.)
 extends: thesis.yaml
@@ -40,3 +41,9 @@ train:
   crf: {iterations: 80, learning_rate: 0.0002, balance: false}
   validate_every: 200
   checkpoint_every: 100
+  # Speed levers (issue 18, docs/training.md "Training speed"): each measured at the start of a
+  # stage and kept only where it is faster on the CPU at hand; bf16 only with AVX512_BF16 / AMX.
+  num_workers: auto
+  data_cache: auto
+  channels_last: auto
+  bf16: auto
