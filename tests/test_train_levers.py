@@ -4,7 +4,10 @@ every deterministic lever on."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -240,7 +243,7 @@ LEVERS = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=4", "train.crf.iter
           "train.accumulate_steps=1", "train.checkpoint_every=1", "train.validate_every=2",
           "train.lr_schedule=cosine", "train.warmup_steps=1", "train.ema_decay=0.9",
           "train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 48, 32]]",
-          "train.channels_last=true", "train.data_cache=true", "train.num_workers=1")
+          "train.channels_last=true", "train.data_cache=true")
 
 
 def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_path: Path) -> None:
@@ -258,7 +261,6 @@ def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_pat
         assert torch.equal(value, b["model"][key]), key
     stage = load_checkpoint(tmp_path / "a/rgbh/last.pt")
     assert stage["extra"]["levers"]["channels_last"] is True
-    assert stage["extra"]["levers"]["num_workers"] == 1
     # The stage's model is its weight average, which differs from the last iterate.
     assert "ema" in stage and any(not torch.equal(stage["ema"][k], v)
                                   for k, v in stage["model"].items() if v.is_floating_point())
@@ -281,3 +283,66 @@ def test_rgbh_from_the_start_trains_without_an_rgb_stage(data_dir: Path, tmp_pat
     assert payload["extra"]["stages"] == ["rgbh"]
     log = load_checkpoint(tmp_path / "r/rgbh/last.pt")["extra"]["log"]["train"]
     assert len(log) == 2 and np.isfinite([r["loss"] for r in log]).all()
+
+
+# DataLoader workers fork, and torch then keeps a SIGCHLD handler in the forking process that
+# can crash a later test's subprocess handling: runs with workers go in a process of their own.
+WORKER_RUN = """
+import sys, torch
+from pathlib import Path
+from edgeseg.train.loop import RunSpec, train_run
+from edgeseg.train.checkpoint import load_checkpoint
+from tests.train_data import tiny_rgbh_profile
+data, out, workers = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+profile = tiny_rgbh_profile(*sys.argv[4:], f"train.num_workers={workers}")
+model = train_run(RunSpec(profile=profile, data_dir=data, out_dir=out, stages=("rgbh",),
+                          progress=False))
+torch.save(load_checkpoint(model)["model"], out / "weights.pt")
+"""
+
+
+def test_a_data_worker_gives_the_weights_of_the_in_process_loop(data_dir: Path,
+                                                                tmp_path: Path) -> None:
+    common = ["train.stages=[rgbh]", "train.rgbh.iterations=3", "train.accumulate_steps=1",
+              "train.validate_every=0", "train.crop_size=[64, 48]", "train.data_cache=auto"]
+    weights = {}
+    for workers in ("0", "1", "auto"):
+        out = tmp_path / workers
+        done = subprocess.run([sys.executable, "-c", WORKER_RUN, str(data_dir), str(out), workers,
+                               *common], capture_output=True, text=True, timeout=300,
+                              cwd=Path(__file__).parent.parent)
+        assert done.returncode == 0, done.stderr[-2000:]
+        weights[workers] = torch.load(out / "weights.pt", weights_only=True)
+        levers = load_checkpoint(out / "rgbh/last.pt")["extra"]["levers"]
+        assert levers["num_workers"] == (int(workers) if workers != "auto" else levers["num_workers"])
+        if workers == "auto":
+            assert levers["reasons"]["num_workers"].startswith("auto: ")
+    for name in ("1", "auto"):
+        for key, value in weights["0"].items():
+            assert torch.equal(value, weights[name][key]), (name, key)
+
+
+def test_bench_train_step_writes_every_variant(data_dir: Path, tmp_path: Path) -> None:
+    out = tmp_path / "bench"
+    done = subprocess.run([sys.executable, "-m", "edgeseg", "bench", "train-step", "--profile",
+                           "tiny", *[f"--set={s}" for s in ("model.input=rgb_h", "model.fusion=early",
+                                                             "encoding.channels=h",
+                                                             "train.crop_size=[64, 48]")],
+                           "--data", str(data_dir), "--out", str(out), "--rounds", "1",
+                           "--warmup", "0", "--steps", "1", "--no-progress"],
+                          capture_output=True, text=True, timeout=300,
+                          cwd=Path(__file__).parent.parent)
+    assert done.returncode == 0, done.stderr[-2000:]
+    report = json.loads((out / "train_step.json").read_text())
+    names = [v["name"] for v in report["variants"]]
+    assert names[:5] == ["all off", "data_cache", "num_workers=1", "channels_last", "bf16"]
+    assert names[5] == "all on" and names[6].startswith("auto")
+    for row in report["variants"]:
+        parts = row["seconds"]
+        assert parts["total"] == pytest.approx(sum(parts[p] for p in ("data", "forward",
+                                                                       "backward", "optimizer")))
+        crops = report["batch"]["batch_size"] * report["batch"]["accumulate_steps"]
+        assert row["crops_per_s"] == pytest.approx(crops / parts["total"])
+    assert report["variants"][0]["factor"] == 1.0
+    assert "avx2" in report["environment"]["cpu_flags"] or report["environment"]["cpu_flags"] == []
+    assert "| all off |" in (out / "train_step.md").read_text()
