@@ -42,3 +42,35 @@ def test_two_stream_net_exports(tmp_path: Path) -> None:
     path = export_onnx(net, profile, tmp_path / "net_e.onnx", example_size=(64, 64)).path
     parity = verify_onnx(path, net, torch.randn(1, 3, 45, 70) * 50, torch.randn(1, 3, 45, 70) * 50)
     assert parity.max_abs_diff < 1e-3 and parity.argmax_agreement >= 0.999
+
+
+def test_the_export_check_catches_a_graph_that_differs_from_torch(tmp_path: Path) -> None:
+    """A transform that shifts one class's classifier bias by 0.5 must fail the written file's
+    check against torch (and leave nothing): a check comparing the graph with itself would not."""
+    import numpy as np
+    import pytest
+    from onnx import numpy_helper
+
+    from edgeseg.errors import ExportCheckError
+    from edgeseg.export.parity import NetFrame
+
+    profile = load_profile("tiny", ["model.width_multiplier=0.03125", "model.norm=none", "crf.enabled=false",
+                                    "model.input=rgb_h", "model.fusion=early", "encoding.channels=h"])
+    torch.manual_seed(0)
+    net = build_model_from_profile(profile).eval()
+    rng = np.random.default_rng(0)
+    frames = [NetFrame("noise", (rng.standard_normal((3, 48, 64)) * 50).astype(np.float32),
+                       (rng.standard_normal((1, 48, 64)) * 50).astype(np.float32),
+                       np.zeros((48, 64), np.uint8))]
+
+    def shift_bias(model):
+        bias = next(i for i in model.graph.initializer if i.name.endswith("score_fr.bias"))
+        values = numpy_helper.to_array(bias).copy()
+        values[1] += 0.5
+        bias.CopyFrom(numpy_helper.from_array(values, bias.name))
+        return model
+
+    target = tmp_path / "shifted.onnx"
+    with pytest.raises(ExportCheckError, match="expected ONNX Runtime to match torch"):
+        export_onnx(net, profile, target, verify=True, frames=frames, transform=shift_bias)
+    assert list(tmp_path.iterdir()) == []

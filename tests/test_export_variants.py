@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,11 +20,11 @@ import pytest
 import torch
 
 from edgeseg.cli.main import main
-from edgeseg.compress.hashing import PRIME, distinct_magnitudes, hash_indices, hash_layers, hash_spec
+from edgeseg.compress.hashing import distinct_magnitudes, hash_layers
 from edgeseg.compress.magnitude import cubic_schedule
 from edgeseg.errors import ExportCheckError
 from edgeseg.export.onnx_graph import write_checked
-from edgeseg.export.parity import ParityReport
+from edgeseg.export.parity import ParityReport, load_net_frames, torch_scores
 from edgeseg.export.provenance import compression_chain, file_sha256
 from edgeseg.export.variants import ExportOptions, export_folder
 from edgeseg.runtime.model_file import read_pipeline_metadata
@@ -36,36 +37,89 @@ SPARSITY, RATIO, HASH_K = 0.8, 0.5, 8.0
 SIZES = ((96, 64),)
 
 
-@pytest.fixture(scope="session")
-def tiny_trained(tmp_path_factory) -> tuple[Path, Path]:
-    """(checkpoint, dataset): the tiny RGB-H net with original fc6 + CRF, ~40 Adam steps
-    (trained on one thread, so its weights do not depend on the machine's core count)."""
+# The tiny net's recipe: 80 Adam steps without class balancing (the thesis's ground and void
+# subsampling made 40 steps predict "pallet" on every validation pixel, so every variant agreed).
+RECIPE = ("model.norm=batch", "train.optimizer=adam", "model.width_multiplier=0.0625",
+          "model.score_scale_init=[10.0, 2.0, 2.0]", "train.stages=[rgbh, crf]",
+          "train.rgbh.iterations=80", "train.rgbh.learning_rate=0.01", "train.crf.iterations=2",
+          "train.accumulate_steps=1", "train.batch_size=2", "train.crop_size=[96, 64]",
+          "augment.enabled=false", "crf.iterations_infer=2", "balance.method=none")
+# What the fixture's inputs are made of: a change to any of these retrains it.
+TRAINING_SOURCES = ("edgeseg", "profiles", "tests/train_data.py")
+# The packages the export tests exercise (and mutation testing mutates): not part of the key.
+NOT_TRAINING = ("edgeseg/runtime", "edgeseg/robot", "edgeseg/evaluation", "edgeseg/benchmarks",
+                "edgeseg/cli", "edgeseg/reports", "edgeseg/pretrained")
+
+
+def _training_key() -> str:
+    """sha256 of the training code, profiles, recipe and torch version (the cache key)."""
+    import hashlib
+
+    root = Path(__file__).parent.parent
+    digest = hashlib.sha256(f"{torch.__version__}|{RECIPE}".encode())
+    for source in TRAINING_SOURCES:
+        path = root / source
+        for file in sorted(path.rglob("*") if path.is_dir() else [path]):
+            rel = file.relative_to(root).as_posix()
+            if file.suffix in (".py", ".yaml") and not rel.startswith(NOT_TRAINING):
+                digest.update(rel.encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _train_tiny(root: Path) -> None:
+    """The 12-frame dataset and the tiny net (original 7x7 fc6, BatchNorm, CRF) under ``root``,
+    trained on one thread so its weights do not depend on the machine's core count."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
-    root = tmp_path_factory.mktemp("export_variants")
-    data = make_dataset(root / "data", frames=12)
-    profile = tiny_rgbh_profile(
-        "model.norm=batch", "train.optimizer=adam", "model.width_multiplier=0.0625",
-        "model.score_scale_init=[10.0, 2.0, 2.0]", "train.stages=[rgbh, crf]",
-        "train.rgbh.iterations=40", "train.rgbh.learning_rate=0.005", "train.crf.iterations=2",
-        "train.accumulate_steps=1", "train.batch_size=2", "train.crop_size=[96, 64]",
-        "augment.enabled=false", "crf.iterations_infer=2")
     try:
-        model = train_run(RunSpec(profile=profile, data_dir=data, out_dir=root / "run",
-                                  stages=("rgbh", "crf"), progress=False))
+        data = make_dataset(root / "data", frames=12)
+        train_run(RunSpec(profile=tiny_rgbh_profile(*RECIPE), data_dir=data, out_dir=root / "run",
+                          stages=("rgbh", "crf"), progress=False))
     finally:
         torch.set_num_threads(threads)  # the rest of the session keeps its threads
+
+
+@pytest.fixture(scope="session")
+def tiny_trained(request) -> tuple[Path, Path]:
+    """(checkpoint, dataset): the tiny net, trained once (~10 s) and cached in pytest's cache
+    folder under a key of its training code, so reruns (and mutation runs) reuse it.
+
+    The net must have learned something, or every variant trivially agrees with it: on the
+    validation frames it predicts at least two classes on ≥ 10 % of the pixels each, and more
+    pixels right than the most frequent label covers.
+    """
+    import shutil
+
+    cache = request.config.cache.mkdir("edgeseg-tiny-variants-net")
+    root = cache / _training_key()
+    model, data = root / "run" / "model.pt", root / "data"
+    if not model.is_file():
+        for old in cache.iterdir():
+            shutil.rmtree(old, ignore_errors=True)
+        partial = cache / f"partial-{os.getpid()}"
+        shutil.rmtree(partial, ignore_errors=True)
+        _train_tiny(partial)
+        os.replace(partial, root)
+    net, profile, _ = load_trained_net(model)
+    frames = load_net_frames(data, profile, split="val", max_frames=3)
+    predicted = np.concatenate([s.argmax(0).ravel() for s in torch_scores(net, frames)])
+    labels = np.concatenate([f.labels.ravel() for f in frames])
+    shares = np.bincount(predicted, minlength=6) / predicted.size
+    assert (shares >= 0.1).sum() >= 2, f"the tiny net's labels do not vary: {shares}"
+    majority = np.bincount(labels[labels < 6]).max() / labels.size
+    assert np.mean(predicted == labels) > majority + 0.1, "the tiny net learned nothing"
     return model, data
 
 
 @pytest.fixture(scope="module")
 def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
-    """Every variant of the tiny net in one folder, and its manifest."""
+    """Every variant of the tiny net in one folder, and its manifest. No fine-tuning, so every
+    compressed variant has a torch reference the tests rebuild independently."""
     model, data = tiny_trained
     out = tmp_path_factory.mktemp("variants") / "export"
     options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
                             prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
-                            calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
+                            calib_frames=6, finetune_steps=0, data_dir=data, eval_frames=3,
                             parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
                             simplify=False)  # onnxslim is half the time; the CLI test covers it
     manifest = export_folder(model, out, options, log=lambda _: None)
@@ -94,6 +148,113 @@ def test_every_variant_written_checked_and_listed(exported):
         assert row["metrics"]["frames"] == 3 and 0.0 <= row["metrics"]["mIU"] <= 1.0
         assert row["latency_ms"]["ort"]["96x64"] > 0
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
+
+
+def _ort(path: Path, frames) -> list[np.ndarray]:
+    """(C, H, W) scores of each frame: ONNX Runtime running the file, nothing of edgeseg's."""
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return [session.run(["scores"], {"rgb": f.rgb[None], "depth": f.depth[None]})[0][0] for f in frames]
+
+
+def _torch(net, frames) -> list[np.ndarray]:
+    """(C, H, W) scores of each frame from a torch net in eval mode (its full forward)."""
+    net.eval()
+    with torch.no_grad():
+        return [net(torch.from_numpy(f.rgb)[None], torch.from_numpy(f.depth)[None])[0].numpy()
+                for f in frames]
+
+
+def _agreement(a: list[np.ndarray], b: list[np.ndarray]) -> float:
+    return float(np.mean(np.concatenate([(x.argmax(0) == y.argmax(0)).ravel() for x, y in zip(a, b)])))
+
+
+def _close(ours: list[np.ndarray], reference: list[np.ndarray]) -> bool:
+    scale = max(1.0, max(float(np.abs(r).max()) for r in reference))
+    return (max(float(np.abs(o - r).max()) for o, r in zip(ours, reference)) <= 1e-3 * scale
+            and _agreement(ours, reference) >= 0.999)
+
+
+def _pruned_reference(net, sparsity: float):
+    """The parent with the smallest ``sparsity`` of all FCN Conv2d kernels zeroed (global rank,
+    ties pruned): Han et al.'s rule, brute force over a sorted copy."""
+    import copy
+
+    net = copy.deepcopy(net)
+    kernels = [m.weight for m in net.fcn.modules() if type(m) is torch.nn.Conv2d]
+    magnitudes = np.sort(np.concatenate([k.detach().abs().numpy().ravel() for k in kernels]))
+    threshold = magnitudes[int(np.floor(sparsity * magnitudes.size)) - 1]
+    with torch.no_grad():
+        for k in kernels:
+            k.mul_((k.abs() > threshold).float())
+    return net
+
+
+def _hashed_reference(net, layers: dict):
+    """The parent with fc6/fc7 replaced by HashedNets kernels rebuilt from the manifest's hash
+    constants (Chen et al. 2015): w_i = bucket[((a i + b) mod P) mod B] · (1 − 2 (((c i + d)
+    mod P) mod 2)), each bucket the least-squares fit mean(ξ · w) of the dense weights in it."""
+    import copy
+
+    net = copy.deepcopy(net)
+    for name, spec in layers.items():
+        conv = getattr(net.fcn.head, name)
+        dense = conv.weight.detach().numpy().ravel().astype(np.float64)
+        i = np.arange(dense.size, dtype=object)  # Python integers: no overflow to reason about
+        index = np.array(((spec["a"] * i + spec["b"]) % spec["prime"]) % spec["buckets"], np.int64)
+        sign = 1.0 - 2.0 * np.array(((spec["c"] * i + spec["d"]) % spec["prime"]) % 2, np.float64)
+        sums = np.bincount(index, weights=sign * dense, minlength=spec["buckets"])
+        counts = np.maximum(np.bincount(index, minlength=spec["buckets"]), 1)
+        kernel = (sums / counts)[index] * sign
+        with torch.no_grad():
+            conv.weight.copy_(torch.from_numpy(kernel.reshape(spec["shape"])).float())
+    return net
+
+
+# Argmax agreement with the FP32 parent, both sides: a variant that must differ (it dropped
+# weights) does, and one packed or hashed wrongly falls below the floor. Measured on the
+# cached tiny net (3 validation frames, 80 % pruned, half the filters, 8x hashed, no
+# fine-tuning): fc6-reduced 0.964, pruned 0.668, structured 0.933, hashed 0.964; INT8 children
+# ≥ 0.93 of their parents, never identical.
+PARENT_AGREEMENT = {"fc6-reduced": (0.8, 0.995), "pruned": (0.5, 0.95), "structured": (0.75, 0.99),
+                    "hashed": (0.8, 0.995)}
+
+
+def test_variants_match_independent_references_and_differ_from_the_parent(exported, tiny_trained):
+    """Each graph, run by ONNX Runtime, against a torch net rebuilt here (not the exporter's
+    own check): the checkpoint, its brute-force magnitude pruning, its HashedNets kernels from
+    the manifest's constants, torch-pruning's filter removal, the fc6 decimation."""
+    import copy
+
+    from edgeseg.compress.fc6_reduce import reduce_fc6
+    from edgeseg.compress.structured import prune_filters
+
+    out, manifest = exported
+    by_name = rows(manifest)
+    net, profile, _ = load_trained_net(tiny_trained[0])
+    frames = load_net_frames(tiny_trained[1], profile, split="val", max_frames=3)
+    parent = _torch(net, frames)
+    references = {
+        "fp32": parent,
+        "pruned": _torch(_pruned_reference(net, SPARSITY), frames),
+        "hashed": _torch(_hashed_reference(net, by_name["hashed"]["parameters"]["layers"]), frames),
+        "structured": _torch(prune_filters(copy.deepcopy(net), RATIO), frames),
+        "fc6-reduced": _torch(reduce_fc6(net, profile)[0], frames),
+    }
+    scores = {name: _ort(out / row["file"], frames) for name, row in by_name.items()}
+    for name, reference in references.items():
+        assert _close(scores[name], reference), name
+    for name, (low, high) in PARENT_AGREEMENT.items():
+        agreement = _agreement(scores[name], parent)
+        assert low <= agreement <= high, (name, agreement)
+    for child, base in (("int8", "fp32"), ("fc6-reduced+int8", "fc6-reduced"),
+                        ("structured+int8", "structured")):
+        diff = max(float(np.abs(a - b).max()) for a, b in zip(scores[child], scores[base]))
+        assert _agreement(scores[child], scores[base]) >= 0.9 and diff > 1e-3, (child, diff)
+    # The manifest's own parity numbers describe these same graphs.
+    assert by_name["pruned"]["parity_vs_parent"]["argmax_agreement"] == pytest.approx(
+        _agreement(scores["pruned"][:2], scores["fp32"][:2]), abs=1e-9)
 
 
 def test_static_class_dim_metadata_and_parent_hashes(exported):
@@ -148,22 +309,44 @@ def test_hashed_torch_layers_hold_at_most_k_magnitudes(tiny_trained):
     counts = distinct_magnitudes(net)
     assert counts["fcn.head.fc6"] <= specs["fc6"].buckets
     assert counts["fcn.head.fc7"] <= specs["fc7"].buckets
-    # The index hash is the same universal hash the ONNX graph computes.
-    spec = hash_spec((4, 3, 2, 2), 2.0, seed=5)
-    index, sign = hash_indices(spec)
-    i = np.arange(48)
-    assert np.array_equal(index, ((spec.a * i + spec.b) % PRIME) % spec.buckets)
-    assert set(np.unique(sign)) <= {-1.0, 1.0}
+    # The graph's hashing against Python integers: tests/test_compress_graphs.py.
 
 
-def test_int8_within_guard_and_smaller(exported):
-    _, manifest = exported
+def _iu(scores: list[np.ndarray], frames) -> dict[str, float | None]:
+    """Per-class IU over the frames, None for a class neither labelled nor predicted."""
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+    out: dict[str, float | None] = {}
+    for k, name in enumerate(names):
+        tp = fp = fn = 0
+        for s, f in zip(scores, frames):
+            predicted, labelled = s.argmax(0) == k, f.labels == k
+            valid = f.labels != 255
+            tp += int((predicted & labelled).sum())
+            fp += int((predicted & ~labelled & valid).sum())
+            fn += int((~predicted & labelled).sum())
+        out[name] = tp / (tp + fp + fn) if tp + fp + fn else None
+    return out
+
+
+def test_int8_guard_from_independent_scores_and_smaller(exported, tiny_trained):
+    out, manifest = exported
     by_name = rows(manifest)
+    profile = load_trained_net(tiny_trained[0])[1]
+    frames = load_net_frames(tiny_trained[1], profile, split="val", max_frames=3)
     for name, base in (("int8", "fp32"), ("fc6-reduced+int8", "fc6-reduced"),
                        ("structured+int8", "structured")):
         row = by_name[name]
         assert row["parent"] == base
-        assert row["accuracy_guard"]["warnings"] == [], row["accuracy_guard"]
+        # The guard's input, recomputed here: per-class IU (TP / (TP + FP + FN), brute force)
+        # of ONNX Runtime's argmax for child and parent on the evaluation frames.
+        child_iu = _iu(_ort(out / row["file"], frames), frames)
+        parent_iu = _iu(_ort(out / by_name[base]["file"], frames), frames)
+        change = {c: 100 * (child_iu[c] - parent_iu[c]) for c in child_iu
+                  if child_iu[c] is not None and parent_iu[c] is not None}
+        guard = row["accuracy_guard"]
+        assert guard["iu_change_points"] == pytest.approx(change, abs=1e-3)
+        expected = [c for c in ("person", "pallet") if change.get(c, 0.0) < -2.0]
+        assert [w.split()[0] for w in guard["warnings"]] == expected, guard
         # int8 kernels; the FP32 classifiers, biases and CRF weigh more in the thinner bases.
         assert row["bytes"] < (0.5 if base == "fp32" else 0.8) * by_name[base]["bytes"]
 
@@ -272,3 +455,32 @@ def test_unrebuildable_checkpoint_exit_2(tmp_path, tiny_trained, capsys):
     err = capsys.readouterr().err
     assert code == 2 and len(err.strip().splitlines()) == 1 and "fc6" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
+    """The export's fine-tuning (the fixture's export runs none): gradual pruning fine-tuned
+    for 4 steps along the cubic schedule changes the kept weights, raises the sparsity step by
+    step and ends at the exact target, the pruned weights still zero after the optimiser."""
+    import copy
+
+    from edgeseg.compress.finetune import finetune
+    from edgeseg.compress.magnitude import magnitude_prune, prunable_weights, sparsity
+
+    model, data = tiny_trained
+    net, profile, _ = load_trained_net(model)
+    before = copy.deepcopy(net.state_dict())
+    seen, losses = [], []
+
+    def run(after_step, steps):
+        losses.extend(finetune(net, profile, data, steps=steps, learning_rate=1e-3,
+                               after_step=lambda step: (after_step(step), seen.append(sparsity(net)))))
+
+    achieved = magnitude_prune(net, 0.6, finetune=run, steps=4)
+    assert len(losses) == 4 and all(np.isfinite(losses)) and not net.training
+    assert abs(achieved - 0.6) < 0.005 and len(seen) == 4
+    assert all(b >= a - 1e-9 for a, b in zip(seen, seen[1:])) and 0.0 < seen[0] < 0.6
+    for name, weight in prunable_weights(net):
+        kept = weight != 0
+        assert not torch.equal(weight[kept], before[name][kept]), name  # trained, not only masked
+    assert not torch.equal(net.state_dict()["fcn.decoder.score_fr.bias"],
+                           before["fcn.decoder.score_fr.bias"])

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from edgeseg.benchmarks.runtime_profile import THESIS_TOTAL_MS
+from edgeseg.benchmarks.runtime_accuracy import pareto_flags
 from edgeseg.cli.main import main
 from edgeseg.pretrained import default_model_path
 from edgeseg.runtime.model_file import METADATA_KEY
@@ -20,8 +20,10 @@ DATA = Path(__file__).parent / "data" / "warehouse"
 
 
 def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
+    """At 640x360, twice the bundled model's 320x180 training camera, so the scale stage runs;
+    the thesis numbers are its own (§ 4.5: 1170 ms per frame, 690 ms of it the CRF)."""
     out = tmp_path / "p"
-    assert main(["profile", "--out", str(out), "--resolution", "320x180", "--frames", "4",
+    assert main(["profile", "--out", str(out), "--resolution", "640x360", "--frames", "4",
                  "--warmup", "1", "--threads", "1", "--engine", "onnxruntime",
                  "--crf-iters", "3"]) == 0, capsys.readouterr().err
     report = json.loads((out / "profile.json").read_text())
@@ -29,14 +31,35 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
     assert list(stages) == ["scale", "preprocess", "infer", "crf", "upsample", "total"]
     assert all(stages[s]["p50"] <= stages[s]["p90"] <= stages[s]["p99"] for s in stages)
     assert report["crf"] == "stage" and report["crf_iterations"] == 3
-    assert report["model_size"] == [320, 180] and report["input_size"] == [320, 180]
-    assert abs(report["thesis"]["speedup_total"] - THESIS_TOTAL_MS / stages["total"]["p50"]) < 1e-9
-    assert abs(sum(report["share"].values()) - 1.0) < 1e-6
+    assert report["input_size"] == [640, 360] and report["model_size"] == [320, 180]
+    assert report["frames"] == 4 and report["warmup"] == 1
+    # The warm-up frame is not among the timed ones: the RSS trace samples frames 0..3.
+    assert [frame for frame, _ in report["rss_mb"]["trace"]] == [0, 1, 2, 3]
+    total, crf = stages["total"]["p50"], stages["crf"]["p50"]
+    thesis = report["thesis"]
+    assert (thesis["total_ms"], thesis["crf_ms"]) == (1170.0, 690.0)
+    assert thesis["speedup_total"] == pytest.approx(1170.0 / total, rel=1e-9)
+    assert thesis["speedup_crf"] == pytest.approx(690.0 / crf, rel=1e-9)
+    assert thesis["speedup_rest"] == pytest.approx(480.0 / (total - crf), rel=1e-9)
+    p50 = {s: stages[s]["p50"] for s in ("scale", "preprocess", "infer", "crf", "upsample")}
+    assert report["share"] == pytest.approx({s: v / sum(p50.values()) for s, v in p50.items()})
     assert report["rss_mb"]["peak"] > 0 and report["environment"]["cpu_count"] >= 1
-    names = [b["name"] for b in report["baselines"]]
-    assert any("ONNX Runtime FP32, input size" in n for n in names)
-    assert any("SeparableCRF" in n for n in names)
-    assert (out / "stages.png").stat().st_size > 1000 and "p50" in (out / "profile.md").read_text()
+    sizes = {b["name"]: b["size"] for b in report["baselines"]}
+    assert sizes["FCN, ONNX Runtime FP32, input size (no scale stage)"] == "640x360"
+    assert sizes["FCN, ONNX Runtime FP32, model scale"] == "320x180"
+    assert any("SeparableCRF" in n for n in sizes)
+    text = (out / "profile.md").read_text()
+    assert "input 640x360, net at 320x180" in text and "p50" in text
+    assert (out / "stages.png").stat().st_size > 1000
+
+
+def test_pareto_flags_on_a_hand_made_front():
+    # (latency ms, mIU): a and b are the front; c is slower and worse than a; d ties b's
+    # latency with less mIU; e equals a (neither beats the other).
+    points = [(10.0, 0.50), (20.0, 0.60), (15.0, 0.40), (20.0, 0.55), (10.0, 0.50)]
+    assert pareto_flags(points) == [True, True, False, False, True]
+    assert pareto_flags([(5.0, 0.9)]) == [True]
+    assert pareto_flags([(5.0, 0.9), (6.0, 0.95), (4.0, 0.8)]) == [True, True, True]
 
 
 def test_profile_accuracy_over_an_export_folder(tmp_path, capsys):
@@ -62,7 +85,10 @@ def test_profile_accuracy_over_an_export_folder(tmp_path, capsys):
     assert all(0.5 < r["mIU"] <= 1.0 for r in rows)
     # The CRF stage raises trimap mIU (thesis § 4.5), here on three bundled frames.
     assert rows[2]["trimap_mIU"] > rows[1]["trimap_mIU"] + 0.005, rows
-    assert any(r["pareto"] for r in rows)
+    front = pareto_flags([(r["p50_ms"], r["mIU"]) for r in rows])
+    assert [r["pareto"] for r in rows] == front and any(front)
+    table = (out / "accuracy.md").read_text()
+    assert table.count("| yes |") == sum(front)
     assert (out / "pareto.png").is_file()
     assert main(["profile", "--accuracy", "--model", str(models), "--out", str(tmp_path / "b")]) == 2
     assert "expected --data" in capsys.readouterr().err

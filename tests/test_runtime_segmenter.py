@@ -21,7 +21,6 @@ from edgeseg.preprocess.pipeline import FramePreprocessor
 from edgeseg.runtime import RuntimeConfig, Segmenter, find_objects
 from edgeseg.runtime.engines import choose_engine, openvino_available
 from edgeseg.runtime.model_file import METADATA_KEY, parse_metadata_payload
-from edgeseg.runtime.objects import ground_frame
 from edgeseg.runtime.upsample import upsample_labels
 from edgeseg.scenes.cloud import render_box_scene, warehouse_boxes
 
@@ -146,7 +145,7 @@ def test_result_outputs_overlay_cloud_probabilities(tiny_models, frames, tmp_pat
     assert sum(summary["class_pixels"].values()) == h * w
 
 
-def test_objects_have_camera_and_ground_frame_positions():
+def test_objects_have_camera_frame_positions():
     camera_height = 1.5
     k = Intrinsics(200.0, 200.0, 159.5, 89.5, 320, 180)
     scene = render_box_scene(k, camera_height_m=camera_height, pitch_deg=15.0,
@@ -164,17 +163,122 @@ def test_objects_have_camera_and_ground_frame_positions():
     assert person.pixels == int(box.sum())
     np.testing.assert_allclose(person.centroid_m, pts.mean(0), atol=1e-4)
     assert person.distance_m == pytest.approx(np.linalg.norm(pts, axis=1).min(), abs=1e-4)
-    # Ground frame: the nearest point's height over the floor is its plane height.
-    rotation, origin = ground_frame(scene.plane)
-    g = (pts.astype(np.float64) - origin) @ rotation.T
-    np.testing.assert_allclose(g[:, 2], scene.plane.height_of(pts), atol=1e-4)
-    assert person.ground_distance_m == pytest.approx(np.hypot(g[:, 0], g[:, 1]).min(), abs=1e-4)
+    # Ground-frame values against a scene built in the ground frame:
+    # test_objects_in_a_scene_built_in_the_ground_frame.
     assert person.ground_distance_m < person.distance_m  # horizontal ≤ straight-line
     assert 0.0 <= person.ground_centroid_m[2] <= 3.0 and person.ground_centroid_m[0] > 0
     assert json.loads(json.dumps(person.to_dict()))["class_name"] == "person"
     assert find_objects(labels, scene.points, ("a", "b"), plane=scene.plane) == []
     with pytest.raises(InputError, match="expected"):
         find_objects(labels, scene.points[:10], ("person",))
+
+
+def _pitched_camera(height_m: float, pitch_deg: float) -> tuple[np.ndarray, np.ndarray, GroundPlane]:
+    """A camera ``height_m`` over the floor, pitched down ``pitch_deg``, looking along the
+    ground frame's x (forward; y left, z up). Returns (R, c, plane): p_ground = R p_camera + c
+    with camera axes x right, y down, z forward, and the floor plane in the camera frame."""
+    t = np.radians(pitch_deg)
+    forward = np.array([np.cos(t), 0.0, -np.sin(t)])  # the optical axis, in ground coordinates
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.cross(forward, right)
+    rotation = np.stack([right, down, forward], axis=1)  # columns: camera axes in the ground frame
+    up_in_camera = rotation.T @ np.array([0.0, 0.0, 1.0])
+    plane = GroundPlane.from_coefficients([*up_in_camera, height_m])
+    return rotation, np.array([0.0, 0.0, height_m]), plane
+
+
+def test_objects_in_a_scene_built_in_the_ground_frame():
+    """A person (a 0.4 x 1.8 m board facing the camera) exactly 2 m ahead and 0.5 m left of the
+    camera's foot point, a pallet 3 m ahead and 1 m right, the floor elsewhere; camera 1.2 m
+    up, pitched 20° down. Expected values are the construction's, not ground_frame's."""
+    rotation, camera, plane = _pitched_camera(1.2, 20.0)
+    h, w = 60, 80
+    ground = np.zeros((h, w, 3))
+    xs, ys = np.meshgrid(np.linspace(1.0, 4.0, w), np.linspace(1.5, -1.5, h))
+    ground[..., 0], ground[..., 1] = xs, ys  # the floor, z = 0
+    labels = np.zeros((h, w), np.uint8)
+    # The person: rows 5..44 → z 1.8..0, columns 10..29 → y 0.7..0.3 (image left = world left).
+    zs, ls = np.meshgrid(np.linspace(1.8, 0.0, 40), np.linspace(0.7, 0.3, 20), indexing="ij")
+    ground[5:45, 10:30] = np.stack([np.full_like(zs, 2.0), ls, zs], axis=-1)
+    labels[5:45, 10:30] = 2
+    # The pallet: rows 30..39, columns 50..69, a 0.8 x 0.15 m face at x = 3, y −0.6..−1.4.
+    zp, lp = np.meshgrid(np.linspace(0.15, 0.0, 10), np.linspace(-0.6, -1.4, 20), indexing="ij")
+    ground[30:40, 50:70] = np.stack([np.full_like(zp, 3.0), lp, zp], axis=-1)
+    labels[30:40, 50:70] = 1
+    points = ((ground - camera) @ rotation).astype(np.float32)  # p_camera = Rᵀ (p_ground − c)
+    points[20, 15] = np.nan  # a missing return inside the person is skipped
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+    found = find_objects(labels, points, names, plane=plane, min_pixels=5)
+    assert [o.class_name for o in found] == ["person", "pallet"]  # nearest first
+    person, pallet = found
+    assert person.pixels == 800 and person.valid_points == 799 and person.bbox_px == (10, 5, 20, 40)
+    body = ground[5:45, 10:30].reshape(-1, 3)
+    body = body[np.isfinite(points[5:45, 10:30].reshape(-1, 3)).all(axis=1)]
+    np.testing.assert_allclose(person.ground_centroid_m, body.mean(axis=0), atol=1e-4)
+    np.testing.assert_allclose(person.ground_centroid_m, (2.0, 0.5, 0.9), atol=2e-3)
+    assert person.ground_distance_m == pytest.approx(np.hypot(2.0, 0.3), abs=1e-4)
+    np.testing.assert_allclose(person.ground_nearest_point_m[:2], (2.0, 0.3), atol=1e-4)
+    # 2nd-98th percentile range: each grid level holds over 2 % of the points, so the full size.
+    np.testing.assert_allclose(person.ground_extent_m, (0.0, 0.4, 1.8), atol=1e-3)
+    # Camera frame: the person is left (x < 0), below the lens (y > 0 near the feet), ahead.
+    np.testing.assert_allclose(person.centroid_m, rotation.T @ (body.mean(axis=0) - camera), atol=1e-4)
+    assert person.distance_m == pytest.approx(np.linalg.norm(body - camera, axis=1).min(), abs=1e-4)
+    assert person.centroid_m[0] == pytest.approx(-0.5, abs=1e-3)
+    np.testing.assert_allclose(pallet.ground_centroid_m, (3.0, -1.0, 0.075), atol=2e-3)
+    assert pallet.ground_distance_m == pytest.approx(np.hypot(3.0, 0.6), abs=1e-4)
+    assert pallet.centroid_m[0] == pytest.approx(1.0, abs=1e-3)
+    without_plane = find_objects(labels, points, names, min_pixels=5)
+    assert without_plane[0].ground_centroid_m is None and without_plane[0].ground_distance_m is None
+    np.testing.assert_allclose(without_plane[0].centroid_m, person.centroid_m)
+    assert [o.class_name for o in find_objects(labels, points, names, min_pixels=300)] == ["person"]
+
+
+def _brightness_model(template: Path, path: Path) -> Path:
+    """A hand-built graph with ``template``'s edgeseg metadata (CRF none): a 1x1 convolution
+    scoring class 1 (pallet) by the pixel's mean brightness above the training mean and class
+    5 (void) by the negative, so bright pixels are pallet and dark ones void by construction."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    weight = np.zeros((6, 3, 1, 1), np.float32)
+    weight[1, :, 0, 0], weight[5, :, 0, 0] = 1.0 / 3, -1.0 / 3
+    bias = np.array([-1e3, 0, -1e3, -1e3, -1e3, 0], np.float32)
+    graph = helper.make_graph(
+        [helper.make_node("Conv", ["rgb", "w", "b"], ["conv"]),
+         helper.make_node("ReduceSum", ["depth", "axes"], ["depth_sum"], keepdims=1),
+         helper.make_node("Mul", ["depth_sum", "zero"], ["depth_zero"]),
+         helper.make_node("Add", ["conv", "depth_zero"], ["scores"])], "brightness",
+        [helper.make_tensor_value_info("rgb", TensorProto.FLOAT, [1, 3, "h", "w"]),
+         helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 1, "h", "w"])],
+        [helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, 6, "h", "w"])],
+        [numpy_helper.from_array(weight, "w"), numpy_helper.from_array(bias, "b"),
+         numpy_helper.from_array(np.array([1], np.int64), "axes"),
+         numpy_helper.from_array(np.array(0.0, np.float32), "zero")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    for prop in onnx.load(str(template)).metadata_props:
+        model.metadata_props.add(key=prop.key, value=prop.value)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_segmenter_upsamples_along_colour_edges_inside_model_cells(tiny_models, frames, tmp_path):
+    """A 640x360 frame (twice the training camera) whose dark/bright edge lies at x = 301,
+    inside the 2-pixel model cell 300..301: the brightness model labels each side by
+    construction, guided upsampling puts the boundary at x = 301, nearest cannot."""
+    path = _brightness_model(tiny_models["none"], tmp_path / "brightness.onnx")
+    small = frames[0]
+    rgb = np.full((360, 640, 3), 20, np.uint8)
+    rgb[:, 301:] = 230
+    big = Frame(points=np.repeat(np.repeat(small.points, 2, 0), 2, 1), rgb=rgb,
+                intrinsics=small.intrinsics.scaled(640, 360), ground_plane=small.ground_plane)
+    truth = np.where(np.arange(640) >= 301, 1, 5).astype(np.uint8)[None].repeat(360, 0)
+    guided = Segmenter.from_onnx(path, RuntimeConfig(engine="onnxruntime"))(big)
+    nearest = Segmenter.from_onnx(path, RuntimeConfig(engine="onnxruntime", upsample="nearest"))(big)
+    assert guided.model_size == nearest.model_size == (180, 320)
+    np.testing.assert_array_equal(guided.labels, truth)
+    # Nearest copies each cell into a 2x2 block: one column of the split cell is wrong.
+    np.testing.assert_array_equal(nearest.labels[:, ::2], nearest.labels[:, 1::2])
+    assert np.unique(np.nonzero(nearest.labels != truth)[1]).tolist() in ([300], [301])
 
 
 def test_guided_upsampling_follows_colour_edges_inside_cells():
@@ -375,6 +479,21 @@ def test_openvino_engine_matches_onnx_runtime(tiny_models, frames):
     assert np.abs(a - b).max() < 1e-2 * max(1.0, np.abs(a).max())
     for frame in frames[:2]:
         assert np.mean(ort_seg(frame).labels == ov_seg(frame).labels) > 0.99
+
+
+@pytest.mark.skipif(not openvino_available(), reason="the [openvino] extra is not installed")
+def test_openvino_auto_precision_runs_the_bundled_in_graph_crf_model(frames):
+    """auto precision on the bundled model with the CRF inside the graph: fp32 (bf16 gave NaN
+    scores there), the same labels as ONNX Runtime; the CRF-stage model may use bf16."""
+    from edgeseg.pretrained import default_model_path
+
+    graph = default_model_path("onnx")
+    ov_seg = Segmenter.from_onnx(graph, RuntimeConfig(engine="openvino", threads=1))
+    ort_seg = Segmenter.from_onnx(graph, RuntimeConfig(engine="onnxruntime", threads=1))
+    assert ov_seg.engine.precision == "fp32"
+    assert np.mean(ov_seg(frames[0]).labels == ort_seg(frames[0]).labels) > 0.99
+    stage = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(engine="openvino"))
+    assert stage.engine.precision in ("bf16", "fp32")
 
 
 def test_fuzzed_frames_give_labels_or_project_errors(tiny_models):

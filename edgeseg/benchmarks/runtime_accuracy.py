@@ -85,14 +85,19 @@ def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | N
             if progress is not None:
                 progress(f"{row['variant']} ({row['crf']}): mIU {row['mIU']:.3f}, p50 "
                          f"{row['p50_ms']:.1f} ms")
-    for row in rows:
-        row["pareto"] = not any(o["p50_ms"] <= row["p50_ms"] and o["mIU"] >= row["mIU"]
-                                and (o["p50_ms"] < row["p50_ms"] or o["mIU"] > row["mIU"])
-                                for o in rows)
+    for row, optimal in zip(rows, pareto_flags([(r["p50_ms"], r["mIU"]) for r in rows])):
+        row["pareto"] = optimal
     size = frames[0].size
     return {"command": "profile --accuracy", "data": str(data), "split": split, "frames": count,
             "input_size": [size[1], size[0]], "threads": threads, "zoom": zoom, "rows": rows,
             "environment": environment_info()}
+
+
+def pareto_flags(points: Sequence[tuple[float, float]]) -> list[bool]:
+    """For (latency, accuracy) points: True where no other point is at least as fast and at
+    least as accurate and strictly better in one of the two (the Pareto front)."""
+    return [not any(t <= latency and a >= accuracy and (t < latency or a > accuracy)
+                    for t, a in points) for latency, accuracy in points]
 
 
 def accuracy_markdown(report: dict[str, Any]) -> str:

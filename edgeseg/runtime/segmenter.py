@@ -106,7 +106,12 @@ class Segmenter:
         metadata = metadata_from_map(ort_engine.metadata_map(), path)
         segmenter = cls(ort_engine, metadata, config, path=path, engine_reason=reason)
         if name == "openvino":
-            segmenter.engine = OpenVinoEngine(path, config.threads, config.precision)
+            precision = config.precision
+            if precision == "auto" and metadata.crf.placement == "graph":
+                # The in-graph CRF's mean-field softmaxes overflow in bf16: the bundled model
+                # gave NaN scores (OpenVINO 2026.5, AVX512-BF16). fp32 unless bf16 is asked for.
+                precision = "fp32"
+            segmenter.engine = OpenVinoEngine(path, config.threads, precision)
         return segmenter
 
     @property

@@ -1,0 +1,120 @@
+"""The graph rewrites of edgeseg.compress run by ONNX Runtime against references built here:
+sparse storage (packed keep-bits + values) rebuilds the exact dense tensor, the in-graph
+HashedNets kernel equals the one written out with Python integers from the paper's formula,
+and the INT8 accuracy guard on hand-computed IU tables. Tiny graphs, milliseconds each."""
+
+from __future__ import annotations
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+from onnx import TensorProto, helper, numpy_helper
+
+from edgeseg.compress.hashing import PRIME, HashedConv2d, hash_spec, hashed_graph
+from edgeseg.compress.int8 import accuracy_guard
+from edgeseg.compress.magnitude import store_sparse
+from edgeseg.errors import InputError
+
+
+def _identity_model(tensor: np.ndarray, name: str = "w") -> onnx.ModelProto:
+    """A graph whose only output is the initializer ``name`` (through Identity)."""
+    graph = helper.make_graph([helper.make_node("Identity", [name], ["out"])], "g", [],
+                              [helper.make_tensor_value_info("out", TensorProto.FLOAT, tensor.shape)],
+                              [numpy_helper.from_array(tensor.astype(np.float32), name)])
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+
+
+def _run(model: onnx.ModelProto) -> np.ndarray:
+    onnx.checker.check_model(model, full_check=True)
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    return session.run(["out"], {})[0]
+
+
+@pytest.mark.parametrize("shape, zero_fraction", [((16, 8, 5, 7), 0.8), ((4099,), 0.5),
+                                                  ((64, 70), 0.95)])
+def test_store_sparse_rebuilds_the_dense_tensor_exactly(shape, zero_fraction):
+    """Odd sizes (4099 = 512 bytes of bits + 3) catch a misaligned tail; 80-95 % zeros."""
+    rng = np.random.default_rng(7)
+    dense = rng.normal(0, 1, shape).astype(np.float32)
+    dense[rng.random(shape) < zero_fraction] = 0.0
+    dense.reshape(-1)[-1] = 2.5  # a kept last element: the last partial byte counts
+    model = store_sparse(_identity_model(dense))
+    assert not [i for i in model.graph.initializer if list(i.dims) == list(shape)]  # no dense copy
+    np.testing.assert_array_equal(_run(model), dense)
+    kept = int(np.count_nonzero(dense))
+    stored = sum(len(numpy_helper.to_array(i).tobytes()) for i in model.graph.initializer)
+    assert stored <= dense.size / 8 + 4 * kept + 200  # bits + values + a few constants
+
+
+def test_store_sparse_leaves_dense_and_small_tensors_alone():
+    rng = np.random.default_rng(0)
+    dense = rng.normal(0, 1, (64, 80)).astype(np.float32)  # no zeros
+    small = np.zeros((8, 8), np.float32)
+    small[0, 0] = 1.0
+    for tensor in (dense, small):
+        model = store_sparse(_identity_model(tensor))
+        assert [list(i.dims) for i in model.graph.initializer] == [list(tensor.shape)]
+        np.testing.assert_array_equal(_run(model), tensor)
+
+
+def _hashed_kernel(spec, buckets: np.ndarray) -> np.ndarray:
+    """HashedNets (Chen et al. 2015) written out with Python integers: w_i = bucket[h(i)] ξ(i),
+    h(i) = ((a i + b) mod P) mod B, ξ(i) = 1 − 2 (((c i + d) mod P) mod 2)."""
+    out = np.empty(spec.size, np.float64)
+    for i in range(spec.size):
+        h = ((spec.a * i + spec.b) % PRIME) % spec.buckets
+        xi = 1 - 2 * (((spec.c * i + spec.d) % PRIME) % 2)
+        out[i] = buckets[h] * xi
+    return out.reshape(spec.shape)
+
+
+def test_hashed_graph_computes_the_hashed_kernel_in_onnx_runtime():
+    spec = hash_spec((6, 4, 3, 3), 4.0, seed=3)
+    assert spec.buckets == 54 and PRIME == 2**31 - 1  # ceil(216 / 4)
+    buckets = np.random.default_rng(1).normal(0, 1, spec.buckets).astype(np.float32)
+    scale = np.linspace(0.5, 2.0, 6)  # a folded BatchNorm: one factor per output channel
+    folded = _hashed_kernel(spec, buckets) * scale[:, None, None, None]
+    model = hashed_graph(_identity_model(folded), {"fc6": spec}, {"fc6": buckets})
+    assert {i.name for i in model.graph.initializer} >= {"fc6__hash_buckets", "fc6__hash_scale"}
+    assert not [i for i in model.graph.initializer if tuple(i.dims) == spec.shape]
+    np.testing.assert_allclose(_run(model), folded, rtol=1e-5, atol=1e-6)
+    stored = numpy_helper.to_array(next(i for i in model.graph.initializer
+                                        if i.name == "fc6__hash_buckets"))
+    np.testing.assert_array_equal(stored, buckets)  # the trained values, not the folded ones
+    other = np.random.default_rng(2).normal(0, 1, spec.shape)
+    with pytest.raises(InputError, match="up to a per-channel scale"):
+        hashed_graph(_identity_model(other), {"fc6": spec}, {"fc6": buckets})
+
+
+def test_hashed_conv_starts_at_the_least_squares_buckets_and_convolves_with_them():
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(3, 5, 3, padding=1)
+    spec = hash_spec(tuple(conv.weight.shape), 3.0, seed=0)
+    hashed = HashedConv2d(conv, spec)
+    dense = conv.weight.detach().numpy().astype(np.float64).ravel()
+    index = np.array([((spec.a * i + spec.b) % PRIME) % spec.buckets for i in range(spec.size)])
+    sign = np.array([1 - 2 * (((spec.c * i + spec.d) % PRIME) % 2) for i in range(spec.size)])
+    expected = np.array([np.mean(sign[index == k] * dense[index == k]) if np.any(index == k) else 0.0
+                         for k in range(spec.buckets)])
+    np.testing.assert_allclose(hashed.buckets.detach().numpy(), expected, rtol=1e-5, atol=1e-7)
+    x = torch.randn(1, 3, 8, 9)
+    kernel = torch.from_numpy(_hashed_kernel(spec, expected)).float()
+    reference = torch.nn.functional.conv2d(x, kernel, conv.bias, padding=1)
+    torch.testing.assert_close(hashed(x), reference, rtol=1e-4, atol=1e-5)
+
+
+def test_accuracy_guard_warns_for_person_and_pallet_drops_over_two_points():
+    parent = {"ground": 0.90, "pallet": 0.50, "person": 0.40, "forklift": 0.30, "void": None}
+    child = {"ground": 0.70, "pallet": 0.485, "person": 0.37, "forklift": 0.10, "void": 0.2}
+    result = accuracy_guard(parent, child)
+    # person −3 points (over the limit), pallet −1.5 (within), ground/forklift unguarded.
+    assert result.iu_change_points == pytest.approx({"ground": -20.0, "pallet": -1.5,
+                                                     "person": -3.0, "forklift": -20.0})
+    assert result.warnings == ("person IU dropped 3.00 points (limit 2.0)",) and not result.ok
+    worse = accuracy_guard(parent, {**child, "pallet": 0.47})
+    assert [w.split()[0] for w in worse.warnings] == ["person", "pallet"]
+    assert accuracy_guard(parent, {**child, "person": 0.381}).ok  # −1.9 points
+    assert accuracy_guard(parent, {**child, "person": 0.38}).ok  # exactly −2: at the limit
+    assert accuracy_guard(parent, {**child, "person": 0.45, "pallet": 0.6}).ok  # gains
