@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench mutants clean
 
 $(STAMP): pyproject.toml
 	@# open3d needs Debian's libusb-1.0-0 at import time.
@@ -45,5 +45,12 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/edgeseg encode --benchmark --out bench_out --overwrite
 
+# Mutation testing with cosmic-ray (not CI: about an hour niced on 2 cores); the sets, their
+# scope and the survivors are in docs/testing.md. One set: make mutants MUTANT_SETS=compress
+MUTANT_SETS ?=
+mutants: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[mutants]"
+	nice -n 19 $(BIN)/python mutants/run.py $(MUTANT_SETS)
+
 clean:
-	rm -rf $(VENV) demo_out bench_out build dist *.egg-info
+	rm -rf $(VENV) demo_out bench_out build dist *.egg-info mutants/out

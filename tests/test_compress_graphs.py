@@ -118,3 +118,44 @@ def test_accuracy_guard_warns_for_person_and_pallet_drops_over_two_points():
     assert accuracy_guard(parent, {**child, "person": 0.381}).ok  # −1.9 points
     assert accuracy_guard(parent, {**child, "person": 0.38}).ok  # exactly −2: at the limit
     assert accuracy_guard(parent, {**child, "person": 0.45, "pallet": 0.6}).ok  # gains
+
+
+def test_store_sparse_thresholds_size_zeros_and_all_zero_tensors():
+    rng = np.random.default_rng(3)
+    at_limit = rng.normal(0, 1, 4096).astype(np.float32)  # exactly MIN_SPARSE_ELEMENTS
+    at_limit[:2048] = 0.0
+    below = at_limit[:4095].copy()
+    few_zeros = rng.normal(0, 1, 5000).astype(np.float32)
+    few_zeros[:1400] = 0.0  # 28 % zeros: under the 30 % worth packing
+    enough = few_zeros.copy()
+    enough[:1600] = 0.0  # 32 %
+    zeros = np.zeros(5000, np.float32)  # nothing to keep: stays a plain tensor
+    for tensor, packed in ((at_limit, True), (below, False), (few_zeros, False), (enough, True),
+                           (zeros, False)):
+        model = store_sparse(_identity_model(tensor))
+        names = {i.name for i in model.graph.initializer}
+        assert ("w__sparse_bits" in names) == packed and ("w" in names) != packed
+        np.testing.assert_array_equal(_run(model), tensor)
+
+
+def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
+    with pytest.raises(InputError, match="expected a compression ratio ≥ 1"):
+        hash_spec((4, 4), 0.5, seed=0)
+    assert hash_spec((3,), 8.0, seed=0).buckets == 1  # at least one bucket
+    assert hash_spec((10, 10), 1.0, seed=0).buckets == 100
+    a, b = hash_spec((8,), 2.0, seed=1), hash_spec((8,), 2.0, seed=2)
+    assert (a.a, a.b, a.c, a.d) != (b.a, b.b, b.c, b.d)  # the seed picks the constants
+    conv = torch.nn.Conv2d(2, 3, 3, bias=False, stride=2, dilation=2, padding=2)
+    spec = hash_spec(tuple(conv.weight.shape), 2.0, seed=0)
+    hashed = HashedConv2d(conv, spec)
+    assert hashed.bias is None
+    x = torch.randn(1, 2, 11, 12)
+    reference = torch.nn.functional.conv2d(x, hashed.kernel().detach(), None, stride=2, padding=2,
+                                           dilation=2)
+    torch.testing.assert_close(hashed(x), reference)
+    assert hashed(x).shape == conv(x).shape
+    with pytest.raises(InputError, match="expected a kernel of shape"):
+        HashedConv2d(torch.nn.Conv2d(2, 4, 3), spec)
+    with pytest.raises(InputError, match="expected one kernel of shape"):
+        hashed_graph(_identity_model(np.zeros((2, 2), np.float32)), {"fc6": spec},
+                     {"fc6": np.zeros(spec.buckets, np.float32)})

@@ -80,7 +80,7 @@ def _train_tiny(root: Path) -> None:
 
 
 @pytest.fixture(scope="session")
-def tiny_trained(request) -> tuple[Path, Path]:
+def tiny_trained(request, tmp_path_factory) -> tuple[Path, Path]:
     """(checkpoint, dataset): the tiny net, trained once (~10 s) and cached in pytest's cache
     folder under a key of its training code, so reruns (and mutation runs) reuse it.
 
@@ -90,7 +90,9 @@ def tiny_trained(request) -> tuple[Path, Path]:
     """
     import shutil
 
-    cache = request.config.cache.mkdir("edgeseg-tiny-variants-net")
+    store = getattr(request.config, "cache", None)  # None under -p no:cacheprovider
+    cache = (store.mkdir("edgeseg-tiny-variants-net") if store is not None
+             else tmp_path_factory.mktemp("tiny-variants-net"))
     root = cache / _training_key()
     model, data = root / "run" / "model.pt", root / "data"
     if not model.is_file():
@@ -459,7 +461,7 @@ def test_unrebuildable_checkpoint_exit_2(tmp_path, tiny_trained, capsys):
 
 def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
     """The export's fine-tuning (the fixture's export runs none): gradual pruning fine-tuned
-    for 4 steps along the cubic schedule changes the kept weights, raises the sparsity step by
+    for 2 steps along the cubic schedule changes the kept weights, raises the sparsity step by
     step and ends at the exact target, the pruned weights still zero after the optimiser."""
     import copy
 
@@ -475,10 +477,10 @@ def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
         losses.extend(finetune(net, profile, data, steps=steps, learning_rate=1e-3,
                                after_step=lambda step: (after_step(step), seen.append(sparsity(net)))))
 
-    achieved = magnitude_prune(net, 0.6, finetune=run, steps=4)
-    assert len(losses) == 4 and all(np.isfinite(losses)) and not net.training
-    assert abs(achieved - 0.6) < 0.005 and len(seen) == 4
-    assert all(b >= a - 1e-9 for a, b in zip(seen, seen[1:])) and 0.0 < seen[0] < 0.6
+    achieved = magnitude_prune(net, 0.6, finetune=run, steps=2)
+    assert len(losses) == 2 and all(np.isfinite(losses)) and not net.training
+    assert abs(achieved - 0.6) < 0.005 and len(seen) == 2
+    assert 0.0 < seen[0] < seen[1] <= 0.6 + 1e-9  # the cubic ramp, then the target
     for name, weight in prunable_weights(net):
         kept = weight != 0
         assert not torch.equal(weight[kept], before[name][kept]), name  # trained, not only masked

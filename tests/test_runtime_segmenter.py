@@ -70,7 +70,8 @@ def test_stage_export_carries_the_trained_crf_and_an_fcn_only_graph(tiny_models)
     assert crf.config.iterations_infer == 3 and crf.config.downsample == 4
     assert crf.config.theta_alpha_px == 27.0
     assert stage.metadata.train_camera.width == 320 and stage.crf_iterations == 3
-    none = Segmenter.from_onnx(tiny_models["none"])
+    # ONNX Runtime for both: the graphs are compared, not engines (auto may pick OpenVINO bf16).
+    none = Segmenter.from_onnx(tiny_models["none"], RuntimeConfig(engine="onnxruntime"))
     assert none.crf_placement == "none" and none.crf_iterations == 0
     graph = Segmenter.from_onnx(tiny_models["graph"])
     assert graph.crf_placement == "graph" and graph.crf_iterations == 0
@@ -498,7 +499,8 @@ def test_openvino_auto_precision_runs_the_bundled_in_graph_crf_model(frames):
 
 def test_fuzzed_frames_give_labels_or_project_errors(tiny_models):
     """A few hundred small random frames: every outcome is labels or an EdgesegError."""
-    seg = Segmenter.from_onnx(tiny_models["stage"], RuntimeConfig(threads=1))
+    # ONNX Runtime: OpenVINO compiles once per input shape (300 shapes here, ~35 s).
+    seg = Segmenter.from_onnx(tiny_models["stage"], RuntimeConfig(engine="onnxruntime", threads=1))
     rng = np.random.default_rng(1234)
     outcomes = {"labels": 0, "error": 0}
     for _i in range(300):
