@@ -49,6 +49,25 @@ def function_lines(module: Path, names: list[str]) -> list[tuple[int, int]]:
     return spans
 
 
+def skip_operators(session: Path, patterns: list[str]) -> None:
+    """cr-filter-operators' rule (operator names matching a pattern are skipped), written in one
+    transaction: the tool commits per mutant, minutes for a thousand on a loaded machine."""
+    import re
+
+    from cosmic_ray.work_db import WorkDB, use_db
+    from cosmic_ray.work_item import WorkerOutcome, WorkResult
+
+    if not patterns:
+        return
+    rule = re.compile("|".join(f"(?:{p})" for p in patterns))
+    with use_db(str(session), WorkDB.Mode.open) as db:
+        skipped = [item.job_id for item in db.pending_work_items
+                   if any(rule.match(m.operator_name) for m in item.mutations)]
+        if skipped:
+            db.set_multiple_results(skipped, WorkResult(output="Filtered operator",
+                                                        worker_outcome=WorkerOutcome.SKIPPED))
+
+
 def skip_outside(session: Path, functions: dict[str, list[str]]) -> None:
     """Mark mutants in the modules of ``functions`` outside those functions as skipped."""
     from cosmic_ray.work_db import WorkDB, use_db
@@ -92,7 +111,8 @@ def run_set(name: str) -> None:
     session = OUT / f"{name}.sqlite"
     session.unlink(missing_ok=True)
     subprocess.run([BIN / "cosmic-ray", "init", config, session], check=True)
-    subprocess.run([BIN / "cr-filter-operators", session, config], check=True)
+    excluded = tomllib.loads(config.read_text())["cosmic-ray"]["filters"]["operators-filter"]
+    skip_operators(session, excluded.get("exclude-operators", []))
     skip_outside(session, options.get("functions", {}))
     pending, kept = sample(session, int(options.get("sample", 0)), int(options.get("seed", 0)))
     print(f"mutants {name}: {pending} after the operator filter, {kept} run", flush=True)

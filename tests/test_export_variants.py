@@ -102,6 +102,13 @@ def tiny_trained(request, tmp_path_factory) -> tuple[Path, Path]:
         shutil.rmtree(partial, ignore_errors=True)
         _train_tiny(partial)
         os.replace(partial, root)
+    assert_learned(model, data)
+    return model, data
+
+
+def assert_learned(model: Path, data: Path) -> None:
+    """The net's labels vary on the validation frames (≥ 2 classes on ≥ 10 % of the pixels each)
+    and beat the most frequent label by 10 points of pixel accuracy."""
     net, profile, _ = load_trained_net(model)
     frames = load_net_frames(data, profile, split="val", max_frames=3)
     predicted = np.concatenate([s.argmax(0).ravel() for s in torch_scores(net, frames)])
@@ -109,8 +116,8 @@ def tiny_trained(request, tmp_path_factory) -> tuple[Path, Path]:
     shares = np.bincount(predicted, minlength=6) / predicted.size
     assert (shares >= 0.1).sum() >= 2, f"the tiny net's labels do not vary: {shares}"
     majority = np.bincount(labels[labels < 6]).max() / labels.size
-    assert np.mean(predicted == labels) > majority + 0.1, "the tiny net learned nothing"
-    return model, data
+    accuracy = float(np.mean(predicted == labels))
+    assert accuracy > majority + 0.1, f"the tiny net learned nothing: {accuracy:.3f} vs {majority:.3f}"
 
 
 @pytest.fixture(scope="module")

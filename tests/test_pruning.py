@@ -34,3 +34,10 @@ def test_bad_arguments():
         magnitude_prune_masks(_weights(), 1.0)
     with pytest.raises(InputError, match="expected masks for exactly the weights"):
         apply_masks(_weights(), {"conv": np.ones((8, 4, 3, 3), bool)})
+
+
+def test_sparsity_of_counts_exact_zeros_of_any_size():
+    assert sparsity_of({"w": np.zeros(1, np.float32)}) == 1.0  # one element, zero
+    assert sparsity_of({"w": np.array([0.0, 2.0, 0.0, -1e-30], np.float32)}) == 0.5
+    assert sparsity_of({"a": np.zeros((2, 2)), "b": np.ones(4)}) == 0.5
+    assert sparsity_of({}) == 0.0  # nothing to count
