@@ -51,6 +51,8 @@ MUTANT_SETS ?=
 mutants: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[mutants]"
 	nice -n 19 $(BIN)/python mutants/run.py $(MUTANT_SETS)
+	@# The deliberate break of each cause issue 25 named, and the test that must catch it.
+	nice -n 19 $(BIN)/python mutants/causes.py
 
 clean:
 	rm -rf $(VENV) demo_out bench_out build dist *.egg-info mutants/out

@@ -2,7 +2,9 @@
 the behaviour and the test that must catch it. One process: each break is applied in memory
 (the module's source with one substitution, executed into the module; or a wrapped global),
 the test runs through ``pytest.main``, the break is undone. Nothing on disk changes, so this
-runs beside nothing else and leaves the tree as it was.
+runs beside nothing else and leaves the tree as it was. (An in-memory break does not reach a
+name re-exported by a package ``__init__``, e.g. ``edgeseg.compress.sparsity_of``: such breaks
+belong on disk, which is what ``mutants/run.py`` does.)
 
     python mutants/causes.py [--old-model RUN/model.pt --old-data DATA]
 

@@ -99,3 +99,12 @@ def test_bad_labels_are_reported():
         confusion_matrix(np.array([[7]], np.uint8), np.array([[0]], np.uint8), 6)
     with pytest.raises(InputError, match="one shape"):
         confusion_matrix(np.zeros((2, 2), np.uint8), np.zeros((2, 3), np.uint8), 6)
+
+
+def test_out_of_range_predictions_and_labels_are_input_errors():
+    labels = np.array([[0, 1], [2, 255]], np.uint8)
+    assert confusion_matrix(labels, np.array([[0, 1], [2, 0]], np.uint8), 3).sum() == 3
+    with pytest.raises(InputError, match=r"expected predictions in 0…2, got values up to 3"):
+        confusion_matrix(labels, np.array([[0, 1], [3, 0]], np.uint8), 3)  # one past the end
+    with pytest.raises(InputError, match=r"expected labels in 0…1 or 255, got \[2\]"):
+        confusion_matrix(labels, np.zeros((2, 2), np.uint8), 2)

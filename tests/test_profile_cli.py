@@ -55,9 +55,9 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
 
 def test_pareto_flags_on_a_hand_made_front():
     # (latency ms, mIU): a and b are the front; c is slower and worse than a; d ties b's
-    # latency with less mIU; e equals a (neither beats the other).
-    points = [(10.0, 0.50), (20.0, 0.60), (15.0, 0.40), (20.0, 0.55), (10.0, 0.50)]
-    assert pareto_flags(points) == [True, True, False, False, True]
+    # latency with less mIU; e equals a (neither beats the other); f ties b's mIU, slower.
+    points = [(10.0, 0.50), (20.0, 0.60), (15.0, 0.40), (20.0, 0.55), (10.0, 0.50), (25.0, 0.60)]
+    assert pareto_flags(points) == [True, True, False, False, True, False]
     assert pareto_flags([(5.0, 0.9)]) == [True]
     assert pareto_flags([(5.0, 0.9), (6.0, 0.95), (4.0, 0.8)]) == [True, True, True]
 

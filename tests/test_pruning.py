@@ -32,6 +32,9 @@ def test_layer_pruning_gives_each_tensor_the_same_sparsity():
 def test_bad_arguments():
     with pytest.raises(InputError, match=r"expected a fraction in \[0, 1\)"):
         magnitude_prune_masks(_weights(), 1.0)
+    for bad in (1.5, -0.1):
+        with pytest.raises(InputError, match=r"expected a fraction in \[0, 1\)"):
+            magnitude_prune_masks(_weights(), bad)
     with pytest.raises(InputError, match="expected masks for exactly the weights"):
         apply_masks(_weights(), {"conv": np.ones((8, 4, 3, 3), bool)})
 

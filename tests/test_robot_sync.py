@@ -113,3 +113,12 @@ def test_bad_arguments_are_input_errors():
         ApproximateTimeSynchronizer(1, slop_ns=1)
     with pytest.raises(InputError, match="non-negative"):
         ApproximateTimeSynchronizer(2, slop_ns=-1)
+
+
+def test_a_queue_of_one_keeps_only_the_newest_message():
+    sync = ApproximateTimeSynchronizer(2, slop_ns=5 * MS, queue_size=1)
+    assert sync.add(0, 0, "img0") is None
+    assert sync.add(0, 50 * MS, "img1") is None  # img0 leaves the one-message queue
+    assert sync.add(1, 52 * MS, "cloud1") == ("img1", "cloud1")
+    with pytest.raises(InputError, match="queue size: expected at least 1, got 0"):
+        ApproximateTimeSynchronizer(2, slop_ns=1, queue_size=0)

@@ -234,6 +234,22 @@ def test_objects_in_a_scene_built_in_the_ground_frame():
     assert [o.class_name for o in find_objects(labels, points, names, min_pixels=300)] == ["person"]
 
 
+def test_objects_under_a_camera_looking_straight_down():
+    """Camera 3 m over the floor, optical axis straight down, image-up = ground forward: a
+    person 1 m ahead and 0.5 m left stands on points (−left, −forward, 3 − z) in the camera
+    frame (x right, y down, z along the axis)."""
+    zs, ls = np.meshgrid(np.linspace(1.8, 0.0, 30), np.linspace(0.7, 0.3, 10), indexing="ij")
+    points = np.full((40, 30, 3), np.nan, np.float32)
+    points[5:35, 10:20] = np.stack([-ls, np.full_like(ls, -1.0), 3.0 - zs], axis=-1)
+    labels = np.zeros((40, 30), np.uint8)
+    labels[5:35, 10:20] = 2
+    plane = GroundPlane.from_coefficients([0.0, 0.0, -1.0, 3.0])  # z_ground = 3 − z_camera
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+    (person,) = find_objects(labels, points, names, plane=plane, min_pixels=5)
+    np.testing.assert_allclose(person.ground_centroid_m, (1.0, 0.5, 0.9), atol=1e-4)
+    assert person.ground_distance_m == pytest.approx(np.hypot(1.0, 0.3), abs=1e-4)
+
+
 def _brightness_model(template: Path, path: Path) -> Path:
     """A hand-built graph with ``template``'s edgeseg metadata (CRF none): a 1x1 convolution
     scoring class 1 (pallet) by the pixel's mean brightness above the training mean and class
@@ -292,6 +308,17 @@ def test_guided_upsampling_follows_colour_edges_inside_cells():
     guided = upsample_labels(small, (30, 30), rgb=big, rgb_small=small_rgb)
     assert np.mean(nearest == truth) < 1.0
     np.testing.assert_array_equal(guided, truth)
+    # A boundary between the first and second column of cells, on the colour edge: the
+    # border cells keep their own label (their 3x3 neighbourhood is clipped at the image edge).
+    # Colours 20 apart (σ 13): the other side's cell still gets a vote, so a clipped-away
+    # border cell would lose.
+    border = np.full((30, 30, 3), 100, np.uint8)
+    border[:, 3:] = 120
+    border_small = border.reshape(10, 3, 10, 3, 3).mean(axis=(1, 3)).astype(np.uint8)
+    border_labels = (border_small[..., 0] > 110).astype(np.uint8)
+    np.testing.assert_array_equal(upsample_labels(border_labels, (30, 30), rgb=border,
+                                                  rgb_small=border_small),
+                                  (np.arange(30)[None, :].repeat(30, 0) >= 3).astype(np.uint8))
     flat = np.full((10, 10), 3, np.uint8)
     np.testing.assert_array_equal(upsample_labels(flat, (30, 30), rgb=big, rgb_small=small_rgb), 3)
 
