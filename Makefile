@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo test lint bench mutants clean
 
 $(STAMP): pyproject.toml
 	@# open3d needs Debian's libusb-1.0-0 at import time.
@@ -50,5 +50,14 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install -q -e ".[openvino]"
 	$(BIN)/python -m pytest -q -m perf tests/test_perf_compression.py
 
+# Mutation testing with cosmic-ray (not CI: about an hour niced on 2 cores); the sets, their
+# scope and the survivors are in docs/testing.md. One set: make mutants MUTANT_SETS=compress
+MUTANT_SETS ?=
+mutants: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[mutants]"
+	nice -n 19 $(BIN)/python mutants/run.py $(MUTANT_SETS)
+	@# The deliberate break of each cause issue 25 named, and the test that must catch it.
+	nice -n 19 $(BIN)/python mutants/causes.py
+
 clean:
-	rm -rf $(VENV) demo_out bench_out build dist *.egg-info
+	rm -rf $(VENV) demo_out bench_out build dist *.egg-info mutants/out

@@ -122,3 +122,12 @@ def test_merged_accumulators_count_as_one_pass_even_from_read_only_arrays():
     assert merged.scores() == whole.scores()
     with pytest.raises(InputError, match="trimap widths"):
         merged.merge(ConfusionAccumulator(("a", "b"), 255, (4,)))
+
+
+def test_out_of_range_predictions_and_labels_are_input_errors():
+    labels = np.array([[0, 1], [2, 255]], np.uint8)
+    assert confusion_matrix(labels, np.array([[0, 1], [2, 0]], np.uint8), 3).sum() == 3
+    with pytest.raises(InputError, match=r"expected predictions in 0…2, got values up to 3"):
+        confusion_matrix(labels, np.array([[0, 1], [3, 0]], np.uint8), 3)  # one past the end
+    with pytest.raises(InputError, match=r"expected labels in 0…1 or 255, got \[2\]"):
+        confusion_matrix(labels, np.zeros((2, 2), np.uint8), 2)
