@@ -70,12 +70,12 @@ def test_the_export_check_catches_a_graph_that_differs_from_torch(tmp_path: Path
         bias.CopyFrom(numpy_helper.from_array(values, bias.name))
         return model
 
-    def shift_all(model):  # every score by 0.05: the argmax stays, |Δ| exceeds the 1e-2 limit
+    def shift_all(model):  # every score by 5: the argmax stays, |Δ| / score scale exceeds 1e-2
         from onnx import helper
 
         last = next(n for n in model.graph.node if "scores" in n.output)
         last.output[list(last.output).index("scores")] = "scores_unshifted"
-        model.graph.initializer.append(numpy_helper.from_array(np.array(0.05, np.float32), "shift"))
+        model.graph.initializer.append(numpy_helper.from_array(np.array(5.0, np.float32), "shift"))
         model.graph.node.append(helper.make_node("Add", ["scores_unshifted", "shift"], ["scores"]))
         return model
 

@@ -137,6 +137,22 @@ def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
     return out, manifest
 
 
+@pytest.fixture(scope="module")
+def exported_finetuned(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
+    """The same export with 2 fine-tuning steps per variant (distilled, QAT always): the
+    manifest's fine-tuning curves, teacher cache and QAT rows."""
+    model, data = tiny_trained
+    out = tmp_path_factory.mktemp("variants_ft") / "export"
+    options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
+                            prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
+                            calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
+                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
+                            channel_multiple=1, compress_overrides=("compress.qat_above_points=-1",),
+                            simplify=False)
+    manifest = export_folder(model, out, options, log=lambda _: None)
+    return out, manifest
+
+
 def rows(manifest: dict) -> dict[str, dict]:
     return {row["variant"]: row for row in manifest["variants"]}
 
@@ -383,8 +399,9 @@ def test_fp32_graphs_run_in_opencv_or_name_the_op(exported):
             assert (cv["loads"] and cv["argmax_agreement_vs_ort"] > 0.999) or cv["missing_ops"]
 
 
-def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported, tiny_trained):
-    out, manifest = exported
+def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported_finetuned,
+                                                                       tiny_trained):
+    out, manifest = exported_finetuned
     by_name = rows(manifest)
     # 2 steps of batch 2 per variant: the parent ran once per sample (4 samples) for the first
     # variant fine-tuned (fc6-reduced); structured, pruned, hashed read the same 4 from the cache.
@@ -412,8 +429,8 @@ def test_finetuning_curves_distillation_and_tradeoffs_in_the_manifest(exported, 
     assert command in text and str(tiny_trained[1]) not in text and str(tiny_trained[0]) not in text
 
 
-def test_int8_quantisation_aware_fine_tuning_replaces_the_static_graph(exported):
-    out, manifest = exported
+def test_int8_quantisation_aware_fine_tuning_replaces_the_static_graph(exported_finetuned):
+    out, manifest = exported_finetuned
     for name in ("int8", "fc6-reduced+int8", "structured+int8"):
         row = rows(manifest)[name]
         assert row["qat"]["finetune"]["steps_run"] == 2, name
@@ -514,7 +531,7 @@ def test_unrebuildable_checkpoint_exit_2(tmp_path, tiny_trained, capsys):
 
 def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
     """The export's fine-tuning (the fixture's export runs none): gradual pruning fine-tuned
-    for 2 steps along the cubic schedule changes the kept weights, raises the sparsity step by
+    for 4 steps along the cubic schedule changes the kept weights, raises the sparsity step by
     step and ends at the exact target, the pruned weights still zero after the optimiser."""
     import copy
 
@@ -526,14 +543,18 @@ def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
     before = copy.deepcopy(net.state_dict())
     seen, losses = [], []
 
-    def run(after_step, steps):
-        losses.extend(finetune(net, profile, data, steps=steps, learning_rate=1e-3,
-                               after_step=lambda step: (after_step(step), seen.append(sparsity(net)))))
+    def run(after_step, steps, **options):  # the pruner's resumable state, stop_from_step
+        result = finetune(net, profile, data, steps=steps, learning_rate=1e-3, **options,
+                          after_step=lambda step: (after_step(step), seen.append(sparsity(net))))
+        losses.extend(result.losses)
+        return result
 
-    achieved = magnitude_prune(net, 0.6, finetune=run, steps=2)
-    assert len(losses) == 2 and all(np.isfinite(losses)) and not net.training
-    assert abs(achieved - 0.6) < 0.005 and len(seen) == 2
-    assert 0.0 < seen[0] < seen[1] <= 0.6 + 1e-9  # the cubic ramp, then the target
+    # 4 steps: the cubic ramp over the first half (steps 1-2), then the target held.
+    achieved, _ = magnitude_prune(net, 0.6, finetune=run, steps=4)
+    assert len(losses) == 4 and all(np.isfinite(losses)) and not net.training
+    assert abs(achieved - 0.6) < 0.005 and len(seen) == 4
+    assert 0.0 < seen[0] < seen[1] <= 0.6 + 1e-9
+    assert seen[1] == seen[2] == seen[3]
     for name, weight in prunable_weights(net):
         kept = weight != 0
         assert not torch.equal(weight[kept], before[name][kept]), name  # trained, not only masked

@@ -247,6 +247,10 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
                               "installed, nothing to measure against)", ())
         return reference, choice
     precisions = ("fp32", "bf16") if precision == "auto" else (precision,)
+    if precision == "auto" and metadata.crf.placement == "graph":
+        # The in-graph CRF's mean-field softmaxes overflow in bf16: the bundled model gave NaN
+        # scores on real frames (OpenVINO 2026.5, AVX512-BF16) while finite on the probe's.
+        precisions = ("fp32",)
     opened: dict[str, Engine] = {}  # the measured OpenVINO engines, compiled: kept for use
 
     def open_openvino(p: str) -> Engine:
