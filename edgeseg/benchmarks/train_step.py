@@ -35,6 +35,7 @@ from edgeseg.train.levers import (
     autocast_fcn,
     choose_compute_levers,
     data_cache_choice,
+    frame_bytes,
     make_step_timer,
     native_bf16,
     to_device,
@@ -215,8 +216,7 @@ def _auto_variant(profile: Profile, stream: SampleStream, net: torch.nn.Module, 
 
     choice = choose_compute_levers(cfg, net, make_step_timer(batch, loss, torch.device("cpu")),
                                    torch.device("cpu"), remaining_steps=cfg.stage("rgbh").iterations)
-    frame = cached.load_frame(0)
-    size = sum(a.nbytes for a in (frame.points, frame.rgb, frame.labels) if a is not None)
+    size = frame_bytes(cached.load_frame(0))
     cache, _ = data_cache_choice(replace(cfg, data_cache="auto"), frames, size)
     return (Variant("auto (channels_last, bf16, data_cache)", channels_last=choice.channels_last,
                     bf16=choice.bf16, data_cache=cache), choice)

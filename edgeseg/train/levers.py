@@ -76,6 +76,11 @@ class LeverChoice:
                 + "".join(f"; {k}: {v}" for k, v in self.reasons.items()))
 
 
+def frame_bytes(frame: Any) -> int:
+    """Bytes a decoded frame holds in the cache: points, colour and labels arrays."""
+    return sum(a.nbytes for a in (frame.points, frame.rgb, frame.labels) if a is not None)
+
+
 def data_cache_choice(cfg: TrainConfig, frames: int, bytes_per_frame: int) -> tuple[bool, str]:
     """``data_cache``: the profile's value, or ``auto``'s memory rule."""
     if cfg.data_cache != "auto":

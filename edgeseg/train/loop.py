@@ -49,6 +49,7 @@ from edgeseg.train.levers import (
     choose_compute_levers,
     choose_num_workers,
     data_cache_choice,
+    frame_bytes,
     make_step_timer,
     resolved,
     to_device,
@@ -349,22 +350,20 @@ class StageRun:
     def _choose_levers(self) -> LeverChoice:
         """Resolve the profile's levers, measuring the ``auto`` ones (edgeseg.train.levers)."""
         cfg, device = self.cfg, self.ctx.device
-        frame = self.frames.load_frame(0)
-        bytes_per_frame = sum(a.nbytes for a in (frame.points, frame.rgb, frame.labels)
-                              if a is not None)
-        cache, cache_reason = data_cache_choice(cfg, len(self.frames), bytes_per_frame)
+        size = frame_bytes(self.frames.load_frame(0)) if cfg.data_cache == "auto" else 0
+        cache, cache_reason = data_cache_choice(cfg, len(self.frames), size)
         # The probe times the stage's next step (its crop size), or its last when it is done.
         step = min(self.step, self.iterations - 1)
         batch = next(iter(self._loader(step, step + 1, 0)))
-        choice = choose_compute_levers(cfg, self.net, make_step_timer(batch, self._loss, device),
-                                       device, remaining_steps=self.iterations - self.step)
-
         timer = make_step_timer(batch, self._loss, device)
-        net = copy.deepcopy(self.net)  # the probe's passes must not move the net's BN statistics
-        if choice.channels_last:
-            net = net.to(memory_format=torch.channels_last)
+        choice = choose_compute_levers(cfg, self.net, timer, device,
+                                       remaining_steps=self.iterations - self.step)
 
         def run_steps(workers: int) -> float:
+            # A copy: the probe's passes must not move the net's BatchNorm statistics.
+            net = copy.deepcopy(self.net)
+            if choice.channels_last:
+                net = net.to(memory_format=torch.channels_last)
             start = time.perf_counter()
             for _ in self._loader(step, step + 4, workers):  # read a batch, then compute, as the
                 timer(net, choice.channels_last, choice.bf16)  # loop does
