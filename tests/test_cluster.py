@@ -24,7 +24,7 @@ pytest.importorskip("rosbags")
 psutil = pytest.importorskip("psutil")
 
 from edgeseg.cli.main import main  # noqa: E402
-from edgeseg.cluster.executor import SerialExecutor  # noqa: E402
+from edgeseg.cluster.executor import RayExecutor, SerialExecutor  # noqa: E402
 from edgeseg.cluster.fleet_run import run_bags  # noqa: E402
 from edgeseg.cluster.tasks import RunSettings  # noqa: E402
 from edgeseg.config import load_profile  # noqa: E402
@@ -254,6 +254,33 @@ def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, t
     for i in range(6):
         assert serialized(out / f"r{i}_edgeseg.bag") == expected, i
     assert not list(out.glob(".*.partial"))
+
+
+def _beat(path: str) -> None:
+    """A task that never ends on its own: it appends a byte to ``path`` every 20 ms."""
+    while True:
+        with open(path, "ab") as f:
+            f.write(b"x")
+        time.sleep(0.02)
+
+
+def test_cancel_in_a_session_the_caller_keeps_stops_the_tasks_and_leaves_it_open(
+        cluster, tmp_path):
+    executor = RayExecutor(ray, owns_session=False)
+    beats = [tmp_path / f"beat{i}" for i in range(2)]
+    for path in beats:
+        executor.submit(_beat, str(path))
+    deadline = time.monotonic() + 60
+    while not all(p.exists() and p.stat().st_size > 3 for p in beats):
+        assert time.monotonic() < deadline, "the tasks never started"
+        time.sleep(0.02)
+    executor.cancel_all()
+    assert executor.pending == 0
+    time.sleep(1.0)  # a cancelled worker is killed within this
+    sizes = [p.stat().st_size for p in beats]
+    time.sleep(0.5)
+    assert [p.stat().st_size for p in beats] == sizes  # nothing beats any more
+    assert ray.is_initialized()  # the caller's session stays
 
 
 @pytest.mark.parametrize("extra,message", [

@@ -110,11 +110,12 @@ def run_cluster_scaling(bags: Sequence[Path], out_dir: Path, settings: RunSettin
     finish(runs / "driver")
     for count in workers:
         t0 = time.perf_counter()
-        with ray_session("local", workers=count) as ray:
+        with ray_session("local", workers=count) as (ray, owned):
             start_s = time.perf_counter() - t0
             cpu0 = _cpu_seconds()
-            job = run_bags(bags, runs / f"ray{count}", settings, RayExecutor(ray),
-                           chunk_frames=chunk_frames, progress=False, connect_s=start_s)
+            job = run_bags(bags, runs / f"ray{count}", settings,
+                           RayExecutor(ray, owns_session=owned), chunk_frames=chunk_frames,
+                           progress=False, connect_s=start_s)
             cpu_s = _cpu_seconds() - cpu0
         finish(runs / f"ray{count}")
         rows.append({"run": f"Ray local, {count} worker(s)", "slots": job.slots,

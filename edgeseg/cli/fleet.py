@@ -60,8 +60,9 @@ def executor_for(args: argparse.Namespace) -> Iterator[tuple[Any, float]]:
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: expected at least 1, got {args.workers}")
     t0 = time.perf_counter()
-    with ray_session(args.cluster, workers=args.workers) as ray:
-        yield RayExecutor(ray, cpus_per_task=args.cpus_per_task, retries=args.retries), \
+    with ray_session(args.cluster, workers=args.workers) as (ray, owned):
+        yield RayExecutor(ray, cpus_per_task=args.cpus_per_task, retries=args.retries,
+                          owns_session=owned), \
             time.perf_counter() - t0
 
 

@@ -36,8 +36,10 @@ def check_cluster(cluster: str) -> str:
 
 
 @contextlib.contextmanager
-def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[Any]:
-    """Connect to (or start) the cluster; yields the ``ray`` module, disconnects at the end.
+def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[tuple[Any, bool]]:
+    """Connect to (or start) the cluster; yields ``(ray module, owned)``, disconnects at the
+    end. owned: this call opened the session (and will close it), so ending it early ends the
+    job's tasks too.
 
     workers: CPUs of a ``local`` cluster, i.e. how many tasks run at once (default: every
     core). A process already connected (``ray.init`` called by the caller, e.g. a test or a
@@ -46,7 +48,7 @@ def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[Any]:
     check_cluster(cluster)
     ray = import_ray()
     if ray.is_initialized():
-        yield ray
+        yield ray, False
         return
     options: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": True}
     if cluster == "local":
@@ -63,6 +65,6 @@ def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[Any]:
                          f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
                          ) from None
     try:
-        yield ray
+        yield ray, True
     finally:
         ray.shutdown()

@@ -65,8 +65,10 @@ class RayExecutor:
 
     name = "ray"
 
-    def __init__(self, ray: Any, *, cpus_per_task: float = 1.0, retries: int = 3) -> None:
+    def __init__(self, ray: Any, *, cpus_per_task: float = 1.0, retries: int = 3,
+                 owns_session: bool = False) -> None:
         self.ray = ray
+        self.owns_session = owns_session
         self.cpus_per_task = cpus_per_task
         self.retries = retries
         self._remote: dict[Callable[..., Any], Any] = {}
@@ -109,7 +111,18 @@ class RayExecutor:
 
     def cancel_all(self) -> None:
         """Stop every pending task (its worker process is killed: a half-written output stays
-        in its staging folder and is never taken for a finished one)."""
+        in its staging folder and is never taken for a finished one).
+
+        A session this process opened (``owns_session``) is shut down instead: the cluster
+        then kills every task of this driver's job. ``ray.cancel`` on a running task races
+        its completion inside Ray's core worker (ray-project/ray#54798: a RAY_CHECK that
+        aborts the driver with exit 1, seen in CI on Ctrl-C), so it is used only where the
+        session is the caller's and must stay open.
+        """
+        if self.owns_session:
+            self._pending.clear()
+            self.ray.shutdown()
+            return
         for ref in self._pending:
             self.ray.cancel(ref, force=True)
         self._pending.clear()

@@ -184,8 +184,10 @@ def run_bags(bags: Sequence[Path], out_dir: Path, settings: RunSettings, executo
         manifest.save()
         driver.follow(progress)
     except KeyboardInterrupt:
-        executor.cancel_all()
+        # What finished is on disk before the cancel, whatever the cancel does to this process.
         summary.interrupted = True
+        manifest.save()
+        executor.cancel_all()
     finally:
         summary.wall_s = time.perf_counter() - started
         manifest.save()
