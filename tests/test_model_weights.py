@@ -102,6 +102,23 @@ def test_loading_never_runs_pickled_code(tmp_path: Path) -> None:
         load_state_dict_file(tmp_path / "nothing.pt")
 
 
+def test_a_checkpoint_with_a_weight_average_gives_the_average(tmp_path) -> None:
+    # What --init takes from RUN/<stage>/last.pt: the EMA the run validated, not the raw step.
+    from edgeseg.config import load_profile
+    from edgeseg.train.checkpoint import save_checkpoint
+
+    raw = {"w": torch.zeros(3), "b": torch.ones(1)}
+    average = {"w": torch.full((3,), 0.5), "b": torch.full((1,), 2.0)}
+    path = tmp_path / "last.pt"
+    save_checkpoint(path, profile=load_profile("edge"), model=raw, step=7, ema=average)
+    loaded = load_state_dict_file(path)
+    assert set(loaded) == {"w", "b"}
+    assert all(torch.equal(loaded[k], average[k]) for k in average)
+    plain = tmp_path / "plain.pt"
+    save_checkpoint(plain, profile=load_profile("edge"), model=raw, step=7)
+    assert all(torch.equal(load_state_dict_file(plain)[k], raw[k]) for k in raw)
+
+
 def test_full_weight_transfer_through_class_map() -> None:
     class_map = read_class_map()
     assert class_map.mapping == {"person": "person", "void": "background",

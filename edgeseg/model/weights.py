@@ -25,7 +25,9 @@ StateDict = dict[str, torch.Tensor]
 def load_state_dict_file(path: str | Path) -> StateDict:
     """Read a state dict (``.pt``/``.pth`` via weights_only torch.load, or ``.safetensors``).
 
-    A checkpoint mapping with a ``"state_dict"`` or ``"model"`` entry is unwrapped.
+    A checkpoint mapping with a ``"state_dict"`` or ``"model"`` entry is unwrapped; an edgeseg
+    checkpoint with a weight average (``"ema"``, ``train.ema_decay``) gives the average, the
+    weights its run validated and exported.
     """
     path = Path(path)
     if not path.is_file():
@@ -42,7 +44,7 @@ def load_state_dict_file(path: str | Path) -> StateDict:
     except Exception as err:  # pickle errors come in many types
         raise InputError(f"{path}: expected a tensors-only torch file, got {err}") from None
     if isinstance(data, Mapping):
-        for key in ("state_dict", "model"):
+        for key in ("ema", "state_dict", "model"):
             if key in data and isinstance(data[key], Mapping):
                 data = data[key]
                 break
