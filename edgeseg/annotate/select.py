@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import platform
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,15 @@ from edgeseg import __version__
 from edgeseg.annotate.prelabel import check_frame_files
 from edgeseg.annotate.uncertainty import distance, embedding, open_segmenter, uncertainty
 from edgeseg.atomic import atomic_write_bytes, atomic_write_text
-from edgeseg.data.format import DATASET_FILE, read_dataset_info, write_dataset_yaml
+from edgeseg.data.format import (
+    DATASET_FILE,
+    DEPTH_DIR,
+    LABEL_DIR,
+    RGB_DIR,
+    FrameRecord,
+    read_dataset_info,
+    write_dataset_yaml,
+)
 from edgeseg.data.reader import DatasetReader
 from edgeseg.errors import InputError
 from edgeseg.reports.progress import progress as progress_bar
@@ -88,17 +97,73 @@ def _subset_yaml(frames: Path, names: list[str]) -> dict[str, Any]:
 
 
 def _markdown(report: dict[str, Any]) -> str:
+    many = any("input" in row for row in report["ranking"])  # frames of several inputs
     lines = [f"# edgeseg select: {len(report['picked'])} of {report['frames_scored']} frames",
              "", f"Model `{report['model']}`, frames `{report['frames']}`, min distance "
              f"{report['min_distance']}.", "",
-             "| rank | frame | mean entropy | mean margin | nearest picked | distance | decision |",
-             "|---:|---|---:|---:|---|---:|---|"]
+             "| rank | frame | " + ("input | input frame | " if many else "")
+             + "mean entropy | mean margin | nearest picked | distance | decision |",
+             "|---:|---|" + ("---|---|" if many else "") + "---:|---:|---|---:|---|"]
     for rank, row in enumerate(report["ranking"], start=1):
         dist = "" if row["nearest_distance"] is None else f"{row['nearest_distance']:.4f}"
-        lines.append(f"| {rank} | {row['name']} | {row['mean_entropy']:.4f} | "
+        where = f"{row['input']} | {row['frame']} | " if many else ""
+        lines.append(f"| {rank} | {row['name']} | {where}{row['mean_entropy']:.4f} | "
                      f"{row['mean_margin']:.4f} | {row['nearest_picked'] or ''} | {dist} | "
                      f"{row['decision']} |")
+    failed = report.get("failed") or {}
+    if failed:
+        lines += ["", "Failed inputs (not scored; the others were):", ""]
+        lines += [f"- `{where}`: {error}" for where, error in failed.items()]
     return "\n".join(lines) + "\n"
+
+
+def write_select_report(out: Path, report: dict[str, Any]) -> None:
+    """``select.json`` and ``select.md`` of ``report`` in ``out`` (atomic)."""
+    atomic_write_text(out / "select.json", json.dumps(report, indent=2) + "\n")
+    atomic_write_text(out / "select.md", _markdown(report))
+
+
+def score_frames(segmenter: Any, reader: DatasetReader, indices: Iterable[int], *,
+                 progress: bool = False) -> tuple[dict[str, tuple[float, float]],
+                                                  dict[str, np.ndarray]]:
+    """What the pick needs of frames ``indices`` of ``reader``, by frame name: (mean entropy,
+    mean margin) of the model's probabilities (``uncertainty``), and the frame's embedding
+    (float32 (2 * 16 * 12,), grey + depth thumbnails; ``embedding``). segmenter: from
+    ``open_segmenter`` (probabilities on)."""
+    scores: dict[str, tuple[float, float]] = {}
+    embeddings: dict[str, np.ndarray] = {}
+    for index in progress_bar(list(indices), enabled=progress, desc="select", unit="frame"):
+        frame = reader[index]
+        result = segmenter(frame)
+        assert result.probabilities is not None and frame.rgb is not None
+        score = uncertainty(result.probabilities)
+        scores[frame.name] = (score.mean_entropy, score.mean_margin)
+        embeddings[frame.name] = embedding(frame.rgb, frame.points[..., 2])
+    return scores, embeddings
+
+
+def copy_frame_files(root: Path, record: FrameRecord, out: Path,
+                     name: str | None = None) -> dict[str, str]:
+    """Copy a frame's rgb, depth and label files from the dataset ``root`` into ``out``:
+    under their own relative paths (``name`` None), or as ``rgb/<name><suffix>`` etc.
+    Returns the copies' paths relative to ``out`` (role → path); a missing label is skipped.
+    """
+    paths = {}
+    for role, rel, folder in (("rgb", record.rgb, RGB_DIR), ("depth", record.depth, DEPTH_DIR),
+                              ("label", record.label, LABEL_DIR)):
+        target = rel if name is None else f"{folder}/{name}{Path(rel).suffix}"
+        paths[role] = target
+        if (root / rel).is_file():
+            atomic_write_bytes(out / target, (root / rel).read_bytes())
+    return paths
+
+
+def check_pick_options(count: int, min_distance: float) -> None:
+    """``--count`` at least 1 and ``--min-distance`` in [0, 1], else an ``InputError``."""
+    if count < 1:
+        raise InputError(f"--count: expected at least 1, got {count}")
+    if not 0.0 <= min_distance <= 1.0:
+        raise InputError(f"--min-distance: expected a number in [0, 1], got {min_distance}")
 
 
 def select_frames(frames: Path, model: Path, count: int, out: Path, *,
@@ -107,31 +172,18 @@ def select_frames(frames: Path, model: Path, count: int, out: Path, *,
                   progress: bool = False) -> SelectSummary:
     """Score ``frames`` (a dataset folder) with the ONNX ``model`` and copy the ``count``
     picked frames into ``out`` (an existing, writable folder); see the module docstring."""
-    if count < 1:
-        raise InputError(f"--count: expected at least 1, got {count}")
-    if not 0.0 <= min_distance <= 1.0:
-        raise InputError(f"--min-distance: expected a number in [0, 1], got {min_distance}")
+    check_pick_options(count, min_distance)
     check_frame_files(frames, split)
     segmenter = open_segmenter(model, threads, ground_profile)
     reader = DatasetReader(frames, split=split, validate=False)
     start = time.perf_counter()
-    scores: dict[str, tuple[float, float]] = {}
-    embeddings: dict[str, np.ndarray] = {}
-    for index in progress_bar(range(len(reader)), enabled=progress, desc="select", unit="frame"):
-        frame = reader[index]
-        result = segmenter(frame)
-        assert result.probabilities is not None and frame.rgb is not None
-        score = uncertainty(result.probabilities)
-        scores[frame.name] = (score.mean_entropy, score.mean_margin)
-        embeddings[frame.name] = embedding(frame.rgb, frame.points[..., 2])
+    scores, embeddings = score_frames(segmenter, reader, range(len(reader)), progress=progress)
     ranking = rank_frames(scores, embeddings, count, min_distance)
     picked = [row["name"] for row in ranking if row["decision"] == "picked"]
     root = reader.info.root
     for record in reader.records:
         if record.name in picked:
-            for rel in (record.rgb, record.depth, record.label):
-                if (root / rel).is_file():
-                    atomic_write_bytes(out / rel, (root / rel).read_bytes())
+            copy_frame_files(root, record, out)
     write_dataset_yaml(out, _subset_yaml(root, picked))
     seconds = time.perf_counter() - start
     report = {"schema": "edgeseg-select/1", "edgeseg_version": __version__,
@@ -139,6 +191,5 @@ def select_frames(frames: Path, model: Path, count: int, out: Path, *,
               "threads": threads, "frames": str(root), "model": str(model), "split": split,
               "count": count, "min_distance": min_distance, "frames_scored": len(scores),
               "seconds": round(seconds, 3), "picked": picked, "ranking": ranking}
-    atomic_write_text(out / "select.json", json.dumps(report, indent=2) + "\n")
-    atomic_write_text(out / "select.md", _markdown(report))
+    write_select_report(out, report)
     return SelectSummary(tuple(picked), len(scores), seconds, report)

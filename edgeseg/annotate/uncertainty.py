@@ -32,11 +32,7 @@ def open_segmenter(model: Path, threads: int | None, ground_profile: str | None 
     from edgeseg.robot.segment import onnx_segmenter
     from edgeseg.runtime.config import RuntimeConfig
 
-    if not (Path(model).is_file() and Path(model).suffix.lower() == ".onnx"):
-        raise InputError(f"--model: expected an ONNX file (edgeseg export writes one from a "
-                         f"checkpoint), got {model}{'' if Path(model).exists() else ' (no such file)'}")
-    if threads is not None and threads < 1:
-        raise InputError(f"--threads: expected at least 1, got {threads}")
+    check_model_options(model, threads)
     config = RuntimeConfig(engine="onnxruntime", threads=threads, plane_policy="per_frame",
                            probabilities=True)
     ground = load_profile(ground_profile).ground if ground_profile else None
@@ -44,6 +40,16 @@ def open_segmenter(model: Path, threads: int | None, ground_profile: str | None 
         return onnx_segmenter(model, ground=ground, config=config)
     except EdgesegError as err:
         raise type(err)(f"--model {model}: {err}") from None
+
+
+def check_model_options(model: Path, threads: int | None) -> None:
+    """``model`` an ONNX file and ``threads`` None or at least 1, else an ``InputError``
+    naming the option (checked before any work is handed out)."""
+    if not (Path(model).is_file() and Path(model).suffix.lower() == ".onnx"):
+        raise InputError(f"--model: expected an ONNX file (edgeseg export writes one from a "
+                         f"checkpoint), got {model}{'' if Path(model).exists() else ' (no such file)'}")
+    if threads is not None and threads < 1:
+        raise InputError(f"--threads: expected at least 1, got {threads}")
 
 
 def uncertainty(probabilities: np.ndarray) -> Uncertainty:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from edgeseg.cli.common import add_ground_profile_argument, add_split_arguments, prepare_out_dir
+from edgeseg.cli.fleet import add_select_options
 from edgeseg.errors import InputError
 
 FORMAT_CHOICES = ("cvat", "coco", "labelme", "label-studio")
@@ -34,8 +35,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Score every frame of a dataset folder by the model's uncertainty (mean "
                     "softmax entropy), pick the N most uncertain, skipping near-duplicates of "
                     "frames already picked, and copy them into a new dataset folder "
-                    "(select.json/.md list every frame's scores).")
-    p.add_argument("frames", type=Path, help="dataset folder (e.g. from edgeseg extract)")
+                    "(select.json/.md list every frame's scores). Several dataset folders and "
+                    "bags are scored together, on a Ray cluster with --cluster "
+                    "(docs/cluster.md).")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="dataset folder (e.g. from edgeseg extract) or bag (.bag, .db3, .mcap, "
+                        "rosbag2 folder; read as edgeseg extract --every N reads it); also a "
+                        "glob, comma-separated paths or @FILE (one a line); with two or more, "
+                        "a frame's name in --out is INPUT-FRAME")
     p.add_argument("--model", type=Path, default=None,
                    help="ONNX model (default: the bundled default model)")
     p.add_argument("--count", type=int, required=True, metavar="N", help="frames to pick")
@@ -45,6 +52,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--split", default=None, help="score only this split (default: all frames)")
     p.add_argument("--out", type=Path, required=True, help="output dataset folder (new or empty)")
     _add_runtime_arguments(p)
+    add_select_options(p)
     p.set_defaults(run=run_select)
 
     p = sub.add_parser(
@@ -86,14 +94,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run_select(args: argparse.Namespace) -> int:
-    """Score, pick, copy; print the picks."""
+    """Score, pick, copy; print the picks. Many inputs (or a cluster): ``select_many_inputs``."""
     from edgeseg.annotate.select import DEFAULT_MIN_DISTANCE, select_frames
+    from edgeseg.cli.fleet import select_is_many, select_many_inputs
 
     model = args.model or _default_model()
+    min_distance = DEFAULT_MIN_DISTANCE if args.min_distance is None else args.min_distance
+    if select_is_many(args):
+        return select_many_inputs(args, model, min_distance)
     prepare_out_dir(args.out, args.overwrite)
-    summary = select_frames(args.frames, model, args.count, args.out,
-                            min_distance=DEFAULT_MIN_DISTANCE if args.min_distance is None
-                            else args.min_distance, split=args.split, threads=args.threads,
+    summary = select_frames(Path(args.inputs[0]), model, args.count, args.out,
+                            min_distance=min_distance, split=args.split, threads=args.threads,
                             ground_profile=args.ground_profile,
                             progress=not args.no_progress and sys.stderr.isatty())
     print(f"select: picked {len(summary.picked)} of {summary.scored} frames in "

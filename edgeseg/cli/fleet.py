@@ -1,5 +1,6 @@
-"""The many-recordings options of ``edgeseg run`` (``--bags``) and ``edgeseg eval`` (several
-``--data``), with ``--cluster``: argument parsing only; the work is ``edgeseg.cluster``."""
+"""The many-recordings options of ``edgeseg run`` (``--bags``), ``edgeseg eval`` (several
+``--data``) and ``edgeseg select`` (several inputs), with ``--cluster``: argument parsing
+only; the work is ``edgeseg.cluster``."""
 
 from __future__ import annotations
 
@@ -116,7 +117,8 @@ def run_many_bags(args: argparse.Namespace) -> int:
 
 
 def is_many(specs: list[str], args: argparse.Namespace) -> bool:
-    """Whether ``eval --data`` names more than one plain folder (or asks for a cluster)."""
+    """Whether ``eval --data`` (or ``select``'s inputs) names more than one plain folder (or
+    asks for a cluster, or for parts)."""
     import glob
 
     return (len(specs) > 1 or args.cluster is not None or args.chunk_frames > 0
@@ -149,6 +151,78 @@ def evaluate_many_datasets(args: argparse.Namespace, widths: tuple[float, ...],
         for part, error in done.failed.items():
             print(f"eval: failed: {part}: {error}", file=sys.stderr)
         print(f"edgeseg eval: error: {len(done.failed)} part(s) failed; the report scores the "
+              "others", file=sys.stderr)
+        return 2
+    return 0
+
+
+BAG_OPTIONS = ("every", "image_topic", "cloud_topic", "depth_topic", "camera_info_topic")
+
+
+def add_select_options(p: argparse.ArgumentParser) -> None:
+    """``edgeseg select``'s options for bag inputs (as ``edgeseg extract``) and the cluster
+    options."""
+    g = p.add_argument_group("bag inputs (read as edgeseg extract reads them)")
+    g.add_argument("--every", type=int, default=None, metavar="N",
+                   help="score every Nth synchronised frame of a bag (default 1)")
+    g.add_argument("--image-topic", help="colour sensor_msgs/Image topic")
+    g.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
+    g.add_argument("--depth-topic", help="depth sensor_msgs/Image topic")
+    g.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
+    g.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
+    g.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
+                   help="metres per raw depth unit of a bag's depth images and of the "
+                        "extracted frames (default 0.001)")
+    add_cluster_options(p)
+
+
+def select_is_many(args: argparse.Namespace) -> bool:
+    """Whether ``select`` takes the many-input path: several inputs, a bag, a cluster, parts
+    or ``--workers`` (the one-folder path is ``select_frames``, as before)."""
+    from edgeseg.cluster.fleet_select import is_dataset
+
+    return is_many(args.inputs, args) or args.workers is not None or not is_dataset(
+        Path(args.inputs[0]))
+
+
+def select_many_inputs(args: argparse.Namespace, model: Path, min_distance: float) -> int:
+    """``edgeseg select`` over many dataset folders and bags: one picked dataset in ``--out``;
+    exit 2 when an input failed (the pick is over the others)."""
+    from edgeseg.cli.common import check_depth_image_arguments, prepare_out_dir
+    from edgeseg.cluster.fleet_select import is_dataset, select_many
+    from edgeseg.cluster.inputs import expand_inputs
+    from edgeseg.cluster.tasks import SelectSettings
+
+    inputs = expand_inputs(args.inputs, "INPUT")
+    if all(is_dataset(p) for p in inputs):
+        given = [f"--{o.replace('_', '-')}" for o in BAG_OPTIONS if getattr(args, o) is not None]
+        if given:
+            raise InputError(f"{given[0]}: expected a bag among the inputs, got only dataset "
+                             "folders")
+    if args.every is not None and args.every < 1:
+        raise InputError(f"--every: expected at least 1, got {args.every}")
+    check_depth_image_arguments(args)
+    if args.out.resolve() in inputs:
+        raise InputError(f"--out: expected a folder apart from the inputs, got {args.out}")
+    prepare_out_dir(args.out, args.overwrite)
+    settings = SelectSettings(str(Path(model).resolve()), task_threads(args), args.ground_profile,
+                              args.split, args.every or 1, args.image_topic, args.cloud_topic,
+                              args.depth_topic, args.camera_info_topic, args.slop_ms,
+                              args.depth_scale)
+    with executor_for(args) as (executor, connect_s):
+        done = select_many(inputs, args.out, settings, executor, count=args.count,
+                           min_distance=min_distance, chunk_frames=args.chunk_frames,
+                           progress=not args.no_progress and sys.stderr.isatty(),
+                           connect_s=connect_s)
+    job = done.report["job"]
+    print(f"select: picked {len(done.picked)} of {done.scored} frames of {len(inputs)} input(s) "
+          f"in {done.seconds:.1f} s on {job['executor']} ({job['slots']} at once, "
+          f"{job['parts']} part(s)): {', '.join(done.picked)}; wrote {args.out} (select.md "
+          "ranks every frame)")
+    if done.failed:
+        for where, error in done.failed.items():
+            print(f"select: failed: {where}: {error}", file=sys.stderr)
+        print(f"edgeseg select: error: {len(done.failed)} input(s) failed; the pick is over the "
               "others", file=sys.stderr)
         return 2
     return 0

@@ -1,5 +1,6 @@
 """What a worker runs: a bag or a part of one (``run_bag_part``), the merge of a bag's parts
-(``merge_bag_parts``), a part of a dataset's frames (``evaluate_part``).
+(``merge_bag_parts``), a part of a dataset's frames (``evaluate_part``), the frame-selection
+scores of a part of a dataset or of a bag's frames (``score_select_part``).
 
 Each worker process loads a model once and keeps it for every later task with the same model
 file and options (``_MODELS``); a replay starts a new sequence (``Segmenter.reset_sequence``),
@@ -284,3 +285,97 @@ def evaluate_part(part: DatasetPart, settings: EvalSettings) -> TaskReport:
                       load_s, tally.accumulator.frames,
                       extra={"tally": tally, "profile": predictor.profile, "kind": predictor.kind},
                       cpu_s=time.process_time() - cpu)
+
+
+@dataclass(frozen=True)
+class SelectSettings:
+    """What every part of one many-input ``edgeseg select`` shares. split: the frames scored
+    (None: all). Bags only: every (keep every Nth synchronised frame), the topics, slop_ms
+    and depth_scale_m, as ``edgeseg extract`` takes them."""
+
+    model: str
+    threads: int | None = None
+    ground_profile: str | None = None
+    split: str | None = None
+    every: int = 1
+    image_topic: str | None = None
+    cloud_topic: str | None = None
+    depth_topic: str | None = None
+    camera_info_topic: str | None = None
+    slop_ms: float = 30.0
+    depth_scale_m: float = 0.001
+
+
+@dataclass(frozen=True)
+class SelectPart:
+    """Frames ``start`` … ``stop - 1`` (stop None: to the end) of the selected split of the
+    dataset folder ``data``, part ``index`` of the input ``source``. A bag (``bag``) is first
+    extracted into ``data`` (its staging folder), as ``edgeseg extract --every`` writes it.
+    Frame names are keyed ``prefix + name`` (prefix "" with a single input)."""
+
+    source: str
+    data: str
+    index: int = 0
+    start: int = 0
+    stop: int | None = None
+    prefix: str = ""
+    bag: bool = False
+
+
+def extract_for_select(bag: Path, out: Path, settings: SelectSettings) -> int:
+    """Extract every ``settings.every``-th synchronised frame of ``bag`` into the dataset
+    folder ``out`` (replaced), exactly as ``edgeseg extract --every N`` with its default
+    splits does; returns the frames kept (none: an ``InputError``)."""
+    from edgeseg.errors import InputError
+    from edgeseg.robot.extract import ExtractJob, extract_frames
+    from edgeseg.robot.source import TopicSelection
+
+    shutil.rmtree(out, ignore_errors=True)  # a retried task starts from an empty folder
+    summary = extract_frames(ExtractJob(
+        bag=bag, out=out, topics=TopicSelection(settings.image_topic, settings.cloud_topic,
+                                                settings.depth_topic, settings.camera_info_topic),
+        slop_ms=settings.slop_ms, every=settings.every, depth_scale_m=settings.depth_scale_m),
+        progress=False)
+    if summary.frames_kept == 0:
+        raise InputError(f"{bag}: expected synchronised colour and depth frames, got none "
+                         f"({summary.unmatched} unmatched messages)")
+    return summary.frames_kept
+
+
+def score_select_part(part: SelectPart, settings: SelectSettings) -> TaskReport:
+    """Score one part for ``edgeseg select``: the report's ``extra`` holds, by key (prefix +
+    frame name), ``scores`` (mean entropy, mean margin), ``embeddings`` (float32 vectors) and
+    ``frames`` (provenance: input, frame name, timestamp_s; for a bag, ``bag_frame``: the
+    synchronised frame's 0-based number in the bag). An input's own problem (a damaged bag,
+    an unreadable image) is a ``failed`` report."""
+    from edgeseg.annotate.select import score_frames
+    from edgeseg.annotate.uncertainty import open_segmenter
+    from edgeseg.data.reader import DatasetReader
+
+    started, cpu = time.perf_counter(), time.process_time()
+    report = TaskReport(part.source, part.index, "failed", worker_id(), 0.0)
+    try:
+        segmenter, report.load_s = _cached(
+            "selector", settings.model, (settings.threads, settings.ground_profile),
+            lambda: open_segmenter(Path(settings.model), settings.threads,
+                                   settings.ground_profile))
+        if part.bag:
+            extract_for_select(Path(part.source), Path(part.data), settings)
+        reader = DatasetReader(part.data, split=settings.split, validate=False)
+        stop = len(reader) if part.stop is None else part.stop
+        scores, embeddings = score_frames(segmenter, reader, range(part.start, stop))
+    except EdgesegError as err:
+        report.error = str(err)
+    else:
+        position = {r.name: i for i, r in enumerate(reader.info.frames)}
+        frames = {}
+        for record in reader.records[part.start:stop]:
+            frames[part.prefix + record.name] = {
+                "input": part.source, "frame": record.name, "timestamp_s": record.timestamp_s,
+                **({"bag_frame": position[record.name] * settings.every} if part.bag else {})}
+        report.extra = {"scores": {part.prefix + n: v for n, v in scores.items()},
+                        "embeddings": {part.prefix + n: v for n, v in embeddings.items()},
+                        "frames": frames}
+        report.status, report.frames = "done", len(scores)
+    report.task_s, report.cpu_s = time.perf_counter() - started, time.process_time() - cpu
+    return report
