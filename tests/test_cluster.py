@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -82,6 +83,48 @@ def bags(tmp_path_factory):
 
 def _manifest(out: Path) -> dict:
     return json.loads((out / "manifest.json").read_text())
+
+
+@pytest.fixture
+def client_address(cluster):
+    """``ray://127.0.0.1:PORT``: a Ray Client server (proxy mode, as ``ray start --head`` runs
+    it on port 10001) for the module's cluster, in its own process group, ended with it."""
+    pytest.importorskip("grpc")  # Ray Client: ray[client] (the [cluster] extra)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    node = ray._private.worker.global_worker.node  # the proxy starts per-client servers there
+    server = subprocess.Popen(
+        [sys.executable, "-m", "ray.util.client.server", "--address", cluster, "--host",
+         "127.0.0.1", "--port", str(port), "--mode", "proxy", "--runtime-env-agent-address",
+         node.runtime_env_agent_address, "--node-id", ray.get_runtime_context().get_node_id()],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while socket.socket().connect_ex(("127.0.0.1", port)) != 0:
+            assert server.poll() is None and time.monotonic() < deadline, "no client server"
+            time.sleep(0.1)
+        yield f"ray://127.0.0.1:{port}"
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)  # the proxy and the servers it started
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait()
+
+
+def test_bags_through_ray_client_equal_the_serial_run(cluster, client_address, bags, tmp_path):
+    inputs, reference = bags
+    out = tmp_path / "job"
+    # Another process: this one is a driver of the cluster already.
+    done = subprocess.run([sys.executable, "-m", "edgeseg", "run", "--bags", str(inputs / "a.bag"),
+                           "--out", str(out), *COMMON, "--cluster", client_address],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert serialized(out / "a_edgeseg.bag") == reference["a.bag"]
+    job = json.loads((out / "job_summary.json").read_text())
+    assert job["executor"] == "ray" and job["slots"] == 2 and job["frames"] == 4
 
 
 def test_bags_on_two_workers_equal_the_serial_runs(cluster, bags, tmp_path):
