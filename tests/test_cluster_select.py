@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -29,7 +33,7 @@ def cluster():
         patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
         ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
                  logging_level="WARNING", log_to_driver=False)
-    yield
+    yield ray.get_runtime_context().gcs_address
     ray.shutdown()
 
 
@@ -88,9 +92,13 @@ def inputs(tmp_path_factory):
     return part0, part1, bag, extracted, merged
 
 
-def _select(args: list[str], out: Path) -> dict:
-    assert main(["select", *args, "--count", "6", "--out", str(out), *COMMON]) == 0
+def _select_n(args: list[str], out: Path, count: int) -> dict:
+    assert main(["select", *args, "--count", str(count), "--out", str(out), *COMMON]) == 0
     return json.loads((out / "select.json").read_text())
+
+
+def _select(args: list[str], out: Path) -> dict:
+    return _select_n(args, out, 6)
 
 
 def test_select_over_folders_and_a_bag_on_two_workers_equals_one_serial_select(
@@ -153,6 +161,32 @@ def test_broken_inputs_are_reported_and_the_others_picked(cluster, inputs, tmp_p
     assert report["picked"] == [f"part0-{n}" for n in alone["picked"]]
     assert sorted(p.name for p in (out / "rgb").iterdir()) == \
         sorted(f"part0-{n}.png" for n in alone["picked"])
+
+
+def test_ctrl_c_leaves_no_half_selection_and_the_same_command_then_picks(cluster, tmp_path):
+    bag = tmp_path / "long.bag"
+    write_mosd_bag(bag, 16)
+    out = tmp_path / "picked"
+    command = ["select", str(bag), "--count", "3", "--out", str(out), *COMMON]
+    proc = subprocess.Popen([sys.executable, "-m", "edgeseg", *command, "--cluster", cluster],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while proc.poll() is None and time.monotonic() < deadline and not list(
+            (out / ".extract").glob("*/rgb/*.png")):
+        time.sleep(0.02)
+    assert proc.poll() is None, "the selection ended before it could be interrupted"
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert not (out / "select.json").exists() and not (out / "dataset.yaml").exists()
+    assert main([*command, "--cluster", "auto"]) == 0  # no --overwrite needed
+    assert not (out / ".extract").exists()
+    # One bag alone keeps extract's frame names: the serial select over its extraction.
+    extracted = tmp_path / "extracted"
+    assert main(["extract", "--bag", str(bag), "--out", str(extracted), "--every", "1",
+                 "--no-progress"]) == 0
+    serial = _select_n([str(extracted)], tmp_path / "serial", 3)
+    assert json.loads((out / "select.json").read_text())["picked"] == serial["picked"]
 
 
 @pytest.mark.parametrize("extra,message", [

@@ -189,7 +189,7 @@ def select_many_inputs(args: argparse.Namespace, model: Path, min_distance: floa
     """``edgeseg select`` over many dataset folders and bags: one picked dataset in ``--out``;
     exit 2 when an input failed (the pick is over the others)."""
     from edgeseg.cli.common import check_depth_image_arguments, prepare_out_dir
-    from edgeseg.cluster.fleet_select import is_dataset, select_many
+    from edgeseg.cluster.fleet_select import clear_staging, is_dataset, select_many
     from edgeseg.cluster.inputs import expand_inputs
     from edgeseg.cluster.tasks import SelectSettings
 
@@ -204,6 +204,7 @@ def select_many_inputs(args: argparse.Namespace, model: Path, min_distance: floa
     check_depth_image_arguments(args)
     if args.out.resolve() in inputs:
         raise InputError(f"--out: expected a folder apart from the inputs, got {args.out}")
+    clear_staging(args.out)
     prepare_out_dir(args.out, args.overwrite)
     settings = SelectSettings(str(Path(model).resolve()), task_threads(args), args.ground_profile,
                               args.split, args.every or 1, args.image_topic, args.cloud_topic,

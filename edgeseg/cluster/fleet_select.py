@@ -59,6 +59,14 @@ def input_name(path: Path) -> str:
     return path.stem if path.is_file() else path.name
 
 
+def clear_staging(out: Path) -> None:
+    """Remove what an interrupted select left in ``out``: its staging folder, when that is
+    all there is (a worker killed by Ctrl-C may have written a frame after the driver's own
+    clean-up)."""
+    if out.is_dir() and [p.name for p in out.iterdir()] == [STAGING]:
+        shutil.rmtree(out / STAGING, ignore_errors=True)
+
+
 def plan_select_parts(inputs: Sequence[Path], out: Path, settings: SelectSettings, *,
                       chunk_frames: int = 0) -> tuple[list[SelectPart], dict[str, DatasetInfo],
                                                       dict[str, str]]:
@@ -121,7 +129,9 @@ def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, exe
 
     An input that cannot be scored is listed in ``failed`` and the report, and the pick is
     over the others; none scored is an error. Ctrl-C cancels the tasks, removes the staging
-    folders and raises ``KeyboardInterrupt`` with nothing of the selection written."""
+    folders and raises ``KeyboardInterrupt`` with nothing of the selection written (what a
+    dying worker writes after that is removed by the next select into ``out``:
+    ``clear_staging``)."""
     from edgeseg.annotate.select import check_pick_options, rank_frames
     from edgeseg.annotate.uncertainty import check_model_options
 
