@@ -154,3 +154,26 @@ def test_select_ranks_by_uncertainty_and_skips_near_duplicates():
     assert [(r["name"], r["decision"]) for r in rows] == [
         ("c", "picked"), ("a", "near-duplicate of c"), ("b", "picked"), ("d", "not needed")]
     assert rows[1]["nearest_distance"] == pytest.approx(0.005)
+
+
+def test_select_ranking_equals_the_pairwise_definition():
+    # Oracle: the nearest picked frame by brute force, one distance() call per pair.
+    from edgeseg.annotate.uncertainty import distance
+
+    rng = np.random.default_rng(3)
+    names = [f"f{i:03d}" for i in range(300)]
+    base = rng.random((6, 384), dtype=np.float32)  # few looks: many near-duplicates, ties
+    emb = {n: base[i % 6] + np.float32(0.01) * rng.random(384, dtype=np.float32) * (i % 3)
+           for i, n in enumerate(names)}
+    scores = {n: (float(rng.integers(0, 20)) / 20, float(rng.random())) for n in names}
+    rows = rank_frames(scores, emb, count=40, min_distance=0.004)
+    picked: list[str] = []
+    for row in rows:
+        nearest = min(((distance(emb[row["name"]], emb[p]), p) for p in picked),
+                      default=(float("inf"), None))
+        assert (row["nearest_picked"], row["nearest_distance"]) == (
+            nearest[1], None if nearest[1] is None else round(nearest[0], 6)), row["name"]
+        if row["decision"] == "picked":
+            picked.append(row["name"])
+    decisions = {r["decision"].split(" of ")[0] for r in rows}
+    assert decisions == {"picked", "near-duplicate", "not needed"} and len(picked) == 40

@@ -24,7 +24,7 @@ import yaml
 
 from edgeseg import __version__
 from edgeseg.annotate.prelabel import check_frame_files
-from edgeseg.annotate.uncertainty import distance, embedding, open_segmenter, uncertainty
+from edgeseg.annotate.uncertainty import embedding, open_segmenter, uncertainty
 from edgeseg.atomic import atomic_write_bytes, atomic_write_text
 from edgeseg.data.format import (
     DATASET_FILE,
@@ -55,19 +55,36 @@ class SelectSummary:
 def rank_frames(scores: dict[str, tuple[float, float]], embeddings: dict[str, np.ndarray],
                 count: int, min_distance: float) -> list[dict[str, Any]]:
     """Every frame with its decision, in ranked order: ``scores`` name → (mean entropy, mean
-    margin), ``embeddings`` name → vector. Picks at most ``count``."""
+    margin), ``embeddings`` name → vector. Picks at most ``count``.
+
+    A frame's nearest picked frame is the one at the least ``distance`` (ties: the first
+    name); the distances to all picked frames are one array operation, so ranking the
+    frames of a fleet on the driver costs one (picked, D) difference per frame.
+    """
     order = sorted(scores, key=lambda n: (-scores[n][0], -scores[n][1], n))
+    dtype = np.result_type(*{np.asarray(v).dtype for v in embeddings.values()}) \
+        if embeddings else np.float32
     picked: list[str] = []
+    bank: np.ndarray | None = None  # the picked frames' embeddings, in pick order
     rows = []
     for name in order:
-        nearest = min(((distance(embeddings[name], embeddings[p]), p) for p in picked),
-                       default=(float("inf"), None))
+        vector = np.asarray(embeddings[name])
+        nearest: tuple[float, str | None] = (float("inf"), None)
+        if picked:
+            assert bank is not None
+            # the same float as distance(vector, picked one), for all picked at once
+            dists = np.abs(bank[:len(picked)] - vector).mean(axis=1)
+            best = dists.min()
+            nearest = (float(best), min(picked[i] for i in np.flatnonzero(dists == best)))
         if len(picked) >= count:
             decision = "not needed"
         elif nearest[0] < min_distance:
             decision = f"near-duplicate of {nearest[1]}"
         else:
             decision = "picked"
+            if bank is None:
+                bank = np.empty((count, vector.size), dtype)
+            bank[len(picked)] = vector.reshape(-1)
             picked.append(name)
         rows.append({"name": name, "mean_entropy": round(scores[name][0], 6),
                      "mean_margin": round(scores[name][1], 6),
