@@ -33,22 +33,15 @@ from edgeseg.evaluation.job import evaluate_model  # noqa: E402
 from edgeseg.frame import Frame  # noqa: E402
 from edgeseg.robot.bag import BagReader  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
+from tests.ray_cluster import COMMON, MODEL, local_ray_cluster  # noqa: E402
 from tests.robot_bags import DATA, mosd_arrays, read_bag, write_mosd_bag  # noqa: E402
-
-MODEL = Path(__file__).resolve().parents[1] / "edgeseg" / "pretrained" / "edge_rgbh_crf.onnx"
-COMMON = ["--model", str(MODEL), "--ground-profile", "mosd", "--threads", "1", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def cluster():
-    """One local Ray cluster for the module: 2 CPUs, so 2 worker processes run tasks. One
-    node on this machine (Ray registers 127.0.0.1 under the host's own address)."""
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
-        ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="WARNING", log_to_driver=False)
-    yield ray.get_runtime_context().gcs_address
-    ray.shutdown()
+    """One local Ray cluster for the module: its GCS address."""
+    with local_ray_cluster(ray) as address:
+        yield address
 
 
 def serialized(path: Path) -> dict[str, list[tuple[int, bytes]]]:

@@ -20,21 +20,15 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("rosbags")
 
 from edgeseg.cli.main import main  # noqa: E402
+from tests.ray_cluster import COMMON, local_ray_cluster  # noqa: E402
 from tests.robot_bags import DATA, write_mosd_bag  # noqa: E402
-
-MODEL = Path(__file__).resolve().parents[1] / "edgeseg" / "pretrained" / "edge_rgbh_crf.onnx"
-COMMON = ["--model", str(MODEL), "--ground-profile", "mosd", "--threads", "1", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def cluster():
-    """One local Ray cluster for the module: 2 CPUs, so 2 worker processes run tasks."""
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
-        ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="WARNING", log_to_driver=False)
-    yield ray.get_runtime_context().gcs_address
-    ray.shutdown()
+    """One local Ray cluster for the module: its GCS address."""
+    with local_ray_cluster(ray) as address:
+        yield address
 
 
 def _yaml(folder: Path) -> dict:

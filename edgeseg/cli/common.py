@@ -116,6 +116,20 @@ def add_split_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seed of the sequence shuffle (default 0)")
 
 
+def add_bag_reading_arguments(parser: Any, depth_scale_help: str) -> None:
+    """The topics, ``--slop-ms`` and ``--depth-scale`` of reading a bag's synchronised frames
+    (run, extract, select; ``parser``: a parser or an argument group)."""
+    parser.add_argument("--image-topic", help="colour sensor_msgs/Image topic (rgb8/bgr8/mono8)")
+    parser.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
+    parser.add_argument("--depth-topic",
+                        help="depth sensor_msgs/Image topic (16UC1 mm or 32FC1 m)")
+    parser.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
+    parser.add_argument("--slop-ms", type=float, default=30.0,
+                        help="largest colour/depth stamp difference of a pair (default 30)")
+    parser.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
+                        help=depth_scale_help)
+
+
 def add_ground_profile_argument(parser: argparse.ArgumentParser) -> None:
     """``--ground-profile``: the ground-plane prior of another profile (a rig unlike the model's)."""
     parser.add_argument("--ground-profile", default=None, metavar="PROFILE",

@@ -6,7 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from edgeseg.cli.common import add_split_arguments, check_depth_image_arguments, prepare_out_dir
+from edgeseg.cli.common import (
+    add_bag_reading_arguments,
+    add_split_arguments,
+    check_depth_image_arguments,
+    prepare_out_dir,
+)
 from edgeseg.errors import InputError
 
 
@@ -26,13 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pose-topic", help="PoseStamped/Odometry topic for --min-motion-m "
                                         "(default: the bag's only one)")
     p.add_argument("--label-topic", help="mono8 label Image topic stamped like the colour images")
-    p.add_argument("--image-topic", help="colour sensor_msgs/Image topic")
-    p.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
-    p.add_argument("--depth-topic", help="depth sensor_msgs/Image topic")
-    p.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
-    p.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
-    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per raw depth unit, input and output (default 0.001)")
+    add_bag_reading_arguments(p, "metres per raw depth unit, input and output (default 0.001)")
     p.add_argument("--classes", default=None, metavar="A,B,…",
                    help="class names of the dataset (default: the default model's six); "
                         "labels from --label-topic index into them")

@@ -116,6 +116,17 @@ def run_many_bags(args: argparse.Namespace) -> int:
     return 0
 
 
+def exit_for_failures(command: str, failed: dict[str, str], summary: str) -> int:
+    """0 when nothing ``failed``; else each failure (where → error) and ``summary`` on
+    stderr, and 2."""
+    if not failed:
+        return 0
+    for where, error in failed.items():
+        print(f"{command}: failed: {where}: {error}", file=sys.stderr)
+    print(f"edgeseg {command}: error: {summary}", file=sys.stderr)
+    return 2
+
+
 def is_many(specs: list[str], args: argparse.Namespace) -> bool:
     """Whether ``eval --data`` (or ``select``'s inputs) names more than one plain folder (or
     asks for a cluster, or for parts)."""
@@ -147,13 +158,8 @@ def evaluate_many_datasets(args: argparse.Namespace, widths: tuple[float, ...],
           f"part(s)): PA {fmt(report['PA'])}, mIU {fmt(report['mIU'])}, trimap "
           f"{args.trimap_width:g}px mIU {fmt(report['trimap_mIU'])}; wrote metrics.json to "
           f"{args.out}")
-    if done.failed:
-        for part, error in done.failed.items():
-            print(f"eval: failed: {part}: {error}", file=sys.stderr)
-        print(f"edgeseg eval: error: {len(done.failed)} part(s) failed; the report scores the "
-              "others", file=sys.stderr)
-        return 2
-    return 0
+    return exit_for_failures("eval", done.failed, f"{len(done.failed)} part(s) failed; the "
+                             "report scores the others")
 
 
 BAG_OPTIONS = ("every", "image_topic", "cloud_topic", "depth_topic", "camera_info_topic")
@@ -162,17 +168,13 @@ BAG_OPTIONS = ("every", "image_topic", "cloud_topic", "depth_topic", "camera_inf
 def add_select_options(p: argparse.ArgumentParser) -> None:
     """``edgeseg select``'s options for bag inputs (as ``edgeseg extract``) and the cluster
     options."""
+    from edgeseg.cli.common import add_bag_reading_arguments
+
     g = p.add_argument_group("bag inputs (read as edgeseg extract reads them)")
     g.add_argument("--every", type=int, default=None, metavar="N",
                    help="score every Nth synchronised frame of a bag (default 1)")
-    g.add_argument("--image-topic", help="colour sensor_msgs/Image topic")
-    g.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
-    g.add_argument("--depth-topic", help="depth sensor_msgs/Image topic")
-    g.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
-    g.add_argument("--slop-ms", type=float, default=30.0, help="pairing tolerance (default 30)")
-    g.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per raw depth unit of a bag's depth images and of the "
-                        "extracted frames (default 0.001)")
+    add_bag_reading_arguments(g, "metres per raw depth unit of a bag's depth images and of "
+                                 "the extracted frames (default 0.001)")
     add_cluster_options(p)
 
 
@@ -220,10 +222,5 @@ def select_many_inputs(args: argparse.Namespace, model: Path, min_distance: floa
           f"in {done.seconds:.1f} s on {job['executor']} ({job['slots']} at once, "
           f"{job['parts']} part(s)): {', '.join(done.picked)}; wrote {args.out} (select.md "
           "ranks every frame)")
-    if done.failed:
-        for where, error in done.failed.items():
-            print(f"select: failed: {where}: {error}", file=sys.stderr)
-        print(f"edgeseg select: error: {len(done.failed)} input(s) failed; the pick is over the "
-              "others", file=sys.stderr)
-        return 2
-    return 0
+    return exit_for_failures("select", done.failed, f"{len(done.failed)} input(s) failed; the "
+                             "pick is over the others")

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from edgeseg.cli import fleet
-from edgeseg.cli.common import add_ground_profile_argument
+from edgeseg.cli.common import add_bag_reading_arguments, add_ground_profile_argument
 from edgeseg.errors import InputError
 
 
@@ -28,16 +28,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="input bag: .bag, .db3, .mcap or a rosbag2 folder (or --bags)")
     p.add_argument("--out", type=Path, default=None,
                    help="output bag (.bag: ROS 1, else a ROS 2 folder; default: IN_edgeseg)")
-    p.add_argument("--image-topic", help="colour sensor_msgs/Image topic (rgb8/bgr8/mono8)")
-    p.add_argument("--cloud-topic", help="organized sensor_msgs/PointCloud2 topic")
-    p.add_argument("--depth-topic", help="depth sensor_msgs/Image topic (16UC1 mm or 32FC1 m)")
-    p.add_argument("--camera-info-topic", help="sensor_msgs/CameraInfo of the depth image")
-    p.add_argument("--slop-ms", type=float, default=30.0,
-                   help="largest colour/depth stamp difference of a pair (default 30)")
+    add_bag_reading_arguments(p, "metres per 16UC1 depth unit (default 0.001)")
     p.add_argument("--queue-size", type=int, default=10,
                    help="messages per topic waiting for a partner (default 10)")
-    p.add_argument("--depth-scale", type=float, default=0.001, metavar="M",
-                   help="metres per 16UC1 depth unit (default 0.001)")
     p.add_argument("--prefix", default="/edgeseg", help="output topic prefix (default /edgeseg)")
     p.add_argument("--storage", choices=("sqlite3", "mcap"), default=None,
                    help="ROS 2 output storage (default: like the input)")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from edgeseg.cluster.fleet_run import WorkerStats, task_bar
+from edgeseg.cluster.fleet_run import WorkerStats, finished_tasks
 from edgeseg.cluster.tasks import DatasetPart, EvalSettings, TaskReport, evaluate_part
 from edgeseg.errors import InputError
 
@@ -69,25 +69,13 @@ def evaluate_many(datasets: Sequence[Path], out: Path, settings: EvalSettings, e
     reports: dict[tuple[str, int], TaskReport] = {}
     failed: dict[str, str] = {}
     workers: dict[str, WorkerStats] = {}
-    bar = task_bar(progress, "eval", len(ids))
-    try:
-        while executor.pending:
-            finished = executor.next_finished()
-            part = ids[finished.task_id]
-            if finished.error is not None:
-                failed[f"{part.data}[{part.start}:{part.stop}]"] = finished.error
-            else:
-                report: TaskReport = finished.value
-                reports[(part.data, part.index)] = report
-                workers.setdefault(report.worker, WorkerStats()).add(report, report.frames)
-            if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt:
-        executor.cancel_all()
-        raise
-    finally:
-        if bar is not None:
-            bar.close()
+    for part, finished in finished_tasks(executor, ids, desc="eval", progress=progress):
+        if finished.error is not None:
+            failed[f"{part.data}[{part.start}:{part.stop}]"] = finished.error
+        else:
+            report: TaskReport = finished.value
+            reports[(part.data, part.index)] = report
+            workers.setdefault(report.worker, WorkerStats()).add(report, report.frames)
     ordered = [reports[(p.data, p.index)] for p in parts if (p.data, p.index) in reports]
     if not ordered:
         raise InputError(f"--data: expected at least one dataset part to evaluate, got "

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -292,6 +292,25 @@ class _Driver:
         entry = self.manifest.data["bags"][str(bag)]
         entry.update(status="failed", error=error)
         self.summary.failed[str(bag)] = error
+
+
+def finished_tasks(executor: Any, ids: dict[int, Any], *, desc: str,
+                   progress: bool) -> Iterator[tuple[Any, Finished]]:
+    """(what ``ids`` maps the task to, its ``Finished``) for every submitted task, as they
+    finish, with a progress bar. Ctrl-C cancels the tasks still running and re-raises."""
+    bar = task_bar(progress, desc, len(ids))
+    try:
+        while executor.pending:
+            finished = executor.next_finished()
+            yield ids[finished.task_id], finished
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:
+        executor.cancel_all()
+        raise
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def task_bar(enabled: bool, desc: str, total: int) -> Any:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from edgeseg.cluster.fleet_run import WorkerStats, task_bar
+from edgeseg.cluster.fleet_run import WorkerStats, finished_tasks
 from edgeseg.cluster.inputs import output_names
 from edgeseg.cluster.tasks import SelectPart, SelectSettings, TaskReport, score_select_part
 from edgeseg.data.format import DATASET_FILE, FORMAT_NAME, FORMAT_VERSION, DatasetInfo
@@ -143,11 +143,8 @@ def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, exe
     ids = {executor.submit(score_select_part, part, settings): part for part in parts}
     reports: dict[tuple[str, int], TaskReport] = {}
     workers: dict[str, WorkerStats] = {}
-    bar = task_bar(progress, "select", len(ids))
     try:
-        while executor.pending:
-            finished = executor.next_finished()
-            part = ids[finished.task_id]
+        for part, finished in finished_tasks(executor, ids, desc="select", progress=progress):
             report: TaskReport | None = finished.value
             if finished.error is not None or report is None or report.status != "done":
                 where = part.source if sum(p.source == part.source for p in parts) == 1 \
@@ -156,15 +153,9 @@ def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, exe
             else:
                 reports[(part.source, part.index)] = report
                 workers.setdefault(report.worker, WorkerStats()).add(report, report.frames)
-            if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt:
-        executor.cancel_all()
+    except KeyboardInterrupt:  # the tasks are cancelled: what they extracted goes too
         shutil.rmtree(out / STAGING, ignore_errors=True)
         raise
-    finally:
-        if bar is not None:
-            bar.close()
     done = [(p, reports[(p.source, p.index)]) for p in parts if (p.source, p.index) in reports]
     if not done:
         raise InputError(f"inputs: expected at least one input to score, got {len(failed)} "
