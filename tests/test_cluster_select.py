@@ -192,6 +192,8 @@ def test_ctrl_c_leaves_no_half_selection_and_the_same_command_then_picks(cluster
     (["{0}", "{1}", "--count", "0"], "--count: expected at least 1"),
     (["{0}", "{2}/part0"], "expected one output name per input"),
     (["{0}", "{2}/mosd_classes"], "expected one class list in every input"),
+    (["{0}", "{2}/scaled"], "expected one depth_scale_m in every input"),
+    (["{2}/holed", "{2}/mosd_classes/rgb"], "expected at least one input to score"),
 ])
 def test_bad_select_arguments_are_one_line_exit_2(inputs, tmp_path, capsys, extra, message):
     part0, part1, _, _, _ = inputs
@@ -200,6 +202,11 @@ def test_bad_select_arguments_are_one_line_exit_2(inputs, tmp_path, capsys, extr
     other["classes"] = {"names": ["table", "object"]}
     shutil.copytree(part0, tmp_path / "mosd_classes")
     (tmp_path / "mosd_classes" / "dataset.yaml").write_text(yaml.safe_dump(other))
+    scaled = dict(_yaml(part0), depth_scale_m=0.0001)
+    shutil.copytree(part0, tmp_path / "scaled")
+    (tmp_path / "scaled" / "dataset.yaml").write_text(yaml.safe_dump(scaled))
+    shutil.copytree(part0, tmp_path / "holed")
+    (tmp_path / "holed" / "depth" / "000000.png").unlink()
     extra = [e.format(part0, part1, tmp_path) for e in extra]
     count = [] if "--count" in extra else ["--count", "2"]
     code = main(["select", *extra, *count, "--out", str(tmp_path / "out"), *COMMON])

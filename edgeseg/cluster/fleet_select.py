@@ -54,6 +54,11 @@ def is_dataset(path: Path) -> bool:
     return path.is_dir() and (path / DATASET_FILE).is_file()
 
 
+def _is_rosbag2_folder(path: Path) -> bool:
+    return (path / "metadata.yaml").is_file() or any(
+        q.suffix in (".db3", ".mcap") for q in path.iterdir())
+
+
 def input_name(path: Path) -> str:
     """The name of an input in output frame names: a folder's name, a bag file's stem."""
     return path.stem if path.is_file() else path.name
@@ -87,6 +92,10 @@ def plan_select_parts(inputs: Sequence[Path], out: Path, settings: SelectSetting
     failed: dict[str, str] = {}
     for path in inputs:
         prefix = f"{names[path]}-" if many else ""
+        if path.is_dir() and not is_dataset(path) and not _is_rosbag2_folder(path):
+            failed[str(path)] = (f"{path}: expected a dataset folder (with {DATASET_FILE}) or a "
+                                 "bag, got a folder with neither")
+            continue
         if not is_dataset(path):
             parts.append(SelectPart(str(path), str(out / STAGING / names[path]), 0,
                                     prefix=prefix, bag=True))
@@ -105,8 +114,8 @@ def plan_select_parts(inputs: Sequence[Path], out: Path, settings: SelectSetting
     return parts, infos, failed
 
 
-def _common(infos: list[DatasetInfo], bags: bool, settings: SelectSettings) -> tuple[Any, float]:
-    """The class list and depth scale every input shares (bags: ``extract``'s defaults and
+def check_common(infos: list[DatasetInfo], bags: bool, settings: SelectSettings) -> None:
+    """One class list and one depth scale in every input (bags: ``extract``'s classes and
     ``--depth-scale``), else an ``InputError``: one output folder has one of each."""
     from edgeseg.robot.extract import DEFAULT_CLASSES
 
@@ -118,7 +127,6 @@ def _common(infos: list[DatasetInfo], bags: bool, settings: SelectSettings) -> t
     if len(scales) > 1:
         raise InputError(f"inputs: expected one depth_scale_m in every input (bags: --depth-scale),"
                          f" got {sorted(scales)}")
-    return next(iter(classes)), next(iter(scales))
 
 
 def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, executor: Any, *,
@@ -138,7 +146,7 @@ def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, exe
     check_pick_options(count, min_distance)
     check_model_options(Path(settings.model), settings.threads)
     parts, infos, failed = plan_select_parts(inputs, out, settings, chunk_frames=chunk_frames)
-    _common(list(infos.values()), any(p.bag for p in parts), settings)
+    check_common(list(infos.values()), any(p.bag for p in parts), settings)
     started = time.perf_counter()
     ids = {executor.submit(score_select_part, part, settings): part for part in parts}
     reports: dict[tuple[str, int], TaskReport] = {}
@@ -158,8 +166,9 @@ def select_many(inputs: Sequence[Path], out: Path, settings: SelectSettings, exe
         raise
     done = [(p, reports[(p.source, p.index)]) for p in parts if (p.source, p.index) in reports]
     if not done:
+        where, error = next(iter(failed.items()), ("inputs", "none"))
         raise InputError(f"inputs: expected at least one input to score, got {len(failed)} "
-                         f"failed (first: {next(iter(failed.items()), ('', 'none'))})")
+                         f"failed (first: {error if error.startswith(where) else f'{where}: {error}'})")
     scores: dict[str, tuple[float, float]] = {}
     embeddings: dict[str, Any] = {}
     provenance: dict[str, dict[str, Any]] = {}
