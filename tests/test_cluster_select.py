@@ -71,16 +71,17 @@ def _merge(folders: dict[str, Path], target: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
-    """Two dataset folders (3 + 3 synthetic warehouse frames), a bag of 4 mOSD frames (two
-    captures, each twice: near-duplicates) and the merged folder of all 10 frames."""
+    """Two dataset folders (3 + 3 synthetic warehouse frames), a bag of 8 mOSD frames
+    alternating two captures, of which every 3rd (0, 3, 6: the first and last are the same
+    capture, near-duplicates) is scored, and the merged folder of all 9 frames."""
     root = tmp_path_factory.mktemp("select")
     names = [f"{i:06d}" for i in range(6)]
     part0 = _subset(DATA / "warehouse", root / "part0", names[:3])
     part1 = _subset(DATA / "warehouse", root / "part1", names[3:])
     bag = root / "bag.bag"
-    write_mosd_bag(bag, 4, first_scene=1)
+    write_mosd_bag(bag, 8, first_scene=1)
     extracted = root / "extracted"
-    assert main(["extract", "--bag", str(bag), "--out", str(extracted), "--every", "1",
+    assert main(["extract", "--bag", str(bag), "--out", str(extracted), "--every", "3",
                  "--no-progress"]) == 0
     merged = _merge({"part0": part0, "part1": part1, "bag": extracted}, root / "merged")
     return part0, part1, bag, extracted, merged
@@ -99,10 +100,10 @@ def test_select_over_folders_and_a_bag_on_two_workers_equals_one_serial_select(
         cluster, inputs, tmp_path):
     part0, part1, bag, extracted, merged = inputs
     serial = _select([str(merged)], tmp_path / "serial")
-    many = _select([f"{part0},{part1}", str(bag), "--cluster", "auto", "--chunk-frames", "2"],
-                   tmp_path / "many")
+    many = _select([f"{part0},{part1}", str(bag), "--every", "3", "--cluster", "auto",
+                    "--chunk-frames", "2"], tmp_path / "many")
     assert many["job"]["executor"] == "ray" and many["job"]["parts"] == 2 + 2 + 1
-    assert many["picked"] == serial["picked"] and many["frames_scored"] == 10
+    assert many["picked"] == serial["picked"] and many["frames_scored"] == 9
     keys = ("name", "mean_entropy", "mean_margin", "nearest_picked", "nearest_distance",
             "decision")
     assert [{k: r[k] for k in keys} for r in many["ranking"]] == \
@@ -127,7 +128,7 @@ def test_select_over_folders_and_a_bag_on_two_workers_equals_one_serial_select(
         assert row["frame"] == frame
         assert row["input"] == str({"part0": part0, "part1": part1, "bag": bag}[source].resolve())
         if source == "bag":
-            assert row["bag_frame"] == int(frame) and row["timestamp_s"] == stamps[frame]
+            assert row["bag_frame"] == 3 * int(frame) and row["timestamp_s"] == stamps[frame]
     rows = {r["name"]: r for r in many["ranking"]}
     where = ("input", "frame", "timestamp_s", "bag_frame")
     assert out["source"]["frames"] == {n: {k: rows[n][k] for k in where if k in rows[n]}
@@ -186,6 +187,7 @@ def test_ctrl_c_leaves_no_half_selection_and_the_same_command_then_picks(cluster
 @pytest.mark.parametrize("extra,message", [
     (["/nonexistent/*"], "INPUT: expected a glob that matches"),
     (["{0}", "{1}", "--every", "2"], "--every: expected a bag among the inputs"),
+    (["{0}", "--image-topic", "/c"], "--image-topic: expected a bag among the inputs"),
     (["{0}", "{1}", "--cluster", "nowhere"], "--cluster: expected local"),
     (["{0}", "{1}", "--workers", "2"], "--workers: expected it with --cluster local"),
     (["{0}", "{1}", "--chunk-frames", "-1"], "--chunk-frames: expected 0"),

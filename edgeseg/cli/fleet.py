@@ -179,12 +179,12 @@ def add_select_options(p: argparse.ArgumentParser) -> None:
 
 
 def select_is_many(args: argparse.Namespace) -> bool:
-    """Whether ``select`` takes the many-input path: several inputs, a bag, a cluster, parts
-    or ``--workers`` (the one-folder path is ``select_frames``, as before)."""
+    """Whether ``select`` takes the many-input path: several inputs, a bag, a cluster, parts,
+    ``--workers`` or a bag option (the one-folder path is ``select_frames``, as before)."""
     from edgeseg.cluster.fleet_select import is_dataset
 
     return is_many(args.inputs, args) or args.workers is not None or not is_dataset(
-        Path(args.inputs[0]))
+        Path(args.inputs[0])) or any(getattr(args, o) is not None for o in BAG_OPTIONS)
 
 
 def select_many_inputs(args: argparse.Namespace, model: Path, min_distance: float) -> int:
