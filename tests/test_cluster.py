@@ -78,6 +78,11 @@ def _manifest(out: Path) -> dict:
     return json.loads((out / "manifest.json").read_text())
 
 
+def _listening(port: int) -> bool:
+    with socket.socket() as sock:
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
 @pytest.fixture
 def client_address(cluster):
     """``ray://127.0.0.1:PORT``: a Ray Client server (proxy mode, as ``ray start --head`` runs
@@ -94,7 +99,7 @@ def client_address(cluster):
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 60
-        while socket.socket().connect_ex(("127.0.0.1", port)) != 0:
+        while not _listening(port):
             assert server.poll() is None and time.monotonic() < deadline, "no client server"
             time.sleep(0.1)
         yield f"ray://127.0.0.1:{port}"
