@@ -22,8 +22,18 @@ def local_ray_cluster(ray: Any) -> Iterator[str]:
     registers 127.0.0.1 under the host's own address)."""
     with pytest.MonkeyPatch.context() as patch:
         patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
-        ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="WARNING", log_to_driver=False)
+        for attempt in (1, 2):
+            try:
+                ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+                         logging_level="WARNING", log_to_driver=False)
+                break
+            except Exception:
+                # On a machine loaded far past its cores the raylet can give up waiting
+                # (about 15 s) for its dashboard agent to start ("node timed out during
+                # startup"); the second start finds Ray's modules in the page cache.
+                ray.shutdown()
+                if attempt == 2:
+                    raise
     try:
         yield ray.get_runtime_context().gcs_address
     finally:

@@ -5,6 +5,7 @@ killed mid-bag, a corrupt bag, Ctrl-C of the driver then a resume)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -104,11 +105,13 @@ def client_address(cluster):
             time.sleep(0.1)
         yield f"ray://127.0.0.1:{port}"
     finally:
-        os.killpg(server.pid, signal.SIGTERM)  # the proxy and the servers it started
+        with contextlib.suppress(ProcessLookupError):  # the group may be gone already
+            os.killpg(server.pid, signal.SIGTERM)  # the proxy and the servers it started
         try:
             server.wait(timeout=30)
         except subprocess.TimeoutExpired:
-            os.killpg(server.pid, signal.SIGKILL)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(server.pid, signal.SIGKILL)
             server.wait()
 
 
