@@ -5,10 +5,12 @@ killed mid-bag, a corrupt bag, Ctrl-C of the driver then a resume)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -32,22 +34,15 @@ from edgeseg.evaluation.job import evaluate_model  # noqa: E402
 from edgeseg.frame import Frame  # noqa: E402
 from edgeseg.robot.bag import BagReader  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
+from tests.ray_cluster import COMMON, MODEL, local_ray_cluster  # noqa: E402
 from tests.robot_bags import DATA, mosd_arrays, read_bag, write_mosd_bag  # noqa: E402
-
-MODEL = Path(__file__).resolve().parents[1] / "edgeseg" / "pretrained" / "edge_rgbh_crf.onnx"
-COMMON = ["--model", str(MODEL), "--ground-profile", "mosd", "--threads", "1", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
 def cluster():
-    """One local Ray cluster for the module: 2 CPUs, so 2 worker processes run tasks. One
-    node on this machine (Ray registers 127.0.0.1 under the host's own address)."""
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setenv("OMP_NUM_THREADS", "1")  # the cluster's processes inherit it
-        ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
-                 logging_level="WARNING", log_to_driver=False)
-    yield ray.get_runtime_context().gcs_address
-    ray.shutdown()
+    """One local Ray cluster for the module: its GCS address."""
+    with local_ray_cluster(ray) as address:
+        yield address
 
 
 def serialized(path: Path) -> dict[str, list[tuple[int, bytes]]]:
@@ -82,6 +77,55 @@ def bags(tmp_path_factory):
 
 def _manifest(out: Path) -> dict:
     return json.loads((out / "manifest.json").read_text())
+
+
+def _listening(port: int) -> bool:
+    with socket.socket() as sock:
+        return sock.connect_ex(("127.0.0.1", port)) == 0
+
+
+@pytest.fixture
+def client_address(cluster):
+    """``ray://127.0.0.1:PORT``: a Ray Client server (proxy mode, as ``ray start --head`` runs
+    it on port 10001) for the module's cluster, in its own process group, ended with it."""
+    pytest.importorskip("grpc")  # Ray Client: ray[client] (the [cluster] extra)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    node = ray._private.worker.global_worker.node  # the proxy starts per-client servers there
+    server = subprocess.Popen(
+        [sys.executable, "-m", "ray.util.client.server", "--address", cluster, "--host",
+         "127.0.0.1", "--port", str(port), "--mode", "proxy", "--runtime-env-agent-address",
+         node.runtime_env_agent_address, "--node-id", ray.get_runtime_context().get_node_id()],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not _listening(port):
+            assert server.poll() is None and time.monotonic() < deadline, "no client server"
+            time.sleep(0.1)
+        yield f"ray://127.0.0.1:{port}"
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the group may be gone already
+            os.killpg(server.pid, signal.SIGTERM)  # the proxy and the servers it started
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(server.pid, signal.SIGKILL)
+            server.wait()
+
+
+def test_bags_through_ray_client_equal_the_serial_run(cluster, client_address, bags, tmp_path):
+    inputs, reference = bags
+    out = tmp_path / "job"
+    # Another process: this one is a driver of the cluster already.
+    done = subprocess.run([sys.executable, "-m", "edgeseg", "run", "--bags", str(inputs / "a.bag"),
+                           "--out", str(out), *COMMON, "--cluster", client_address],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert serialized(out / "a_edgeseg.bag") == reference["a.bag"]
+    job = json.loads((out / "job_summary.json").read_text())
+    assert job["executor"] == "ray" and job["slots"] == 2 and job["frames"] == 4
 
 
 def test_bags_on_two_workers_equal_the_serial_runs(cluster, bags, tmp_path):
