@@ -1,5 +1,6 @@
-"""The CRF at the geometry the default model ships with (edge profile: 320x180, θα 27 px,
-θβ 13, θγ 1 px, mean field on a 1/4 grid + guided upsampling), on real unaries: the default
+"""The CRF at the geometry the default model ships with (320x180, the kernel widths edgeseg
+tune-crf chose: θα 169.6 px, θβ 7.97, θγ 0.57 px; mean field on a 1/4 grid + guided
+upsampling), on real unaries: the default
 FCN's scores for bundled frames, with the trained CRF parameters. Bounds on both sides: the
 CRF must change labels (so agreement means something) and stay close to its references."""
 
@@ -28,7 +29,7 @@ FRAMES = (0, 3)
 def shipped() -> dict:
     """Per frame: unary (6, H, W), network-input rgb (3, H, W), labels; the CRF config and state."""
     net, profile, _ = load_trained_net(default_model_path("checkpoint"))
-    assert profile.crf.downsample == 4 and profile.crf.theta_alpha_px == 27.0
+    assert profile.crf.downsample == 4 and profile.crf.theta_alpha_px == pytest.approx(169.62, abs=0.01)
     assert not profile.crf.use_height  # else the height channel must be passed below
     reader = DatasetReader(DATA, split="test")
     pre = FramePreprocessor(profile.ground, profile.encoding, plane_policy="per_frame")
@@ -55,7 +56,8 @@ def _pa(labels: np.ndarray, truth: np.ndarray) -> float:
 
 
 def test_separable_bilateral_is_close_to_exact_at_the_shipped_geometry(shipped: dict) -> None:
-    # Measured: mean |ΔQ| 0.003 / 0.005, labels 99.2 % / 98.4 % equal, CRF changes 10 % / 14 %.
+    # Measured with the first default model (θα 27, θβ 13, θγ 1): mean |ΔQ| 0.003 / 0.005, labels
+    # 99.2 % / 98.4 % equal, CRF changes 10 % / 14 %.
     cfg, state = shipped["config"], shipped["state"]
     separable, exact = _layer(cfg, state), _layer(dataclasses.replace(cfg, bilateral="exact"), state)
     for f in shipped["frames"]:
@@ -72,8 +74,9 @@ def test_separable_bilateral_is_close_to_exact_at_the_shipped_geometry(shipped: 
 
 
 def test_grid_and_guided_upsampling_match_a_full_resolution_mean_field(shipped: dict) -> None:
-    # Reference: the same mean field at full resolution (downsample 1). Measured: labels 97.2 %
-    # / 97.0 % equal; PA gain over the FCN alone 0.039 vs 0.050 and 0.036 vs 0.034.
+    # Reference: the same mean field at full resolution (downsample 1). Measured (2026-12-20
+    # model): labels 99.1 % / 98.5 % equal; PA gain over the FCN alone 0.013 vs 0.013 and 0.037
+    # vs 0.034; the reference changes 5.0 % / 12.7 % of the FCN's labels.
     cfg, state = shipped["config"], shipped["state"]
     runtime = SeparableCRF(cfg, CRFParameters.from_state({k: v.numpy() for k, v in state.items()},
                                                          prefix=""))
@@ -87,8 +90,8 @@ def test_grid_and_guided_upsampling_match_a_full_resolution_mean_field(shipped: 
             full = reference(f["unary"], f["rgb"])[0].argmax(0).numpy()
         unary_labels = unary.argmax(0)
         assert (ours == same_path).mean() > 0.999  # runtime = torch layer on the same path
-        assert 0.05 < (full != unary_labels).mean() < 0.3
+        assert 0.04 < (full != unary_labels).mean() < 0.3
         assert (ours == full).mean() > 0.96
         gain = _pa(ours, f["labels"]) - _pa(unary_labels, f["labels"])
         gain_reference = _pa(full, f["labels"]) - _pa(unary_labels, f["labels"])
-        assert gain > 0.02 and 0.6 < gain / gain_reference < 1.4, (gain, gain_reference)
+        assert gain > 0.005 and 0.6 < gain / gain_reference < 1.4, (gain, gain_reference)

@@ -65,12 +65,13 @@ def test_perturbed_graph_is_refused_though_its_labels_mostly_agree(shipped_expor
     frames = parity.load_net_frames(data, profile, split="test", max_frames=2)
     reference = parity.torch_scores(net, frames)
     model = onnx.load(str(out))
-    rng = np.random.default_rng(0)
-    for init in model.graph.initializer:  # 2 % multiplicative noise on the 64+ filter convs
-        weights = numpy_helper.to_array(init)
-        if weights.ndim == 4 and weights.shape[0] >= 64:
-            noisy = weights * (1 + 0.02 * rng.standard_normal(weights.shape)).astype(np.float32)
-            init.CopyFrom(numpy_helper.from_array(noisy.astype(np.float32), init.name))
+    # The same offset on every class of the coarsest classifier's bias: the scores move by
+    # more than the gate's share of their scale while the labels barely change (a uniform
+    # shift cancels in softmax and argmax; fusion and CRF make it not quite uniform).
+    for init in model.graph.initializer:
+        if init.name.endswith("score_fr.bias"):
+            bias = numpy_helper.to_array(init)
+            init.CopyFrom(numpy_helper.from_array((bias + 0.5).astype(np.float32), init.name))
     seen: list[ParityReport] = []
 
     def check(tmp: Path) -> ParityReport:
@@ -80,10 +81,12 @@ def test_perturbed_graph_is_refused_though_its_labels_mostly_agree(shipped_expor
 
     target = tmp_path / "perturbed.onnx"
     with pytest.raises(ExportCheckError, match="of the score scale.*nothing written"):
-        write_checked(model, target, check=check)
+        write_checked(model, target, check=check, min_agreement=0.99)
     assert list(tmp_path.iterdir()) == []
-    # Argmax alone would have let it through: the score gate is what refused it.
-    assert seen[0].argmax_agreement >= 0.999 and seen[0].max_rel_diff > MAX_REL_DIFF, seen[0]
+    # Argmax alone (at 99 %) would have let it through: the score gate is what refused it.
+    assert seen[0].argmax_agreement >= 0.99 and seen[0].max_rel_diff > MAX_REL_DIFF, seen[0]
+    assert write_checked(model, target, check=check, max_rel_diff=None, min_agreement=0.99)
+    assert target.is_file()
 
 
 def test_compare_scores_on_a_hand_computed_case() -> None:

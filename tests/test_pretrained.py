@@ -16,15 +16,17 @@ from edgeseg.pretrained import default_model_path, model_card_path
 DATA = Path(__file__).parent / "data" / "warehouse"
 
 # The default model's scores on the fixed subset: all six bundled frames (tests/data/warehouse,
-# seed 777, in no training set), measured with `edgeseg eval` (2026-12-16). Re-pin these
+# seed 777, in no training set), measured with `edgeseg eval` (2026-12-20, the issue-19 model
+# trained on randomised scenes: lower here than the 2026-12-16 model, trained on this scene
+# alone, which scored PA 0.9303 / mIU 0.6916 / trimap 0.6583; higher off it). Re-pin these
 # when the default model is replaced; the tests allow ± PIN_TOLERANCE.
 #   "model": the shipped model (ONNX = checkpoint, FCN + CRF); "fcn_only": its FCN without CRF.
 PRETRAINED_PINNED_SCORES = {
-    "model": {"PA": 0.9303, "mIU": 0.6916, "trimap_mIU": 0.6583},
-    "fcn_only": {"PA": 0.8869, "mIU": 0.6439, "trimap_mIU": 0.6076},
+    "model": {"PA": 0.8887, "mIU": 0.6266, "trimap_mIU": 0.5978},
+    "fcn_only": {"PA": 0.8611, "mIU": 0.5935, "trimap_mIU": 0.5573},
 }
 PIN_TOLERANCE = 0.01
-# The CRF must beat the FCN alone by at least this much (measured: +0.048 mIU, +0.043 PA).
+# The CRF must beat the FCN alone by at least this much (measured: +0.033 mIU, +0.028 PA).
 MIN_CRF_GAIN = 0.02
 
 
@@ -47,7 +49,7 @@ def test_default_model_files_are_small_and_carry_their_pipeline() -> None:
     payload = load_checkpoint(checkpoint)
     assert metadata.profile == payload["profile"]
     profile = metadata.profile
-    assert profile.name == "edge" and profile.model.input == "rgb_h" and profile.crf.enabled
+    assert profile.name == "edge_fast" and profile.model.input == "rgb_h" and profile.crf.enabled
     assert profile.model.score_l2_norm and metadata.class_names == (
         "ground", "pallet", "person", "forklift", "marker", "void")
     assert payload["optimizer"] is None  # weights and profile only
