@@ -50,6 +50,95 @@ def test_runtime_matches_torch_layer(size: tuple[int, int], downsample: int, use
     assert (labels == expected.argmax(0)).mean() > 0.999
 
 
+def _mean_field_oracle(unary: np.ndarray, rgb: np.ndarray, cfg: CRFConfig,
+                       params: CRFParameters) -> np.ndarray:
+    """The documented mean field at downsample 1, pixel by pixel in float64 (loops, no
+    matrices, no shortcuts): Q = softmax(unary − P); bilateral message = the horizontal then
+    the vertical edge-aware pass with line weights exp(−((a − b)²/θα² + |f_a − f_b|²)/2)
+    (f = rgb/θβ, weights floored at exp(−27.6)), divided by the same passes over ones; spatial
+    message = the Gaussian of θγ (taps to 4θγ, zero borders) divided by that of ones;
+    P_c = Σ_l μ[c, l]·(w_b,l·bilateral_l + w_s,l·spatial_l). Returns unary − P."""
+    c, h, w = unary.shape
+    feats = rgb.astype(np.float64) / cfg.theta_beta
+
+    def weight(fa, fb, distance):
+        arg = -0.5 * ((distance / cfg.theta_alpha_px) ** 2 + np.sum((fa - fb) ** 2))
+        return np.exp(max(arg, -27.6))
+
+    radius = max(1, int(np.ceil(4.0 * cfg.theta_gamma_px)))
+
+    def gauss(d):
+        return np.exp(-0.5 * (d / cfg.theta_gamma_px) ** 2) if abs(d) <= radius else 0.0
+
+    def bilateral(q):
+        across = np.zeros_like(q)
+        for y in range(h):
+            for x in range(w):
+                for x2 in range(w):
+                    across[..., y, x] += weight(feats[y, x], feats[y, x2], x - x2) * q[..., y, x2]
+        down = np.zeros_like(q)
+        for x in range(w):
+            for y in range(h):
+                for y2 in range(h):
+                    down[..., y, x] += weight(feats[y, x], feats[y2, x], y - y2) * across[..., y2, x]
+        return down
+
+    def spatial(q):
+        out = np.zeros_like(q)
+        for y in range(h):
+            for x in range(w):
+                for y2 in range(h):
+                    for x2 in range(w):
+                        out[..., y, x] += gauss(y - y2) * gauss(x - x2) * q[..., y2, x2]
+        return out
+
+    ones = np.ones((1, h, w))
+    norm_b, norm_s = bilateral(ones), spatial(ones)
+    pairwise = np.zeros((c, h, w))
+    mu = params.compatibility.astype(np.float64)
+    for _ in range(cfg.iterations_infer):
+        z = unary - pairwise
+        q = np.exp(z - z.max(axis=0))
+        q /= q.sum(axis=0)
+        messages = (params.bilateral_weight[:, None, None] * bilateral(q) / norm_b
+                    + params.spatial_weight[:, None, None] * spatial(q) / norm_s)
+        pairwise = np.einsum("cl,lhw->chw", mu, messages)
+    return unary - pairwise
+
+
+@pytest.mark.parametrize("classes,scale,iterations", [(3, 1.0, 4), (4, 12.0, 3), (2, 1.0, 1)])
+def test_runtime_matches_a_pixel_by_pixel_mean_field(classes: int, scale: float, iterations: int) -> None:
+    """Downsample 1 (no guided upsampling): the grid mean field against the formula. scale
+    12 makes the pairwise bound exceed the softmax stabiliser's limit (the per-iteration max
+    path); 2 classes leave one filtered class."""
+    rng = np.random.default_rng(classes)
+    h, w = 6, 7
+    cfg = CRFConfig(theta_alpha_px=2.5, theta_beta=40.0, theta_gamma_px=0.8, downsample=1,
+                    iterations_infer=iterations)
+    params = CRFParameters(spatial_weight=scale * rng.uniform(1, 3, classes).astype(np.float32),
+                           bilateral_weight=scale * rng.uniform(2, 4, classes).astype(np.float32),
+                           compatibility=(-np.eye(classes) + 0.2 * rng.standard_normal(
+                               (classes, classes))).astype(np.float32))
+    unary = (3.0 * rng.standard_normal((classes, h, w))).astype(np.float32)
+    rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+    expected = _mean_field_oracle(unary.astype(np.float64), rgb, cfg, params)
+    got = SeparableCRF(cfg, params).refine_logits(unary, rgb)
+    np.testing.assert_allclose(_relative(got), _relative(expected), atol=2e-4 * scale)
+    labels = SeparableCRF(cfg, params).refine_labels(unary, rgb)
+    np.testing.assert_array_equal(labels, expected.argmax(0))
+
+
+def test_runtime_rejects_non_finite_scores_anywhere() -> None:
+    cfg = CRFConfig(downsample=4)
+    crf = SeparableCRF(cfg, CRFParameters.initial(cfg, 3))
+    rgb = np.zeros((10, 13, 3), np.uint8)
+    for y, x, value in ((0, 0, np.nan), (9, 12, np.inf), (9, 1, -np.inf), (3, 12, np.nan)):
+        unary = np.zeros((3, 10, 13), np.float32)  # 10 x 13: partial blocks at the bottom/right
+        unary[1, y, x] = value
+        with pytest.raises(InputError, match="expected finite scores, got 1 NaN/inf"):
+            crf.refine_labels(unary, rgb)
+
+
 def test_runtime_bad_inputs() -> None:
     cfg = CRFConfig(downsample=2, use_height=True)
     crf = SeparableCRF(cfg, CRFParameters.initial(cfg, 3))

@@ -8,16 +8,21 @@ full resolution by a colour-guided filter and added to the full-resolution unary
 test holds it to the torch layer. Only ``bilateral: separable`` is implemented here (the
 exact O(N²) kernel is a test oracle, not a runtime path).
 
-Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md): on the grid the
-state is laid out (rows, classes, columns), so each bilateral pass is one batched matmul of
-all classes (Q^T·K, the kernels are symmetric) and the spatial Gaussian two OpenCV 1-D passes
-over all classes; each line kernel is one matmul of augmented features (position terms
-included) and one exp; the kernel weights, normalisers and the compatibility transform are
-folded into one (C, 2C) matrix applied once per iteration. At full resolution the pairwise
-term is computed relative to the last class (softmax and argmax do not change when a
-per-pixel constant is added to every class), which saves one class of guided-filter planes;
-each class's four coefficient planes are resized as one 4-channel image and applied by one
-multiply and one channel sum, and labels come from a running compare instead of ``np.argmax``.
+Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md, docs/runtime.md): the
+grid state is planar (classes, rows, columns) in preallocated float32 buffers. Both filters
+are normalised averages, so the last class's message is 1 − Σ of the others': C−1 classes are
+filtered and the last column of the (C, 2(C−1)) matrix that folds kernel weights and the
+compatibility becomes a constant folded into the unary. Each bilateral pass is one batched
+matmul of all filtered classes (Q·K per row, then per column), with the normaliser B(1)
+folded into the column kernels; each line kernel is one matmul of augmented features and one
+exp. The spatial Gaussian of every class is one OpenCV call over the planes stacked with zero
+rows between them. The one large product (the mix) goes in column blocks, so that at the
+bundled model's grid (80x45) no BLAS call starts OpenBLAS threads, which wait on each other
+when the cores are shared (20x slower, measured). At full resolution the pairwise term is computed relative
+to the last class (softmax and argmax do not change when a per-pixel constant is added to
+every class); the guided filter's statistics are planes of one tall image for one box filter
+call, its 3x3 algebra stacked-plane operations; per class the four coefficient planes are
+resized singly and applied by ``accumulateProduct``, and labels come from a running compare.
 """
 
 from __future__ import annotations
@@ -68,13 +73,49 @@ class CRFParameters:
         return cls(*(np.asarray(state[prefix + n], np.float32) for n in names))
 
 
-_LOG_TINY = np.float32(-27.6)  # log(1e-12)
+_LOG_TINY = np.float32(-27.6)  # log(~1e-12): the floor of Q and of the kernel weights
 
 
 def _gaussian_taps(sigma_px: float) -> np.ndarray:
     radius = max(1, math.ceil(4.0 * sigma_px))
     d = np.arange(-radius, radius + 1, dtype=np.float32)
     return np.exp(-0.5 * (d / np.float32(sigma_px)) ** 2).astype(np.float32)
+
+
+def _zero_border_sums(length: int, taps: np.ndarray) -> np.ndarray:
+    """(length,) float64: the 1-D filter ``taps`` (centred, zero borders) of a line of ones."""
+    radius = len(taps) // 2
+    return np.convolve(np.ones(length), taps.astype(np.float64), "full")[radius:radius + length]
+
+
+# OpenBLAS runs a GEMM on several threads above m·n·k = 4·65536; on cores shared with the
+# engine (and anything else) those threads wait on each other: measured 20x slower under load.
+_SINGLE_THREAD_MNK = 200_000
+
+
+def _matmul_small(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out = a @ b (2-D float32), in column blocks small enough for one BLAS thread."""
+    m, n = a.shape
+    cols = b.shape[1]
+    step = max(1, _SINGLE_THREAD_MNK // max(1, m * n))
+    if step >= cols:
+        return np.matmul(a, b, out=out)
+    for start in range(0, cols, step):
+        np.matmul(a, b[:, start:start + step], out=out[:, start:start + step])
+    return out
+
+
+def _area_downscale(image: np.ndarray, f: int) -> np.ndarray:
+    """Means of f x f blocks of an image whose sides are multiples of f. On one channel a
+    power of two goes by halvings: OpenCV's 2x area path is vectorised, 2-3x faster than one
+    4x step (measured; with 3 channels it is slower)."""
+    while image.ndim == 2 and f % 2 == 0:
+        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2),
+                           interpolation=cv2.INTER_AREA)
+        f //= 2
+    if f == 1:
+        return image
+    return cv2.resize(image, (image.shape[1] // f, image.shape[0] // f), interpolation=cv2.INTER_AREA)
 
 
 def _block_mean(plane: np.ndarray, f: int) -> np.ndarray:
@@ -86,7 +127,7 @@ def _block_mean(plane: np.ndarray, f: int) -> np.ndarray:
         return np.ascontiguousarray(plane, np.float32)
     out = np.empty((-(-h // f), -(-w // f)) + plane.shape[2:], np.float32)
     if hc and wc:
-        core = cv2.resize(plane[:hc * f, :wc * f], (wc, hc), interpolation=cv2.INTER_AREA)
+        core = _area_downscale(plane[:hc * f, :wc * f], f)
         out[:hc, :wc] = core.reshape(out[:hc, :wc].shape)
     rest = plane.shape[2:]
     if h % f and wc:  # bottom partial row of blocks
@@ -100,9 +141,20 @@ def _block_mean(plane: np.ndarray, f: int) -> np.ndarray:
     return out
 
 
+def _planes_block_mean(planes: np.ndarray, f: int) -> np.ndarray:
+    """(C, H, W) float32 → (C, ceil(H/f), ceil(W/f)) block means (``_block_mean`` per plane).
+    Where f divides H no block straddles two planes, so all planes are one (C·H, W) image."""
+    c, h, w = planes.shape
+    if f == 1:
+        return np.ascontiguousarray(planes, np.float32)
+    if h % f == 0:
+        return _block_mean(planes.reshape(c * h, w), f).reshape(c, h // f, -1)
+    return np.stack([_block_mean(p, f) for p in planes])
+
+
 def _line_kernels(features: np.ndarray, sigma_px: float) -> np.ndarray:
     """features (M, L, K) divided by θ → (M, L, L) = exp(-((a−b)²/σ² + |f_a − f_b|²)/2),
-    symmetric in (a, b)."""
+    symmetric in (a, b), floored at exp(−27.6) ≈ 1e-12."""
     m, length, k = features.shape
     pos = np.arange(length, dtype=np.float32) / np.float32(sigma_px)
     # The exponent is bilinear in augmented features: with p = position/σ and
@@ -119,12 +171,10 @@ def _line_kernels(features: np.ndarray, sigma_px: float) -> np.ndarray:
     right[..., k + 2] = -half_sq
     arg = np.matmul(left, right.transpose(0, 2, 1))
     flat = arg.reshape(-1, length)
-    # Weights below 1e-12 of the centre one become 0. Subnormal float32 values (exp of very
-    # negative arguments, and their products with small Q) are 10-100x slower on x86: clamping
-    # first made exp() 80x faster and the matmuls 5x (measured).
+    # Subnormal float32 values (exp of very negative arguments, and their products with small
+    # Q) are 10-100x slower on x86: clamping first made exp() 80x faster and the matmuls 5x.
     cv2.max(flat, float(_LOG_TINY), dst=flat)
     cv2.exp(flat, flat)
-    cv2.threshold(flat, 1.0001e-12, 0.0, cv2.THRESH_TOZERO, dst=flat)
     return arg
 
 
@@ -143,30 +193,31 @@ class SeparableCRF:
         if config.bilateral != "separable":
             raise ConfigError(f"crf.bilateral: the runtime implements 'separable', got "
                               f"{config.bilateral!r}")
+        if parameters.num_classes < 2:
+            raise InputError(f"CRF parameters: expected at least 2 classes, got "
+                             f"{parameters.num_classes}")
         self.config = config
         self.params = parameters
         self._taps = _gaussian_taps(config.grid_theta_gamma)
-        self._one_tap = np.ones(1, np.float32)
-        c = parameters.num_classes
-        # pairwise = [B(Q)/B(1), S(Q)/S(1)] · M: per-class kernel weights and the
-        # compatibility μ (pairwise_c = Σ_l μ[c, l]·w_l·message_l) as one (C, 2C) matrix.
+        # pairwise_c = Σ_l μ[c, l]·(w_b,l·B_l + w_s,l·S_l) with B, S the normalised messages.
+        # Both filters are normalised averages, so the last class's message is 1 − Σ of the
+        # others' (Σ_l Q_l = 1): only C−1 classes are filtered, and the last column of each
+        # mix becomes a per-class constant (``_mix_bias``).
         compat = parameters.compatibility.astype(np.float64)
-        self._mix = np.concatenate([compat * parameters.bilateral_weight.astype(np.float64),
-                                    compat * parameters.spatial_weight.astype(np.float64)],
-                                   axis=1).astype(np.float32)
+        mix_b = compat * parameters.bilateral_weight.astype(np.float64)
+        mix_s = compat * parameters.spatial_weight.astype(np.float64)
+        self._mix = np.concatenate([mix_b[:, :-1] - mix_b[:, -1:], mix_s[:, :-1] - mix_s[:, -1:]],
+                                   axis=1).astype(np.float32)  # (C, 2(C−1))
+        self._mix_bias = (mix_b[:, -1] + mix_s[:, -1]).astype(np.float32)  # (C,)
         # Softmax stabiliser: messages are averages (≤ 1), so |pairwise| ≤ bound and the
         # unary's per-pixel maximum keeps exp() in range without a max() every iteration.
         self._bound = float(np.max(np.abs(compat) @ (np.abs(parameters.spatial_weight)
                                                      + np.abs(parameters.bilateral_weight))))
-        self._num_classes = c
 
     def _check(self, unary: np.ndarray, rgb: np.ndarray, height: np.ndarray | None) -> None:
         c = self.params.num_classes
         if not isinstance(unary, np.ndarray) or unary.ndim != 3 or unary.shape[0] != c:
             raise InputError(f"unary: expected float32 ({c}, H, W) scores, got {describe_array(unary)}")
-        if not np.isfinite(unary).all():  # NaN would argmax to class 0 everywhere, silently
-            bad = int(np.count_nonzero(~np.isfinite(unary)))
-            raise InputError(f"unary: expected finite scores, got {bad} NaN/inf values")
         h, w = unary.shape[1:]
         if not isinstance(rgb, np.ndarray) or rgb.shape != (h, w, 3):
             raise InputError(f"rgb: expected ({h}, {w}, 3) to match unary {unary.shape}, got "
@@ -175,65 +226,83 @@ class SeparableCRF:
             raise InputError(f"height: crf.use_height expects ({h}, {w}) to match unary "
                              f"{unary.shape}, got {describe_array(height)}")
 
-    def _spatial(self, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The spatial Gaussian (zero borders) of x (h, K, w) into ``out`` (h, K, w): a
-        horizontal pass over the (h·K, w) lines, then a vertical one over (h, K·w)."""
-        h, k, w = x.shape
-        horizontal = cv2.sepFilter2D(x.reshape(h * k, w), -1, self._taps, self._one_tap,
-                                     borderType=cv2.BORDER_CONSTANT)
-        cv2.sepFilter2D(horizontal.reshape(h, k * w), -1, self._one_tap, self._taps,
-                        dst=out.reshape(h, k * w), borderType=cv2.BORDER_CONSTANT)
-        return out
+    @staticmethod
+    def _check_finite(unary: np.ndarray, unary_g: np.ndarray) -> None:
+        """NaN would argmax to class 0 everywhere, silently. Every NaN/inf of the unary reaches
+        its block mean, so the (f² times smaller) means are checked; the count only on error."""
+        if np.isfinite(unary_g).all():
+            return
+        bad = int(np.count_nonzero(~np.isfinite(unary)))
+        if bad:
+            raise InputError(f"unary: expected finite scores, got {bad} NaN/inf values")
+        raise InputError(f"unary: expected scores of magnitude below 1e37, got "
+                         f"{float(np.abs(unary).max()):.3g}")
 
     def _grid_pairwise(self, unary_g: np.ndarray, feats: np.ndarray) -> np.ndarray:
-        """Mean field on the grid. unary_g: (h, C, w) rows x classes x columns; feats (h, w, K).
-        Returns the last iteration's pairwise term (h, C, w)."""
+        """Mean field on the grid. unary_g: (C, h, w) float32; feats (h, w, K) divided by θ.
+        Returns the last iteration's pairwise term (C, h, w)."""
         cfg = self.config
-        h, c, w = unary_g.shape
-        sigma = cfg.grid_theta_alpha
-        rows = _line_kernels(feats, sigma)  # (h, w, w), symmetric
-        cols = _line_kernels(np.ascontiguousarray(feats.transpose(1, 0, 2)), sigma)  # (w, h, h)
-
-        def bilateral(q: np.ndarray, scale: np.ndarray | None, out: np.ndarray) -> np.ndarray:
-            # Q^T·K per row (K symmetric), then per column in the (w, K, h) layout; the way
-            # back to (h, K, w) is fused with the normalisation.
-            across = np.ascontiguousarray(np.matmul(q, rows).transpose(2, 1, 0))
-            down = np.matmul(across, cols).transpose(2, 1, 0)
-            if scale is None:
-                out[...] = down
-                return out
-            return np.multiply(down, scale, out=out)
-
-        ones = np.ones((h, 1, w), np.float32)
-        inv_b = 1.0 / bilateral(ones, None, np.empty_like(ones))
-        inv_s = 1.0 / self._spatial(ones, np.empty_like(ones))
-        # unary − shift once; each iteration's logits − shift are then one subtraction.
+        c, h, w = unary_g.shape
+        k = c - 1
+        rows = _line_kernels(feats, cfg.grid_theta_alpha)  # (h, w, w), symmetric
+        cols = _line_kernels(np.ascontiguousarray(feats.transpose(1, 0, 2)),
+                             cfg.grid_theta_alpha)  # (w, h, h), symmetric
+        # The bilateral normaliser B(1)[y, x] = Σ_y' cols[x][y', y]·Σ_x' rows[y'][x', x] is
+        # folded into column y of cols[x].
+        row_sums = np.matmul(np.ones((1, w), np.float32), rows)  # (h, 1, w)
+        cols /= np.matmul(np.ascontiguousarray(row_sums.transpose(2, 1, 0)), cols)  # (w, 1, h)
+        r = len(self._taps) // 2
+        inv_s = 1.0 / np.outer(_zero_border_sums(h, self._taps), _zero_border_sums(w, self._taps))
+        inv_s = inv_s.astype(np.float32)
+        # unary − shift − the mix's constant once; each iteration's logits are then one
+        # subtraction (the first iteration has no pairwise term).
         stable = self._bound < 40.0
-        base = unary_g - unary_g.max(axis=1, keepdims=True) if stable else unary_g
-        q = np.empty_like(unary_g)
-        q_2d = q.reshape(h, c * w)  # OpenCV reads a 3-D array's last axis as channels (<= 128)
-        messages = np.empty((h, 2 * c, w), np.float32)  # [bilateral | spatial] per class
-        pairwise = np.zeros_like(unary_g)
-        for _ in range(cfg.iterations_infer):
-            np.subtract(base, pairwise, out=q)
+        first = unary_g - unary_g.max(axis=0, keepdims=True) if stable else unary_g
+        base = first - self._mix_bias[:, None, None]
+        logits = np.empty_like(unary_g)
+        logits_2d = logits.reshape(c, h * w)
+        total = np.empty((h, w), np.float32)
+        # Q of the first C−1 classes, each plane between r zero rows: one OpenCV call is then
+        # the spatial Gaussian (zero borders) of every plane.
+        q_padded = np.zeros((k, h + 2 * r, w), np.float32)
+        q = q_padded[:, r:r + h]
+        q_rows = q.transpose(1, 0, 2)  # (h, C−1, w) view: per row the (C−1, w) matrix
+        across = np.empty((h, k, w), np.float32)  # bilateral after the horizontal pass
+        across_t = np.empty((w, k, h), np.float32)
+        down = np.empty((w, k, h), np.float32)
+        messages = np.empty((2 * k, h, w), np.float32)  # [bilateral | spatial], normalised
+        pairwise = np.empty((c, h * w), np.float32)  # without _mix_bias
+        for i in range(cfg.iterations_infer):
+            if i == 0:
+                logits[...] = first
+            else:
+                np.subtract(base, pairwise.reshape(c, h, w), out=logits)
             if not stable:
-                q -= q.max(axis=1, keepdims=True)
-            np.maximum(q, _LOG_TINY, out=q)  # Q ≥ ~1e-12: no subnormals in the filters
-            cv2.exp(q_2d, q_2d)
-            q /= q.sum(axis=1, keepdims=True)
-            bilateral(q, inv_b, messages[:, :c])
-            np.multiply(self._spatial(q, messages[:, c:]), inv_s, out=messages[:, c:])
-            pairwise = np.matmul(self._mix, messages)
-        return pairwise
+                logits -= logits.max(axis=0, keepdims=True)
+            cv2.max(logits_2d, float(_LOG_TINY), dst=logits_2d)  # Q ≥ ~1e-12: no subnormals
+            cv2.exp(logits_2d, logits_2d)
+            np.add.reduce(logits, axis=0, out=total)
+            np.divide(logits[:k], total, out=q)
+            # bilateral: per row Q·K (K symmetric), then per column in the (w, C−1, h) layout
+            # (BLAS is fastest with the C−1 classes as the rows of a product: measured)
+            np.matmul(q_rows, rows, out=across)
+            np.copyto(across_t, across.transpose(2, 1, 0))
+            np.matmul(across_t, cols, out=down)
+            np.copyto(messages[:k], down.transpose(1, 2, 0))
+            spatial = cv2.sepFilter2D(q_padded.reshape(-1, w), -1, self._taps, self._taps,
+                                      borderType=cv2.BORDER_CONSTANT)
+            np.multiply(spatial.reshape(k, h + 2 * r, w)[:, r:r + h], inv_s, out=messages[k:])
+            _matmul_small(self._mix, messages.reshape(2 * k, h * w), pairwise)
+        return (pairwise + self._mix_bias[:, None]).reshape(c, h, w)
 
     def _prepare(self, unary: np.ndarray, rgb: np.ndarray, height: np.ndarray | None):
         self._check(unary, rgb, height)
         cfg = self.config
         f = cfg.downsample
         unary = np.asarray(unary, np.float32)
-        rgb_f = rgb.astype(np.float32)
-        unary_g = np.stack([_block_mean(p, f) for p in unary], axis=1)  # (h, C, w)
-        rgb_g = _block_mean(rgb_f, f)
+        unary_g = _planes_block_mean(unary, f)  # (C, h, w)
+        self._check_finite(unary, unary_g)
+        rgb_g = _block_mean(rgb.astype(np.float32), f)
         feats = rgb_g / np.float32(cfg.theta_beta)
         if cfg.use_height:
             height_g = _block_mean(np.asarray(height, np.float32), f)
@@ -241,68 +310,75 @@ class SeparableCRF:
         pairwise = self._grid_pairwise(unary_g, np.ascontiguousarray(feats, np.float32))
         return unary, rgb_g, pairwise
 
+    def _guided_coefficients(self, rgb_g: np.ndarray, pairwise: np.ndarray) -> np.ndarray:
+        """The colour-guided filter (He et al.) of −(P_c − P_last) on the grid, guide rgb_g
+        (h, w, 3) / 255: box-averaged coefficients (4, C−1, h, w) = (a_r, a_g, a_b, b), so the
+        filtered value at a pixel of colour I is a·I + b. pairwise: (C, h, w)."""
+        cfg = self.config
+        c, h, w = pairwise.shape
+        k = c - 1
+        r, eps = cfg.guide_radius_px, np.float32(cfg.guide_eps)
+        # one box filter for every first-order statistic: I (3), I_i·I_j (6), p (k), I_i·p (3k)
+        stats, inner = _padded_planes(9 + 4 * k, h, w, r)
+        guide = inner[:3]
+        np.multiply(rgb_g.transpose(2, 0, 1), np.float32(1.0 / 255.0), out=guide)
+        for n, (i, j) in enumerate(_PAIRS):
+            np.multiply(guide[i], guide[j], out=inner[3 + n])
+        p = inner[9:9 + k]
+        np.subtract(pairwise[-1], pairwise[:-1], out=p)
+        np.multiply(guide[:, None], p[None], out=inner[9 + k:].reshape(3, k, h, w))
+        mean = _box_padded(stats, r)
+        mean_i, mean_p = mean[:3], mean[9:9 + k]
+        corr_ip = mean[9 + k:].reshape(3, k, h, w)
+        # Σ + eps·I per grid cell as its 6 entries (s11, s12, s13, s22, s23, s33), inverted by
+        # the adjugate; all as stacked planes, a handful of array operations
+        sigma = mean[3:9] - mean_i[_PAIR_I] * mean_i[_PAIR_J]
+        sigma[_DIAGONAL] += eps
+        adjugate = sigma[_ADJ_A] * sigma[_ADJ_B] - sigma[_ADJ_C] * sigma[_ADJ_D]
+        inverse = adjugate / np.einsum("nhw,nhw->hw", sigma[:3], adjugate[:3])
+        inverse = inverse[_SYMMETRIC]  # (3, 3, h, w)
+        cov_ip = corr_ip - mean_i[:, None] * mean_p[None]  # (3, k, h, w)
+        coef, coef_inner = _padded_planes(4 * k, h, w, r)
+        a = coef_inner.reshape(4, k, h, w)
+        np.einsum("ijhw,jkhw->ikhw", inverse, cov_ip, out=a[:3])
+        np.subtract(mean_p, np.einsum("ikhw,ihw->khw", a[:3], mean_i), out=a[3])
+        return _box_padded(coef, r).reshape(4, k, h, w)
+
     def _full_resolution(self, unary: np.ndarray, rgb: np.ndarray, rgb_g: np.ndarray,
                          pairwise: np.ndarray, want_logits: bool):
         """Guided upsampling of −pairwise relative to the last class, + unary, → labels (+logits).
 
-        pairwise: (h, C, w) from ``_grid_pairwise``."""
-        cfg = self.config
+        pairwise: (C, h, w) from ``_grid_pairwise``."""
         c = unary.shape[0]
         full_h, full_w = unary.shape[1:]
-        # (h, w, C−1): −(P_c − P_last), channel-last for the multi-channel box filters
-        p = np.ascontiguousarray((pairwise[:, -1:] - pairwise[:, :-1]).transpose(0, 2, 1))
-        guide = rgb_g * np.float32(1.0 / 255.0)
-        r, eps = cfg.guide_radius_px, np.float32(cfg.guide_eps)
-        mean_i = _box(guide, r)
-        pairs = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
-        prods = np.stack([guide[..., i] * guide[..., j] for i, j in pairs], -1)
-        cov = _box(prods, r) - np.stack([mean_i[..., i] * mean_i[..., j] for i, j in pairs], -1)
-        s11, s12, s13, s22, s23, s33 = (cov[..., k] for k in range(6))
-        s11, s22, s33 = s11 + eps, s22 + eps, s33 + eps
-        c11, c12, c13 = s22 * s33 - s23 * s23, s13 * s23 - s12 * s33, s12 * s23 - s13 * s22
-        c22, c23, c33 = s11 * s33 - s13 * s13, s12 * s13 - s11 * s23, s11 * s22 - s12 * s12
-        inv_det = 1.0 / (s11 * c11 + s12 * c12 + s13 * c13)
-        inv = ((c11, c12, c13), (c12, c22, c23), (c13, c23, c33))
-        h, w, k = p.shape
-        mean_p = _box(p, r)
-        ip = _box((guide[..., :, None] * p[..., None, :]).reshape(h, w, 3 * k), r)
-        cov_ip = ip.reshape(h, w, 3, k) - mean_i[..., :, None] * mean_p[..., None, :]
-        # coefficient planes per class: (a_r, a_g, a_b, b), each box-averaged
-        coef = np.empty((h, w, k, 4), np.float32)
-        for i in range(3):
-            coef[..., i] = sum((inv[i][j] * inv_det)[..., None] * cov_ip[..., j, :] for j in range(3))
-        coef[..., 3] = mean_p - sum(coef[..., i] * mean_i[..., i:i + 1] for i in range(3))
-        coef = _box(coef.reshape(h, w, 4 * k), r).reshape(h, w, k, 4)
-        f = cfg.downsample
-        planes = np.ascontiguousarray(coef.transpose(2, 3, 0, 1))  # (C−1, 4, h, w)
-        rgb_planes = cv2.split(np.ascontiguousarray(rgb))
-        guide_full = [np.multiply(g, np.float32(1.0 / 255.0), dtype=np.float32) for g in rgb_planes]
+        coef = self._guided_coefficients(rgb_g, pairwise)
+        _, _, h, w = coef.shape
+        f = self.config.downsample
+        guide_full = [np.multiply(g, np.float32(1.0 / 255.0), dtype=np.float32)
+                      for g in cv2.split(np.ascontiguousarray(rgb))]
         logits = np.empty_like(unary) if want_logits else None
         if want_logits:
             logits[c - 1] = unary[c - 1]
         best = unary[c - 1].copy()
         labels = np.full((full_h, full_w), c - 1, np.uint8)
-        fill = np.empty((full_h, full_w), np.uint8)
-        term = np.empty((full_h, full_w), np.float32)
+        scratch = np.empty((full_h, full_w), np.float32)
         up = np.empty((h * f, w * f), np.float32)
+        up_view = up[:full_h, :full_w]
         for cls in range(c - 2, -1, -1):  # descending, so ties go to the lower index
             # score = a_r·R + a_g·G + a_b·B + b + unary, the coefficients bilinear from the grid
-            # (single-plane resizes + multiply/add beat a 4-channel resize + channel sum 2x).
-            score = np.empty((full_h, full_w), np.float32)
-            cv2.resize(planes[cls, 3], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
-            cv2.add(up[:full_h, :full_w], unary[cls], dst=score)
+            score = logits[cls] if want_logits else scratch
+            cv2.resize(coef[3, cls], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
+            cv2.add(up_view, unary[cls], dst=score)
             for i in range(3):
-                cv2.resize(planes[cls, i], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
-                cv2.add(score, cv2.multiply(up[:full_h, :full_w], guide_full[i], dst=term),
-                        dst=score)
-            if want_logits:
-                logits[cls] = score
-            # OpenCV element-wise calls: copyTo beats np.putmask by 10x here (measured at
-            # 960x540). ``>=``: ties go to the lower class index, as np.argmax's do.
-            wins = cv2.compare(score, best, cv2.CMP_GE)
+                cv2.resize(coef[i, cls], (w * f, h * f), dst=up, interpolation=cv2.INTER_LINEAR)
+                cv2.accumulateProduct(up_view, guide_full[i], score)
+            # Running argmax in OpenCV element-wise calls (np.argmax and np.putmask are several
+            # times slower): a pixel keeps its label unless score >= best (ties go to the lower
+            # class, as np.argmax's do); max(lose, cls) is 255 or cls, and every label so far
+            # is > cls.
+            lose = cv2.compare(score, best, cv2.CMP_LT)
+            cv2.min(labels, cv2.max(lose, cls), dst=labels)
             cv2.max(best, score, dst=best)
-            fill[:] = cls
-            cv2.copyTo(fill, wins, labels)
         return labels, logits
 
     def refine_labels(self, unary: np.ndarray, rgb: np.ndarray,
@@ -319,5 +395,34 @@ class SeparableCRF:
         constant added to every class (softmax and argmax are unchanged by it)."""
         unary, rgb_g, pairwise = self._prepare(unary, rgb, height)
         if self.config.downsample == 1:
-            return unary - pairwise.transpose(1, 0, 2)
+            return unary - pairwise
         return self._full_resolution(unary, rgb, rgb_g, pairwise, want_logits=True)[1]
+
+
+_PAIRS = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+_PAIR_I, _PAIR_J = (np.array(ix) for ix in zip(*_PAIRS))
+_DIAGONAL = np.array([0, 3, 5])
+# adjugate entry (c11, c12, c13, c22, c23, c33) = sigma[A]·sigma[B] − sigma[C]·sigma[D] with
+# sigma = (s11, s12, s13, s22, s23, s33): c11 = s22·s33 − s23², c12 = s13·s23 − s12·s33, …
+_ADJ_A, _ADJ_B, _ADJ_C, _ADJ_D = (np.array(ix) for ix in zip(
+    (3, 5, 4, 4), (2, 4, 1, 5), (1, 4, 2, 3), (0, 5, 2, 2), (1, 2, 0, 4), (0, 3, 1, 1)))
+_SYMMETRIC = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
+
+
+def _padded_planes(n: int, h: int, w: int, radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """An (n, h + 2·radius, w) float32 buffer and its (n, h, w) interior, to fill for
+    ``_box_padded``."""
+    buffer = np.empty((n, h + 2 * radius, w), np.float32)
+    return buffer, buffer[:, radius:radius + h]
+
+
+def _box_padded(buffer: np.ndarray, radius: int) -> np.ndarray:
+    """The (2r+1)² box mean (replicated borders) of every plane of a ``_padded_planes``
+    buffer whose interior is filled: (n, h, w). The planes are stacked as one tall image, each
+    with r replicated rows above and below, so one OpenCV call filters them all."""
+    n, tall, w = buffer.shape
+    r = radius
+    h = tall - 2 * r
+    buffer[:, :r] = buffer[:, r:r + 1]
+    buffer[:, r + h:] = buffer[:, r + h - 1:r + h]
+    return _box(buffer.reshape(n * tall, w), r).reshape(n, tall, w)[:, r:r + h]
