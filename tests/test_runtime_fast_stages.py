@@ -18,7 +18,7 @@ from edgeseg.robot.segment import onnx_segmenter
 from edgeseg.runtime import RuntimeConfig, find_objects
 from edgeseg.runtime.objects import OBJECT_CLASSES, ground_frame
 from edgeseg.runtime.result import SegmentationResult
-from edgeseg.runtime.upsample import SIGMA_CELLS, _boundary_pixels, upsample_labels
+from edgeseg.runtime.upsample import SIGMA_CELLS, upsample_labels
 
 DATA = Path(__file__).parent / "data"
 CLASSES = ("ground", "pallet", "person", "forklift", "marker", "void")
@@ -70,15 +70,26 @@ def test_guided_upsampling_matches_the_per_pixel_oracle(small, big) -> None:
     np.testing.assert_array_equal(got, expected)
 
 
-def test_boundary_pixels_from_cells_equal_the_full_size_mask() -> None:
-    rng = np.random.default_rng(3)
-    edge = rng.random((9, 14)) < 0.3
-    for size in ((27, 42), (18, 56), (9, 14)):
-        ys, xs = _boundary_pixels(edge, size)
-        mask = cv2.resize(edge.view(np.uint8), size[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
-        ey, ex = np.nonzero(mask)
-        np.testing.assert_array_equal(ys, ey)
-        np.testing.assert_array_equal(xs, ex)
+@pytest.mark.parametrize("small,big,sigma_color", [((10, 14), (20, 42), 13.0), ((9, 11), (36, 44), 30.0),
+                                                   ((9, 11), (27, 33), 0.5), ((7, 9), (20, 25), 13.0)])
+def test_guided_upsampling_matches_the_oracle_at_junctions_and_borders(small, big, sigma_color) -> None:
+    """Every cell its own random label of 7 (junctions of up to 9 labels, every border cell a
+    boundary), colours loosely following them; sigma 0.5 floors every weight, so the nearest
+    label's tie-break decides; (20, 25) from (7, 9) is a non-integer factor."""
+    rng = np.random.default_rng(sum(big))
+    labels = rng.integers(0, 7, small, dtype=np.uint8)
+    palette = rng.integers(0, 256, (7, 3))
+    truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    rgb = np.clip(palette[truth] + rng.normal(0, 25, big + (3,)), 0, 255).astype(np.uint8)
+    rgb_small = cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=sigma_color)
+    expected = _vote_oracle(labels, rgb, rgb_small, sigma_color)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    if sigma_color < 1:
+        np.testing.assert_array_equal(expected, nearest)
+    else:
+        assert np.mean(expected != nearest) > 0.005
+    np.testing.assert_array_equal(got, expected)
 
 
 def _objects_oracle(labels: np.ndarray, points: np.ndarray, plane, min_pixels: int) -> list[dict]:
