@@ -92,6 +92,40 @@ def test_guided_upsampling_matches_the_oracle_at_junctions_and_borders(small, bi
     np.testing.assert_array_equal(got, expected)
 
 
+def _vote_oracle_vectorised(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
+                            sigma_color: float) -> np.ndarray:
+    """``_vote_oracle`` for all pixels at once in float64 (votes per label by np.add.at)."""
+    h, w = labels.shape
+    big_h, big_w = rgb.shape[:2]
+    y, x = np.mgrid[0:big_h, 0:big_w]
+    cy, cx = (y + 0.5) * h / big_h - 0.5, (x + 0.5) * w / big_w - 0.5
+    ny, nx = np.minimum(((y + 0.5) * h / big_h).astype(int), h - 1), np.minimum(
+        ((x + 0.5) * w / big_w).astype(int), w - 1)
+    iy, ix = np.rint(cy.astype(np.float32)).astype(int), np.rint(cx.astype(np.float32)).astype(int)
+    votes = np.zeros((big_h, big_w, 256))
+    np.add.at(votes, (y, x, labels[ny, nx]), 1e-30)
+    for qy in (np.maximum(iy - 1, 0), iy, np.minimum(iy + 1, h - 1)):
+        for qx in (np.maximum(ix - 1, 0), ix, np.minimum(ix + 1, w - 1)):
+            colour = np.sum((rgb.astype(float) - rgb_small[qy, qx]) ** 2, axis=-1)
+            space = (qy - cy) ** 2 + (qx - cx) ** 2
+            weight = np.exp(np.maximum(-colour / (2 * sigma_color**2) - space / (2 * SIGMA_CELLS**2), -80))
+            np.add.at(votes, (y, x, labels[qy, qx]), weight)
+    kernel = np.ones((3, 3), np.uint8)
+    near = cv2.dilate(labels, kernel)[ny, nx] == cv2.erode(labels, kernel)[ny, nx]
+    return np.where(near, labels[ny, nx], votes.argmax(-1)).astype(np.uint8)
+
+
+def test_guided_upsampling_matches_the_oracle_on_many_boundary_cells() -> None:
+    """9,000 boundary cells (every cell its own random label): index arithmetic past 2^15."""
+    rng = np.random.default_rng(11)
+    labels = rng.integers(0, 6, (300, 30), dtype=np.uint8)
+    rgb = rng.integers(0, 256, (600, 60, 3), dtype=np.uint8)
+    rgb_small = cv2.resize(rgb, (30, 300), interpolation=cv2.INTER_AREA)
+    got = upsample_labels(labels, (600, 60), rgb=rgb, rgb_small=rgb_small, sigma_color=40.0)
+    expected = _vote_oracle_vectorised(labels, rgb, rgb_small, 40.0)
+    assert np.mean(got == expected) > 0.9999  # float32 against float64: ties may differ
+
+
 def _objects_oracle(labels: np.ndarray, points: np.ndarray, plane, min_pixels: int) -> list[dict]:
     """scipy.ndimage's 8-connected components and numpy statistics over each whole region."""
     from scipy import ndimage

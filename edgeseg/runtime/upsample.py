@@ -107,7 +107,7 @@ def _vote(labels: np.ndarray, rgb_small: np.ndarray, rgb: np.ndarray, at: np.nda
     key = labels.ravel()[neighbours].astype(np.int16) * 16
     key += np.arange(9, dtype=np.int16)[:, None]
     key = np.sort(key.T, axis=1).T  # (9, G), ascending per group
-    slot = key & 15  # row-major index in the 3x3 neighbourhood
+    slot = (key & 15).astype(np.intp)  # row-major index in the 3x3 neighbourhood
     neighbour_labels = key >> 4
     neighbours = neighbours[slot, np.arange(g)]
     inv_space = -0.5 / SIGMA_CELLS**2
