@@ -30,7 +30,8 @@ def test_segment_writes_every_output_for_a_dataset_and_a_depth_image(tmp_path, c
     report = json.loads((out / "segment.json").read_text())
     names = [f["frame"] for f in report["frames"]]
     assert len(names) == 7 and names[-1] == "depth"
-    assert report["crf"] == "stage" and report["crf_iterations"] == 10
+    # the trained unroll length (5), not the file's iterations_infer (10): docs/runtime.md
+    assert report["crf"] == "stage" and report["crf_iterations"] == 5
     assert set(report["stages_ms"]) == {"scale", "preprocess", "infer", "crf", "upsample", "total"}
     labels = cv2.imread(str(out / "labels" / "000000.png"), cv2.IMREAD_UNCHANGED)
     truth = cv2.imread(str(DATA / "label" / "000000.png"), cv2.IMREAD_UNCHANGED)

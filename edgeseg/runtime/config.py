@@ -29,8 +29,9 @@ class RuntimeConfig:
     threads: intra-op threads of the engine (None: the engine's default, all cores).
     precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the
         engine). ONNX Runtime runs the graph as stored (INT8 QDQ files as INT8 on both).
-    crf_iterations: mean-field iterations of the CRF stage (None: the model's trained
-        ``iterations_infer``; 0 skips the stage). Ignored when the CRF is inside the graph.
+    crf_iterations: mean-field iterations of the CRF stage (None: the iterations the model's
+        CRF was trained with, ``iterations_train``, at most its ``iterations_infer``: 5 for
+        the bundled model; 0 skips the stage). Ignored when the CRF is inside the graph.
     scale_to_model: the scale stage: resize each frame to the pixel scale the net was trained
         at (focal length of the metadata's ``train_camera`` vs the frame's intrinsics).
     zoom: run the net at ``zoom`` times the training scale (1.0: exactly it). Larger costs

@@ -128,12 +128,16 @@ class Segmenter:
 
     @property
     def crf_iterations(self) -> int:
-        """Mean-field iterations the CRF stage runs (0: no CRF stage)."""
+        """Mean-field iterations the CRF stage runs (0: no CRF stage). By default the unroll
+        length the CRF-RNN was trained with, at most the file's ``iterations_infer``: for
+        the bundled model 5 of 10, whose labels score the same mIU within 0.0002 on the
+        960x540 test set for half the CRF time (docs/runtime.md, "CRF iterations")."""
         if self.crf_placement != "stage" or self.config.crf_iterations == 0:
             return 0
         if self.config.crf_iterations is not None:
             return self.config.crf_iterations
-        return self.metadata.crf.config.iterations_infer
+        trained = self.metadata.crf.config
+        return min(trained.iterations_train, trained.iterations_infer)
 
     def _check_graph(self) -> None:
         engine = self.engine
