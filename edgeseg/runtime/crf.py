@@ -9,7 +9,7 @@ test holds it to the torch layer. Only ``bilateral: separable`` is implemented h
 exact O(N²) kernel is a test oracle, not a runtime path).
 
 Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md, docs/runtime.md): the
-grid state is planar (classes, rows, columns) in preallocated float32 buffers. Both filters
+grid state is planar (classes, rows, columns) in float32 buffers allocated once per frame. Both filters
 are normalised averages, so the last class's message is 1 − Σ of the others': C−1 classes are
 filtered and the last column of the (C, 2(C−1)) matrix that folds kernel weights and the
 compatibility becomes a constant folded into the unary. Each bilateral pass is one batched
