@@ -120,20 +120,25 @@ def assert_learned(model: Path, data: Path) -> None:
     assert accuracy > majority + 0.1, f"the tiny net learned nothing: {accuracy:.3f} vs {majority:.3f}"
 
 
+def _all_variants(data: Path, finetune_steps: int) -> ExportOptions:
+    """Every variant of the tiny net, small and fast: QAT always, no OpenVINO, no onnxslim
+    (half the time; the CLI test covers it), channel_multiple 1 (the MAC test below counts
+    exact halves)."""
+    return ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
+                         prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
+                         calib_frames=6, finetune_steps=finetune_steps, data_dir=data,
+                         eval_frames=3, parity_frames=2, latency_sizes=SIZES, repeats=1,
+                         openvino=False, channel_multiple=1,
+                         compress_overrides=("compress.qat_above_points=-1",), simplify=False)
+
+
 @pytest.fixture(scope="module")
 def exported(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
     """Every variant of the tiny net in one folder, and its manifest. No fine-tuning, so every
     compressed variant has a torch reference the tests rebuild independently."""
     model, data = tiny_trained
     out = tmp_path_factory.mktemp("variants") / "export"
-    options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
-                            prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
-                            calib_frames=6, finetune_steps=0, data_dir=data, eval_frames=3,
-                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
-                            channel_multiple=1,  # the MAC test below counts exact halves
-                            compress_overrides=("compress.qat_above_points=-1",),  # QAT always
-                            simplify=False)  # onnxslim is half the time; the CLI test covers it
-    manifest = export_folder(model, out, options, log=lambda _: None)
+    manifest = export_folder(model, out, _all_variants(data, finetune_steps=0), log=lambda _: None)
     return out, manifest
 
 
@@ -143,13 +148,7 @@ def exported_finetuned(tiny_trained, tmp_path_factory) -> tuple[Path, dict]:
     manifest's fine-tuning curves, teacher cache and QAT rows."""
     model, data = tiny_trained
     out = tmp_path_factory.mktemp("variants_ft") / "export"
-    options = ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
-                            prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
-                            calib_frames=6, finetune_steps=2, data_dir=data, eval_frames=3,
-                            parity_frames=2, latency_sizes=SIZES, repeats=1, openvino=False,
-                            channel_multiple=1, compress_overrides=("compress.qat_above_points=-1",),
-                            simplify=False)
-    manifest = export_folder(model, out, options, log=lambda _: None)
+    manifest = export_folder(model, out, _all_variants(data, finetune_steps=2), log=lambda _: None)
     return out, manifest
 
 
