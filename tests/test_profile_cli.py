@@ -53,6 +53,21 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
     assert (out / "stages.png").stat().st_size > 1000
 
 
+def test_profile_runs_the_crf_iterations_the_runtime_runs_by_default(tmp_path, capsys):
+    """Without --crf-iters the profile times what `edgeseg segment` runs: the CRF-RNN's
+    training unroll, at most the file's inference iterations (read here from the file's own
+    metadata: 5 trained, 10 for inference in the bundled model)."""
+    graph = onnx.load(str(default_model_path("runtime")), load_external_data=False)
+    crf = json.loads(next(p.value for p in graph.metadata_props if p.key == METADATA_KEY))["crf"]
+    expected = min(crf["config"]["iterations_train"], crf["config"]["iterations_infer"])
+    assert expected != 10  # else the old fixed default of 10 would pass too
+    out = tmp_path / "p"
+    assert main(["profile", "--out", str(out), "--resolution", "320x180", "--frames", "1",
+                 "--warmup", "0", "--threads", "1", "--engine", "onnxruntime",
+                 "--no-baselines"]) == 0, capsys.readouterr().err
+    assert json.loads((out / "profile.json").read_text())["crf_iterations"] == expected
+
+
 def test_pareto_flags_on_a_hand_made_front():
     # (latency ms, mIU): a and b are the front; c is slower and worse than a; d ties b's
     # latency with less mIU; e equals a (neither beats the other); f ties b's mIU, slower.

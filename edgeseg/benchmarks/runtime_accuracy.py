@@ -36,13 +36,14 @@ def model_files(path: str | Path) -> list[Path]:
 
 
 def profile_accuracy(models: Sequence[Path], data: str | Path, *, split: str | None = "test",
-                     crf_iterations: Sequence[int] = (0, 10), threads: int | None = 2,
+                     crf_iterations: Sequence[int | None] = (0, None), threads: int | None = 2,
                      engine: str = "auto", max_frames: int = 0, zoom: float = 1.0,
                      progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """mIU, trimap mIU and p50 latency of every model × CRF setting on a labelled dataset.
 
-    Models with the CRF as a stage get one row per ``crf_iterations`` entry (0 = CRF off);
-    others one row. Frames are used at their own size (labels compared at that size); the
+    Models with the CRF as a stage get one row per ``crf_iterations`` entry (0 = CRF off,
+    None = the model's own iterations, as the runtime runs it); others one row. Frames are
+    used at their own size (labels compared at that size); the
     trimap band is 20 px wide (thesis § 4.2.1).
     """
     from edgeseg.data.reader import DatasetReader

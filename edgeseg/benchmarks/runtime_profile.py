@@ -184,7 +184,7 @@ def baselines(model: Path, frame: Frame, *, threads: int | None, crf_iterations:
 
 
 def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 540),
-                    frames: int = 100, warmup: int = 10, crf_iterations: int | None = 10,
+                    frames: int = 100, warmup: int = 10, crf_iterations: int | None = None,
                     threads: int | None = 2, engine: str = "auto", precision: str = "auto",
                     data: str | Path | None = None, with_baselines: bool = True,
                     checkpoint: str | Path | None = None, zoom: float = 1.0,
@@ -373,7 +373,7 @@ def has_matplotlib() -> bool:
 
 
 def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540),
-                   frames: int = 300, warmup: int = 10, crf_iterations: int | None = 10,
+                   frames: int = 300, warmup: int = 10, crf_iterations: int | None = None,
                    threads: int | None = 2, engine: str = "auto", precision: str = "auto",
                    data: str | Path | None = None, zoom: float = 1.0, queue_size: int = 1,
                    check_frames: int = 16, progress: Callable[[int], None] | None = None

@@ -29,8 +29,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="synthetic frame size (default 960x540, the thesis's)")
     p.add_argument("--frames", type=int, default=100, help="timed frames (default 100)")
     p.add_argument("--warmup", type=int, default=10, help="untimed frames first (default 10)")
-    p.add_argument("--crf-iters", default="10",
-                   help="CRF stage iterations (default 10); with --accuracy a list, e.g. 0,5,10")
+    p.add_argument("--crf-iters", default=None,
+                   help="CRF stage iterations (default: the model's, as `edgeseg segment` runs "
+                        "it); with --accuracy a list, e.g. 0,5,10 (default: 0 and the model's)")
     p.add_argument("--threads", type=int, default=2, help="engine threads (default 2)")
     p.add_argument("--engine", choices=("auto", "onnxruntime", "openvino"), default="auto")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
@@ -76,14 +77,16 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.pretrained import default_model_path
 
     model = args.model or default_model_path("runtime")
-    iterations = [int(v) for v in parse_floats(args.crf_iters, len(args.crf_iters.split(",")),
-                                               "--crf-iters")]
+    # None: the model's own iterations (Segmenter.crf_iterations), what the runtime runs.
+    iterations: list[int | None] = [None] if args.crf_iters is None else [
+        int(v) for v in parse_floats(args.crf_iters, len(args.crf_iters.split(",")), "--crf-iters")]
     if args.accuracy:
         if args.data is None:
             raise InputError("--accuracy: expected --data DIR (a labelled dataset), got none")
         files = ra.model_files(model)
         prepare_out_dir(args.out, args.overwrite)
-        report = ra.profile_accuracy(files, args.data, split=args.split, crf_iterations=iterations,
+        settings = [0, None] if args.crf_iters is None else iterations
+        report = ra.profile_accuracy(files, args.data, split=args.split, crf_iterations=settings,
                                      threads=args.threads, engine=args.engine,
                                      max_frames=args.max_frames, zoom=args.zoom, progress=print)
         ra.write_accuracy(args.out, report)

@@ -8,10 +8,18 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
+import time
 from collections.abc import Iterator
 from typing import Any
 
 from edgeseg.errors import InputError
+
+# Ray Client's proxy starts one server per driver; that start can fail transiently
+# ("ConnectionAbortedError: Initialization failure from server", a start-up race inside Ray,
+# seen in 1 of 3 clean CI runs). A new connection gets a new server, so ray:// retries.
+CLIENT_ATTEMPTS = 3
+CLIENT_RETRY_WAIT_S = 2.0
+log = logging.getLogger(__name__)
 
 CLUSTER_HELP = ("local (start a Ray cluster on this machine), auto (the running cluster: "
                 "RAY_ADDRESS or `ray start` here), ray://HOST:PORT (Ray Client) or HOST:PORT "
@@ -58,13 +66,32 @@ def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[tuple[A
             raise InputError(f"--workers: expected it only with --cluster local (an existing "
                              f"cluster has its own workers), got --cluster {cluster}")
         options["address"] = cluster
-    try:
-        ray.init(**options)
-    except (ConnectionError, RuntimeError, ValueError) as err:
-        raise InputError(f"--cluster {cluster}: expected a reachable Ray cluster, got "
-                         f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-                         ) from None
+    attempts = CLIENT_ATTEMPTS if cluster.startswith("ray://") else 1
+    for attempt in range(1, attempts + 1):
+        try:
+            ray.init(**options)
+            break
+        except ConnectionAbortedError as err:  # the client server did not start: a new one may
+            ray.shutdown()  # drop the half-made client connection before the next try
+            if attempt == attempts:
+                raise _unreachable(cluster, err, attempts) from None
+            log.warning("--cluster %s: the Ray Client server did not start (%s); attempt %d of "
+                        "%d in %.0f s", cluster, _first_line(err), attempt + 1, attempts,
+                        CLIENT_RETRY_WAIT_S)
+            time.sleep(CLIENT_RETRY_WAIT_S)
+        except (ConnectionError, RuntimeError, ValueError) as err:
+            raise _unreachable(cluster, err, attempt) from None
     try:
         yield ray, True
     finally:
         ray.shutdown()
+
+
+def _first_line(err: BaseException) -> str:
+    return str(err).splitlines()[0] if str(err) else ""
+
+
+def _unreachable(cluster: str, err: BaseException, attempts: int) -> InputError:
+    tries = f" ({attempts} attempts)" if attempts > 1 else ""
+    return InputError(f"--cluster {cluster}: expected a reachable Ray cluster, got "
+                      f"{type(err).__name__}: {_first_line(err)}{tries}")
