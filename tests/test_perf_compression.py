@@ -52,6 +52,10 @@ def bench(tmp_path_factory) -> tuple[Path, dict]:
         calib_dir=data, calib_frames=32, finetune_steps=steps, data_dir=data, eval_split="test",
         eval_frames=40, latency_sizes=((320, 180),), threads=1,
         repeats=_env_int("EDGESEG_BENCH_REPEATS", 9), openvino=True, progress=True,
+        # The bundled checkpoint's profile predates the patience of 8 (it carries 3, which
+        # stopped the last structured round after 200 of 668 steps on a noisy 20-frame
+        # validation loss: docs/export.md, "Stopping").
+        compress_overrides=("compress.patience=8",),
         extra_export_options={"crf": "stage"},
         command=f"make bench (tests/test_perf_compression.py, EDGESEG_BENCH_STEPS={steps})")
     manifest = export_folder(CHECKPOINT, out, options, overwrite=True, log=print)

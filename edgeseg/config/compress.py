@@ -44,7 +44,7 @@ class CompressConfig:
     distill_weight: float = 0.5
     validate_every: int = 25
     val_frames: int = 20
-    patience: int = 3
+    patience: int = 8
     min_improvement: float = 0.002
     structured_rounds: int = 3
     channel_multiple: int = 16
