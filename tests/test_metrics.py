@@ -3,6 +3,7 @@ import pytest
 
 from edgeseg.errors import InputError
 from edgeseg.evaluation.metrics import (
+    DEFAULT_TRIMAP_WIDTHS_PX,
     ConfusionAccumulator,
     confusion_matrix,
     scores_from_confusion,
@@ -131,3 +132,73 @@ def test_out_of_range_predictions_and_labels_are_input_errors():
         confusion_matrix(labels, np.array([[0, 1], [3, 0]], np.uint8), 3)  # one past the end
     with pytest.raises(InputError, match=r"expected labels in 0…1 or 255, got \[2\]"):
         confusion_matrix(labels, np.zeros((2, 2), np.uint8), 2)
+
+
+def test_per_class_false_positive_rates_and_a_single_pixel_class_by_hand():
+    # 2 x 4 map, classes a, b, c. Truth a a a b / a a a a (b occurs in one pixel only);
+    # predicted a b a b / a a c a. FPR_i = FP_i / (N - t_i): a: 0/1, b: 1/7, c: 1/8.
+    labels = np.array([[0, 0, 0, 1], [0, 0, 0, 0]], np.uint8)
+    guess = np.array([[0, 1, 0, 1], [0, 0, 2, 0]], np.uint8)
+    scores = scores_from_confusion(confusion_matrix(labels, guess, 3), ("a", "b", "c"))
+    per = scores["per_class"]
+    assert [per[n]["FPR"] for n in "abc"] == pytest.approx([0.0, 1 / 7, 1 / 8])
+    assert per["b"]["PA"] == 1.0 and per["b"]["pixels"] == 1  # one pixel is present
+    assert scores["mPA"] == pytest.approx((5 / 7 + 1.0) / 2)
+    # One class everywhere, predicted right: no negatives, so its FPR is undefined (None).
+    alone = scores_from_confusion(confusion_matrix(np.zeros((2, 2), np.uint8),
+                                                   np.zeros((2, 2), np.uint8), 3), ("a", "b", "c"))
+    assert alone["per_class"]["a"]["FPR"] is None and alone["per_class"]["b"]["FPR"] == 0.0
+
+
+def test_trimap_band_across_a_horizontal_boundary():
+    # The boundary between rows 19 and 20: a 10 px band covers rows 15…24, every column.
+    labels = np.zeros((40, 30), np.uint8)
+    labels[20:, :] = 1
+    band = trimap_band(labels, 10)
+    rows = np.flatnonzero(band.any(axis=1))
+    assert rows.tolist() == list(range(15, 25)) and band[rows].all()
+
+
+def test_a_negative_ignore_index_as_torch_uses_it():
+    # int64 labels with ignore_index -100 (torch's cross-entropy default): those pixels are
+    # dropped, every other one counted (scikit-learn on the kept pixels is the reference).
+    labels, predictions = _random_maps(7)
+    labels = labels.astype(np.int64)
+    labels[labels == 255] = -100
+    keep = labels != -100
+    expected = sklearn_metrics.confusion_matrix(labels[keep], predictions[keep], labels=range(6))
+    np.testing.assert_array_equal(confusion_matrix(labels, predictions, 6, ignore_index=-100),
+                                  expected)
+
+
+def test_labels_above_a_small_ignore_index_are_errors_not_ignored():
+    # ignore_index 5 with five classes 0…4: a 7 is a bad label, not an ignored pixel.
+    with pytest.raises(InputError, match=r"expected labels in 0…4 or 5, got \[7\]"):
+        confusion_matrix(np.array([[0, 7]], np.uint8), np.array([[0, 0]], np.uint8), 5,
+                         ignore_index=5)
+
+
+@pytest.mark.parametrize("shape", [(2, 1), (1, 2), (2, 3), (3, 2)])
+def test_a_mask_of_another_shape_is_an_error_not_broadcast(shape):
+    labels = np.zeros((2, 2), np.uint8)
+    with pytest.raises(InputError, match=r"expected a mask of shape \(2, 2\)"):
+        confusion_matrix(labels, labels, 2, mask=np.ones(shape, bool))
+
+
+@pytest.mark.parametrize("names", [("a", "b"), ("a", "b", "c", "d")])
+def test_a_confusion_matrix_of_another_class_count_is_an_error(names):
+    with pytest.raises(InputError, match=f"square confusion matrix of {len(names)} classes"):
+        scores_from_confusion(np.eye(3, dtype=np.int64), names)
+
+
+def test_predictions_far_past_the_last_class_are_errors():
+    labels = np.zeros((1, 2), np.uint8)
+    with pytest.raises(InputError, match="got values up to 9"):
+        confusion_matrix(labels, np.array([[0, 9]], np.uint8), 3)
+
+
+def test_default_trimap_curve_is_the_documented_one():
+    # docs/usage.md (`edgeseg eval`): bands of 2, 5, 10, 20, 40 and 80 px, 20 px the thesis's.
+    assert DEFAULT_TRIMAP_WIDTHS_PX == (2, 5, 10, 20, 40, 80)
+    scores = ConfusionAccumulator(NAMES).scores()
+    assert list(scores["trimap"]) == ["2", "5", "10", "20", "40", "80"]

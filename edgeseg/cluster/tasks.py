@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from edgeseg.errors import EdgesegError
+from edgeseg.evaluation.metrics import DEFAULT_TRIMAP_WIDTHS_PX
 
 # (kind, model path, mtime ns, size, options...) → the loaded model, per worker process.
 _MODELS: dict[tuple[Any, ...], Any] = {}
@@ -245,7 +246,7 @@ class EvalSettings:
     device: str = "cpu"
     threads: int | None = None
     without_crf: bool = False
-    trimap_widths_px: tuple[float, ...] = (2, 5, 10, 20, 40, 80)
+    trimap_widths_px: tuple[float, ...] = DEFAULT_TRIMAP_WIDTHS_PX
     trimap_width_px: float = 20.0
     overlay_frames: int = 4
     fallback_plane: tuple[float, float, float, float] | None = None

@@ -28,6 +28,10 @@ import numpy as np
 
 from edgeseg.errors import InputError, describe_array
 
+# The accuracy-over-band-width curve of Kohli et al. around the thesis's one width, 20 px
+# (thesis § 4.2.1): the trimap widths `edgeseg eval` reports by default.
+DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
+
 
 def confusion_matrix(labels: np.ndarray, predictions: np.ndarray, num_classes: int,
                      ignore_index: int = 255, mask: np.ndarray | None = None) -> np.ndarray:
@@ -124,7 +128,7 @@ class ConfusionAccumulator:
     """Sums confusion matrices over frames: whole images and trimap bands of several widths."""
 
     def __init__(self, class_names: Sequence[str], ignore_index: int = 255,
-                 trimap_widths_px: Sequence[float] = (5, 10, 20, 40, 80)) -> None:
+                 trimap_widths_px: Sequence[float] = DEFAULT_TRIMAP_WIDTHS_PX) -> None:
         self.class_names = tuple(class_names)
         self.ignore_index = ignore_index
         self.widths = tuple(float(w) for w in trimap_widths_px)

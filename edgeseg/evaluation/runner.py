@@ -13,7 +13,11 @@ import numpy as np
 from edgeseg.config.schema import GroundConfig
 from edgeseg.data.reader import DatasetReader
 from edgeseg.errors import EdgesegError, InputError, NoValidDepthError, PlaneNotFoundError
-from edgeseg.evaluation.metrics import ConfusionAccumulator, scores_from_confusion
+from edgeseg.evaluation.metrics import (
+    DEFAULT_TRIMAP_WIDTHS_PX,
+    ConfusionAccumulator,
+    scores_from_confusion,
+)
 from edgeseg.evaluation.predictors import Predictor
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import mask_invalid_points
@@ -21,8 +25,6 @@ from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.ground_plane import check_plane_prior, fit_ground_plane
 from edgeseg.reports.progress import progress as progress_bar
 from edgeseg.reports.visualize import colorize_labels, side_by_side
-
-DEFAULT_TRIMAP_WIDTHS_PX = (2, 5, 10, 20, 40, 80)
 
 
 @dataclass
