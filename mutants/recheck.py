@@ -8,7 +8,8 @@ applies and is reported as such), runs the set's test command, and restores the 
 survivor ends up as one of:
 
 - KILLED: a test now fails under the mutant (the first failing test is named);
-- EQUIVALENT: listed in ``mutants/equivalent.toml`` with the reason no test can tell it apart;
+- EQUIVALENT: listed in ``mutants/equivalent/SET.toml`` with the reason no test can tell it
+  apart (``[[equivalent]]`` tables: module, before, after, reason);
 - SURVIVED: still uncaught — a missing test;
 - GONE: the mutated line no longer exists in the code (the code changed since the run).
 
@@ -72,8 +73,10 @@ def survivors(session: Path) -> list[Survivor]:
     return found
 
 
-def equivalents(path: Path = HERE / "equivalent.toml") -> dict[str, str]:
-    """``key → reason`` of the mutants judged equivalent (``[[equivalent]]`` tables)."""
+def equivalents(name: str) -> dict[str, str]:
+    """``key → reason`` of set ``name``'s mutants judged equivalent (``[[equivalent]]`` tables
+    of ``mutants/equivalent/NAME.toml``; before/after: the stripped lines of the diff)."""
+    path = HERE / "equivalent" / f"{name}.toml"
     if not path.is_file():
         return {}
     entries = tomllib.loads(path.read_text()).get("equivalent", [])
@@ -120,7 +123,7 @@ def recheck_set(name: str) -> dict[str, int]:
     session = OUT / f"{name}.sqlite"
     if not session.is_file():
         raise SystemExit(f"recheck: expected {session} (run `mutants/run.py {name}` first), got none")
-    known = equivalents()
+    known = equivalents(name)
     counts = {"KILLED": 0, "EQUIVALENT": 0, "SURVIVED": 0, "GONE": 0}
     lines = []
     for survivor in survivors(session):
