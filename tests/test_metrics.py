@@ -202,3 +202,62 @@ def test_default_trimap_curve_is_the_documented_one():
     assert DEFAULT_TRIMAP_WIDTHS_PX == (2, 5, 10, 20, 40, 80)
     scores = ConfusionAccumulator(NAMES).scores()
     assert list(scores["trimap"]) == ["2", "5", "10", "20", "40", "80"]
+
+
+def test_negative_labels_and_predictions_are_errors():
+    # int label maps can hold negatives; -1 is neither a class nor the ignore label 255.
+    labels = np.array([[0, -1, 1]], np.int64)
+    with pytest.raises(InputError, match=r"expected labels in 0…2 or 255, got \[-1\]"):
+        confusion_matrix(labels, np.zeros((1, 3), np.int64), 3)
+    with pytest.raises(InputError, match=r"expected predictions in 0…2"):
+        confusion_matrix(np.zeros((1, 3), np.int64), np.array([[0, -1, 1]], np.int64), 3)
+
+
+def test_bad_label_message_lists_the_first_ten_bad_values():
+    labels = np.arange(6, 18, dtype=np.int64)[None]  # 12 distinct bad labels
+    with pytest.raises(InputError, match=r"got \[6, 7, 8, 9, 10, 11, 12, 13, 14, 15\]$"):
+        confusion_matrix(labels, np.zeros_like(labels), 6)
+
+
+def test_labels_and_predictions_of_another_shape_either_way():
+    for a, b in (((2, 3), (2, 2)), ((2, 2), (2, 3)), ((3, 2), (2, 2))):
+        with pytest.raises(InputError, match="one shape"):
+            confusion_matrix(np.zeros(a, np.uint8), np.zeros(b, np.uint8), 2)
+
+
+@pytest.mark.parametrize("shape", [(3,), (3, 2), (2, 3), (3, 3, 3)])
+def test_a_confusion_of_the_wrong_rank_or_not_square_is_an_error(shape):
+    with pytest.raises(InputError, match="square confusion matrix of 3 classes"):
+        scores_from_confusion(np.ones(shape, np.int64), ("a", "b", "c"))
+
+
+@pytest.mark.parametrize("shape", [(8,), (2, 8, 8)])
+def test_trimap_band_needs_a_label_map(shape):
+    with pytest.raises(InputError, match=r"expected a label map \(H, W\)"):
+        trimap_band(np.zeros(shape, np.uint8), 10)
+
+
+def test_trimap_band_across_descending_boundaries_and_its_narrowest_width():
+    # Labels falling across the boundary (1 then 0) in both directions: the same bands.
+    across = np.ones((30, 40), np.uint8)
+    across[:, 20:] = 0
+    down = np.ones((40, 30), np.uint8)
+    down[20:, :] = 0
+    assert np.flatnonzero(trimap_band(across, 10)[0]).tolist() == list(range(15, 25))
+    assert np.flatnonzero(trimap_band(down, 10)[:, 0]).tolist() == list(range(15, 25))
+    # A 1 px band is the two pixels beside the boundary line, each 0.5 px from it.
+    assert np.flatnonzero(trimap_band(across, 1)[0]).tolist() == [19, 20]
+    for bad in (0, -1, 0.0):
+        with pytest.raises(InputError, match="positive band width"):
+            trimap_band(across, bad)
+
+
+@pytest.mark.parametrize("other", [dict(names=("a", "b"), ignore=255, widths=(1,)),
+                                   dict(names=("a", "a"), ignore=255, widths=(2,)),
+                                   dict(names=("a", "b"), ignore=0, widths=(2,))])
+def test_merge_refuses_counts_of_other_classes_ignore_label_or_widths(other):
+    # Each differs from ("a", "b"), 255, (2,) in one field, ordered below it, so a check
+    # that only refused "greater" tuples would let it through.
+    mine = ConfusionAccumulator(("a", "b"), 255, (2,))
+    with pytest.raises(InputError, match="expected confusion counts"):
+        mine.merge(ConfusionAccumulator(other["names"], other["ignore"], other["widths"]))

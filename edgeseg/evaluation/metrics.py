@@ -99,7 +99,7 @@ def scores_from_confusion(confusion: np.ndarray, class_names: Sequence[str]) -> 
     }
 
 
-def trimap_band(labels: np.ndarray, width_px: float, ignore_index: int = 255) -> np.ndarray:
+def trimap_band(labels: np.ndarray, width_px: float) -> np.ndarray:
     """bool (H, W): pixels within ``width_px / 2`` of a class boundary (a band width_px wide).
 
     A boundary lies between 4-neighbours with different labels; the ignore label counts as a
@@ -142,7 +142,7 @@ class ConfusionAccumulator:
         k = len(self.class_names)
         self.full += confusion_matrix(labels, predictions, k, self.ignore_index)
         for width in self.widths:
-            band = trimap_band(labels, width, self.ignore_index)
+            band = trimap_band(labels, width)
             self.bands[width] += confusion_matrix(labels, predictions, k, self.ignore_index, band)
         self.frames += 1
 
