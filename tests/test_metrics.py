@@ -229,6 +229,9 @@ def test_labels_and_predictions_of_another_shape_either_way():
 def test_a_confusion_of_the_wrong_rank_or_not_square_is_an_error(shape):
     with pytest.raises(InputError, match="square confusion matrix of 3 classes"):
         scores_from_confusion(np.ones(shape, np.int64), ("a", "b", "c"))
+    # As many rows as classes, one column too many: not square although the rows match.
+    with pytest.raises(InputError, match="square confusion matrix of 2 classes"):
+        scores_from_confusion(np.ones((2, 3), np.int64), ("a", "b"))
 
 
 @pytest.mark.parametrize("shape", [(8,), (2, 8, 8)])
