@@ -115,12 +115,10 @@ def client_address(cluster):
             server.wait()
 
 
-# Opt-in: the Ray Client proxy's per-driver server failed to start in 1 of 3 clean CI runs
-# ("ConnectionAbortedError: Initialization failure from server", 2026-12-20), a start-up race
-# inside Ray; run it with EDGESEG_RAY_CLIENT_TEST=1 (docs/cluster.md).
-@pytest.mark.skipif(os.environ.get("EDGESEG_RAY_CLIENT_TEST") != "1",
-                    reason="Ray Client test is opt-in (EDGESEG_RAY_CLIENT_TEST=1): its server's "
-                           "start-up is flaky in Ray")
+# The proxy's per-driver server once failed to start in 1 of 3 clean CI runs
+# ("ConnectionAbortedError: Initialization failure from server", a start-up race inside Ray);
+# ray_session now retries that for ray:// (tests/test_cluster_connect.py), and this test passed
+# 10 of 10 runs at load average 3–4 after it (docs/cluster.md).
 def test_bags_through_ray_client_equal_the_serial_run(cluster, client_address, bags, tmp_path):
     inputs, reference = bags
     out = tmp_path / "job"
