@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: demo test lint bench mutants clean
+.PHONY: demo test lint bench mutants mutants-recheck clean
 
 $(STAMP): pyproject.toml
 	@# open3d needs Debian's libusb-1.0-0 at import time.
@@ -58,6 +58,11 @@ mutants: $(STAMP)
 	nice -n 19 $(BIN)/python mutants/run.py $(MUTANT_SETS)
 	@# The deliberate break of each cause issue 25 named, and the test that must catch it.
 	nice -n 19 $(BIN)/python mutants/causes.py
+
+# The survivors of the last `make mutants` against today's tests (after tests were added):
+# KILLED / EQUIVALENT (mutants/equivalent/SET.toml) / SURVIVED / GONE per survivor.
+mutants-recheck: $(STAMP)
+	nice -n 19 $(BIN)/python mutants/recheck.py $(or $(MUTANT_SETS),$(basename $(notdir $(wildcard mutants/out/*.sqlite))))
 
 clean:
 	rm -rf $(VENV) demo_out bench_out build dist *.egg-info mutants/out
