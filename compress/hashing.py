@@ -49,7 +49,9 @@ class HashSpec:
 
 
 def hash_spec(shape: tuple[int, ...], ratio: float, seed: int) -> HashSpec:
-    """The spec of a kernel of ``shape`` keeping ceil(n / ratio) buckets; constants from ``seed``."""
+    """The spec of a kernel of ``shape`` keeping ceil(n / ratio) buckets; constants from ``seed``:
+    a, c uniform on [1, P), then b, d uniform on [0, P), drawn from ``np.random.default_rng(seed)``
+    (the universal family; the same seed gives the same hash on every run)."""
     if not ratio >= 1.0:
         raise InputError(f"--hash-ratio: expected a compression ratio ≥ 1, got {ratio}")
     rng = np.random.default_rng(seed)

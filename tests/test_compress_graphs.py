@@ -159,3 +159,72 @@ def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
     with pytest.raises(InputError, match="expected one kernel of shape"):
         hashed_graph(_identity_model(np.zeros((2, 2), np.float32)), {"fc6": spec},
                      {"fc6": np.zeros(spec.buckets, np.float32)})
+
+
+def test_store_sparse_packs_every_eligible_tensor_whatever_comes_before_it():
+    """Small, non-float and barely-zero tensors first, then two sparse ones: each of the latter
+    is packed, everything rebuilds exactly (one graph output per initializer)."""
+    rng = np.random.default_rng(11)
+    small = np.zeros(100, np.float32)
+    small[0] = 1.0
+    ints = np.zeros(6000, np.int64)
+    ints[:10] = 3
+    dense = rng.normal(0, 1, 5000).astype(np.float32)
+    sparse_a = rng.normal(0, 1, (50, 100)).astype(np.float32)
+    sparse_a[rng.random(sparse_a.shape) < 0.7] = 0.0
+    sparse_b = sparse_a[::-1].T.copy()
+    tensors = {"small": small, "ints": ints, "dense": dense, "sparse_a": sparse_a, "sparse_b": sparse_b}
+    graph = helper.make_graph(
+        [helper.make_node("Identity", [n], [f"out_{n}"]) for n in tensors], "g", [],
+        [helper.make_tensor_value_info(f"out_{n}", helper.np_dtype_to_tensor_dtype(t.dtype), t.shape)
+         for n, t in tensors.items()],
+        [numpy_helper.from_array(t, n) for n, t in tensors.items()])
+    model = store_sparse(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]))
+    names = {i.name for i in model.graph.initializer}
+    assert {"small", "ints", "dense"} <= names and not {"sparse_a", "sparse_b"} & names
+    assert {"sparse_a__sparse_bits", "sparse_b__sparse_bits"} <= names
+    onnx.checker.check_model(model, full_check=True)
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    for (name, tensor), got in zip(tensors.items(), session.run(None, {})):
+        np.testing.assert_array_equal(got, tensor, err_msg=name)
+
+
+def test_store_sparse_packs_a_zero_fraction_exactly_at_the_minimum():
+    tensor = np.arange(1, 8193, dtype=np.float32)
+    tensor[::4] = 0.0  # exactly 25 % zeros (a binary fraction: no rounding in the mean)
+    for minimum, packed in ((0.25, True), (0.2500001, False)):
+        model = store_sparse(_identity_model(tensor), min_zero_fraction=minimum)
+        assert ("w__sparse_bits" in {i.name for i in model.graph.initializer}) == packed
+        np.testing.assert_array_equal(_run(model), tensor)
+
+
+def test_hashed_graph_refuses_two_kernels_of_the_hashed_shape():
+    spec = hash_spec((4, 2, 3, 3), 2.0, seed=5)
+    buckets = np.random.default_rng(0).normal(0, 1, spec.buckets).astype(np.float32)
+    kernel = _hashed_kernel(spec, buckets).astype(np.float32)
+    graph = helper.make_graph([helper.make_node("Add", ["w", "v"], ["out"])], "g", [],
+                              [helper.make_tensor_value_info("out", TensorProto.FLOAT, spec.shape)],
+                              [numpy_helper.from_array(kernel, "w"), numpy_helper.from_array(kernel, "v")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    with pytest.raises(InputError, match=r"expected one kernel of shape \(4, 2, 3, 3\) in the graph, got 2"):
+        hashed_graph(model, {"fc6": spec}, {"fc6": buckets})
+
+
+def test_hash_spec_draws_its_constants_as_documented():
+    """a, c uniform on [1, P), then b, d uniform on [0, P), from numpy's default_rng(seed): the
+    manifest records them, and a seed must give the same hash on every run."""
+    for seed in (0, 1, 7):
+        spec = hash_spec((5, 3), 1.5, seed=seed)
+        rng = np.random.default_rng(seed)
+        a, c = rng.integers(1, 2**31 - 1, 2)
+        b, d = rng.integers(0, 2**31 - 1, 2)
+        assert (spec.a, spec.b, spec.c, spec.d) == (a, b, c, d)
+        assert spec.buckets == 10 and spec.as_dict()["prime"] == 2**31 - 1  # ceil(15 / 1.5)
+
+
+def test_accuracy_guard_reports_changes_rounded_to_a_thousandth_of_a_point():
+    result = accuracy_guard({"person": 0.5, "pallet": 0.5}, {"person": 0.4876544, "pallet": 0.5000049})
+    # −1.23456 points → −1.235; +0.00049 points → 0.0
+    assert result.iu_change_points["person"] == pytest.approx(-1.235, abs=1e-12)
+    assert result.iu_change_points["pallet"] == pytest.approx(0.0, abs=1e-12)
+    assert result.ok
