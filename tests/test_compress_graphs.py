@@ -154,8 +154,10 @@ def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
                                            dilation=2)
     torch.testing.assert_close(hashed(x), reference)
     assert hashed(x).shape == conv(x).shape
-    with pytest.raises(InputError, match="expected a kernel of shape"):
-        HashedConv2d(torch.nn.Conv2d(2, 4, 3), spec)
+    assert set(hashed.state_dict()) == {"buckets"}  # index and sign are recomputed, not stored
+    for other in (torch.nn.Conv2d(2, 4, 3), torch.nn.Conv2d(2, 2, 3), torch.nn.Conv2d(3, 3, 3)):
+        with pytest.raises(InputError, match=r"expected a kernel of shape \(3, 2, 3, 3\), got"):
+            HashedConv2d(other, spec)
     with pytest.raises(InputError, match="expected one kernel of shape"):
         hashed_graph(_identity_model(np.zeros((2, 2), np.float32)), {"fc6": spec},
                      {"fc6": np.zeros(spec.buckets, np.float32)})
@@ -228,3 +230,17 @@ def test_accuracy_guard_reports_changes_rounded_to_a_thousandth_of_a_point():
     assert result.iu_change_points["person"] == pytest.approx(-1.235, abs=1e-12)
     assert result.iu_change_points["pallet"] == pytest.approx(0.0, abs=1e-12)
     assert result.ok
+
+
+def test_hashed_graph_rewrites_only_the_float_kernel_of_the_hashed_shape():
+    """Beside the kernel: a float bias and an int64 tensor of the kernel's shape, both kept."""
+    spec = hash_spec((3, 2, 2, 2), 2.0, seed=4)
+    buckets = np.random.default_rng(3).normal(0, 1, spec.buckets).astype(np.float32)
+    kernel = _hashed_kernel(spec, buckets).astype(np.float32)
+    extra = {"bias": np.ones(3, np.float32), "ints": np.ones(spec.shape, np.int64)}
+    model = _identity_model(kernel)
+    model.graph.initializer.extend(numpy_helper.from_array(v, k) for k, v in extra.items())
+    model = hashed_graph(model, {"fc7": spec}, {"fc7": buckets})
+    names = {i.name for i in model.graph.initializer}
+    assert {"bias", "ints", "fc7__hash_buckets"} <= names and "w" not in names
+    np.testing.assert_allclose(_run(model), kernel, rtol=1e-6, atol=1e-7)

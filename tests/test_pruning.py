@@ -61,13 +61,15 @@ def _oracle_masks(weights, sparsity):
     return out
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.longdouble])
 @pytest.mark.parametrize("scope", ["global", "layer"])
-def test_pruning_drops_exactly_the_k_smallest_as_a_sorted_copy_does(scope):
+def test_pruning_drops_exactly_the_k_smallest_as_a_sorted_copy_does(scope, dtype):
     """3000 distinct magnitudes: only the exact k-th smallest as threshold removes exactly k;
-    sparsity 0 and a sparsity under one weight remove none, one weight's worth removes one."""
+    sparsity 0 and a sparsity under one weight remove none, one weight's worth removes one.
+    Several dtypes: numpy partitions each with another algorithm, so a threshold read from
+    the wrong position of a partition shows on one of them."""
     rng = np.random.default_rng(5)
-    values = rng.permutation(np.arange(1, 3001, dtype=np.float32)) * 1e-3
-    values *= rng.choice([-1.0, 1.0], values.size).astype(np.float32)
+    values = (rng.permutation(np.arange(1, 3001)) * rng.choice([-1, 1], 3000)).astype(dtype) / 1000
     weights = {"a": values[:1200].reshape(30, 40), "b": values[1200:].reshape(6, 300)}
     for sparsity in (0.0, 0.0003, 1 / 1200, 0.1, 0.37, 0.5, 0.9, 0.999):
         masks = magnitude_prune_masks(weights, sparsity, scope=scope)
@@ -81,7 +83,7 @@ def test_pruning_drops_exactly_the_k_smallest_as_a_sorted_copy_does(scope):
     one = magnitude_prune_masks({"a": weights["a"]}, 1 / 1200, scope=scope)["a"]
     assert np.count_nonzero(~one) == 1 and np.abs(weights["a"][~one])[0] == np.abs(weights["a"]).min()
     # All but one pruned (k = n − 1, by hand): only the largest magnitude, −0.4, stays.
-    last = magnitude_prune_masks({"w": np.array([0.3, -0.1, -0.4, 0.2], np.float32)}, 0.75, scope=scope)
+    last = magnitude_prune_masks({"w": np.array([0.3, -0.1, -0.4, 0.2], dtype)}, 0.75, scope=scope)
     np.testing.assert_array_equal(last["w"], [False, False, True, False])
 
 
