@@ -57,6 +57,8 @@ def test_store_sparse_leaves_dense_and_small_tensors_alone():
         model = store_sparse(_identity_model(tensor))
         assert [list(i.dims) for i in model.graph.initializer] == [list(tensor.shape)]
         np.testing.assert_array_equal(_run(model), tensor)
+    with pytest.raises(TypeError):  # the options are keyword-only: a bare 0.5 could mean either
+        store_sparse(_identity_model(dense), 0.5)
 
 
 def _hashed_kernel(spec, buckets: np.ndarray) -> np.ndarray:
@@ -233,14 +235,42 @@ def test_accuracy_guard_reports_changes_rounded_to_a_thousandth_of_a_point():
 
 
 def test_hashed_graph_rewrites_only_the_float_kernel_of_the_hashed_shape():
-    """Beside the kernel: a float bias and an int64 tensor of the kernel's shape, both kept."""
+    """Beside the kernel: float tensors of other shapes (shorter, longer, lexicographically
+    larger) and an int64 tensor of the kernel's shape, all kept. Small buckets (‖row‖² < 1)
+    and a folded scale: the least-squares scale must be exact, not clamped."""
     spec = hash_spec((3, 2, 2, 2), 2.0, seed=4)
-    buckets = np.random.default_rng(3).normal(0, 1, spec.buckets).astype(np.float32)
-    kernel = _hashed_kernel(spec, buckets).astype(np.float32)
-    extra = {"bias": np.ones(3, np.float32), "ints": np.ones(spec.shape, np.int64)}
+    buckets = np.random.default_rng(3).normal(0, 0.01, spec.buckets).astype(np.float32)
+    scale = np.array([0.5, 3.0, 1.5])
+    kernel = (_hashed_kernel(spec, buckets) * scale[:, None, None, None]).astype(np.float32)
+    extra = {"bias": np.ones(3, np.float32), "wide": np.ones((4,), np.float32),
+             "deep": np.ones((3, 2, 2, 2, 1), np.float32), "ints": np.ones(spec.shape, np.int64)}
     model = _identity_model(kernel)
     model.graph.initializer.extend(numpy_helper.from_array(v, k) for k, v in extra.items())
     model = hashed_graph(model, {"fc7": spec}, {"fc7": buckets})
     names = {i.name for i in model.graph.initializer}
-    assert {"bias", "ints", "fc7__hash_buckets"} <= names and "w" not in names
-    np.testing.assert_allclose(_run(model), kernel, rtol=1e-6, atol=1e-7)
+    assert set(extra) | {"fc7__hash_buckets"} <= names and "w" not in names
+    np.testing.assert_allclose(_run(model), kernel, rtol=1e-5, atol=1e-9)
+    stored = next(i for i in model.graph.initializer if i.name == "fc7__hash_scale")
+    np.testing.assert_allclose(numpy_helper.to_array(stored).ravel(), scale, rtol=1e-5)
+
+
+def test_hashed_graph_tolerates_rounding_but_not_one_weight_off_by_a_percent():
+    spec = hash_spec((4, 3, 3, 3), 3.0, seed=6)
+    buckets = np.random.default_rng(4).normal(0, 1, spec.buckets).astype(np.float32)
+    kernel = _hashed_kernel(spec, buckets)
+    rounded = kernel * (1 + 1e-5 * np.random.default_rng(5).choice([-1, 1], kernel.shape))
+    np.testing.assert_allclose(_run(hashed_graph(_identity_model(rounded), {"fc6": spec},
+                                                 {"fc6": buckets})), kernel, rtol=1e-5, atol=1e-6)
+    off = kernel.copy()
+    big = np.unravel_index(np.argmax(np.abs(kernel)), kernel.shape)
+    off[big] *= 1.01  # |w| ≈ 2: off by ~0.02, far over rtol 1e-3 and atol 1e-6
+    with pytest.raises(InputError, match="up to a per-channel scale"):
+        hashed_graph(_identity_model(off), {"fc6": spec}, {"fc6": buckets})
+
+
+def test_hashed_graph_exports_an_all_zero_hashed_kernel():
+    """Zero buckets (a dead layer): the scale of a zero row is 0, not 0 / 0."""
+    spec = hash_spec((2, 2, 3, 3), 2.0, seed=8)
+    zeros = np.zeros(spec.buckets, np.float32)
+    model = hashed_graph(_identity_model(np.zeros(spec.shape, np.float32)), {"fc6": spec}, {"fc6": zeros})
+    np.testing.assert_array_equal(_run(model), np.zeros(spec.shape, np.float32))
