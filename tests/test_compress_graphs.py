@@ -5,6 +5,8 @@ and the INT8 accuracy guard on hand-computed IU tables. Tiny graphs, millisecond
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import onnx
 import onnxruntime as ort
@@ -144,6 +146,7 @@ def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
     with pytest.raises(InputError, match="expected a compression ratio ≥ 1"):
         hash_spec((4, 4), 0.5, seed=0)
     assert hash_spec((3,), 8.0, seed=0).buckets == 1  # at least one bucket
+    assert hash_spec((3,), math.inf, seed=0).buckets == 1  # ceil(3 / inf) = 0: still one
     assert hash_spec((10, 10), 1.0, seed=0).buckets == 100
     a, b = hash_spec((8,), 2.0, seed=1), hash_spec((8,), 2.0, seed=2)
     assert (a.a, a.b, a.c, a.d) != (b.a, b.b, b.c, b.d)  # the seed picks the constants
@@ -217,7 +220,7 @@ def test_hashed_graph_refuses_two_kernels_of_the_hashed_shape():
 def test_hash_spec_draws_its_constants_as_documented():
     """a, c uniform on [1, P), then b, d uniform on [0, P), from numpy's default_rng(seed): the
     manifest records them, and a seed must give the same hash on every run."""
-    for seed in (0, 1, 7):
+    for seed in (0, 1, 2, 3, 7):  # seeds 2 and 3: every other bound draws other constants
         spec = hash_spec((5, 3), 1.5, seed=seed)
         rng = np.random.default_rng(seed)
         a, c = rng.integers(1, 2**31 - 1, 2)
@@ -274,3 +277,14 @@ def test_hashed_graph_exports_an_all_zero_hashed_kernel():
     zeros = np.zeros(spec.buckets, np.float32)
     model = hashed_graph(_identity_model(np.zeros(spec.shape, np.float32)), {"fc6": spec}, {"fc6": zeros})
     np.testing.assert_array_equal(_run(model), np.zeros(spec.shape, np.float32))
+
+
+def test_hashed_conv_starts_an_empty_bucket_at_zero():
+    """Ratio 1 over 8 weights (seed 1): buckets 3, 4, 5 and 6 get no position by h(i), worked
+    out with Python integers; their least-squares start is 0 (no weights), not 0 / 0."""
+    conv = torch.nn.Conv2d(1, 2, 2, bias=False)
+    spec = hash_spec(tuple(conv.weight.shape), 1.0, seed=1)
+    used = {((spec.a * i + spec.b) % PRIME) % spec.buckets for i in range(spec.size)}
+    assert spec.buckets == 8 and set(range(8)) - used == {3, 4, 5, 6}
+    buckets = HashedConv2d(conv, spec).buckets.detach().numpy()
+    assert np.isfinite(buckets).all() and not buckets[[3, 4, 5, 6]].any()
