@@ -5,6 +5,8 @@ and the INT8 accuracy guard on hand-computed IU tables. Tiny graphs, millisecond
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import onnx
 import onnxruntime as ort
@@ -57,6 +59,8 @@ def test_store_sparse_leaves_dense_and_small_tensors_alone():
         model = store_sparse(_identity_model(tensor))
         assert [list(i.dims) for i in model.graph.initializer] == [list(tensor.shape)]
         np.testing.assert_array_equal(_run(model), tensor)
+    with pytest.raises(TypeError):  # the options are keyword-only: a bare 0.5 could mean either
+        store_sparse(_identity_model(dense), 0.5)
 
 
 def _hashed_kernel(spec, buckets: np.ndarray) -> np.ndarray:
@@ -142,6 +146,7 @@ def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
     with pytest.raises(InputError, match="expected a compression ratio ≥ 1"):
         hash_spec((4, 4), 0.5, seed=0)
     assert hash_spec((3,), 8.0, seed=0).buckets == 1  # at least one bucket
+    assert hash_spec((3,), math.inf, seed=0).buckets == 1  # ceil(3 / inf) = 0: still one
     assert hash_spec((10, 10), 1.0, seed=0).buckets == 100
     a, b = hash_spec((8,), 2.0, seed=1), hash_spec((8,), 2.0, seed=2)
     assert (a.a, a.b, a.c, a.d) != (b.a, b.b, b.c, b.d)  # the seed picks the constants
@@ -154,8 +159,132 @@ def test_hash_spec_and_hashed_conv_reject_what_they_cannot_hash():
                                            dilation=2)
     torch.testing.assert_close(hashed(x), reference)
     assert hashed(x).shape == conv(x).shape
-    with pytest.raises(InputError, match="expected a kernel of shape"):
-        HashedConv2d(torch.nn.Conv2d(2, 4, 3), spec)
+    assert set(hashed.state_dict()) == {"buckets"}  # index and sign are recomputed, not stored
+    for other in (torch.nn.Conv2d(2, 4, 3), torch.nn.Conv2d(2, 2, 3), torch.nn.Conv2d(3, 3, 3)):
+        with pytest.raises(InputError, match=r"expected a kernel of shape \(3, 2, 3, 3\), got"):
+            HashedConv2d(other, spec)
     with pytest.raises(InputError, match="expected one kernel of shape"):
         hashed_graph(_identity_model(np.zeros((2, 2), np.float32)), {"fc6": spec},
                      {"fc6": np.zeros(spec.buckets, np.float32)})
+
+
+def test_store_sparse_packs_every_eligible_tensor_whatever_comes_before_it():
+    """Small, non-float and barely-zero tensors first, then two sparse ones: each of the latter
+    is packed, everything rebuilds exactly (one graph output per initializer)."""
+    rng = np.random.default_rng(11)
+    small = np.zeros(100, np.float32)
+    small[0] = 1.0
+    ints = np.zeros(6000, np.int64)
+    ints[:10] = 3
+    dense = rng.normal(0, 1, 5000).astype(np.float32)
+    sparse_a = rng.normal(0, 1, (50, 100)).astype(np.float32)
+    sparse_a[rng.random(sparse_a.shape) < 0.7] = 0.0
+    sparse_b = sparse_a[::-1].T.copy()
+    tensors = {"small": small, "ints": ints, "dense": dense, "sparse_a": sparse_a, "sparse_b": sparse_b}
+    graph = helper.make_graph(
+        [helper.make_node("Identity", [n], [f"out_{n}"]) for n in tensors], "g", [],
+        [helper.make_tensor_value_info(f"out_{n}", helper.np_dtype_to_tensor_dtype(t.dtype), t.shape)
+         for n, t in tensors.items()],
+        [numpy_helper.from_array(t, n) for n, t in tensors.items()])
+    model = store_sparse(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)]))
+    names = {i.name for i in model.graph.initializer}
+    assert {"small", "ints", "dense"} <= names and not {"sparse_a", "sparse_b"} & names
+    assert {"sparse_a__sparse_bits", "sparse_b__sparse_bits"} <= names
+    onnx.checker.check_model(model, full_check=True)
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    for (name, tensor), got in zip(tensors.items(), session.run(None, {})):
+        np.testing.assert_array_equal(got, tensor, err_msg=name)
+
+
+def test_store_sparse_packs_a_zero_fraction_exactly_at_the_minimum():
+    tensor = np.arange(1, 8193, dtype=np.float32)
+    tensor[::4] = 0.0  # exactly 25 % zeros (a binary fraction: no rounding in the mean)
+    for minimum, packed in ((0.25, True), (0.2500001, False)):
+        model = store_sparse(_identity_model(tensor), min_zero_fraction=minimum)
+        assert ("w__sparse_bits" in {i.name for i in model.graph.initializer}) == packed
+        np.testing.assert_array_equal(_run(model), tensor)
+
+
+def test_hashed_graph_refuses_two_kernels_of_the_hashed_shape():
+    spec = hash_spec((4, 2, 3, 3), 2.0, seed=5)
+    buckets = np.random.default_rng(0).normal(0, 1, spec.buckets).astype(np.float32)
+    kernel = _hashed_kernel(spec, buckets).astype(np.float32)
+    graph = helper.make_graph([helper.make_node("Add", ["w", "v"], ["out"])], "g", [],
+                              [helper.make_tensor_value_info("out", TensorProto.FLOAT, spec.shape)],
+                              [numpy_helper.from_array(kernel, "w"), numpy_helper.from_array(kernel, "v")])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    with pytest.raises(InputError, match=r"expected one kernel of shape \(4, 2, 3, 3\) in the graph, got 2"):
+        hashed_graph(model, {"fc6": spec}, {"fc6": buckets})
+
+
+def test_hash_spec_draws_its_constants_as_documented():
+    """a, c uniform on [1, P), then b, d uniform on [0, P), from numpy's default_rng(seed): the
+    manifest records them, and a seed must give the same hash on every run."""
+    for seed in (0, 1, 2, 3, 7):  # seeds 2 and 3: every other bound draws other constants
+        spec = hash_spec((5, 3), 1.5, seed=seed)
+        rng = np.random.default_rng(seed)
+        a, c = rng.integers(1, 2**31 - 1, 2)
+        b, d = rng.integers(0, 2**31 - 1, 2)
+        assert (spec.a, spec.b, spec.c, spec.d) == (a, b, c, d)
+        assert spec.buckets == 10 and spec.as_dict()["prime"] == 2**31 - 1  # ceil(15 / 1.5)
+
+
+def test_accuracy_guard_reports_changes_rounded_to_a_thousandth_of_a_point():
+    result = accuracy_guard({"person": 0.5, "pallet": 0.5}, {"person": 0.4876544, "pallet": 0.5000049})
+    # −1.23456 points → −1.235; +0.00049 points → 0.0
+    assert result.iu_change_points["person"] == pytest.approx(-1.235, abs=1e-12)
+    assert result.iu_change_points["pallet"] == pytest.approx(0.0, abs=1e-12)
+    assert result.ok
+
+
+def test_hashed_graph_rewrites_only_the_float_kernel_of_the_hashed_shape():
+    """Beside the kernel: float tensors of other shapes (shorter, longer, lexicographically
+    larger) and an int64 tensor of the kernel's shape, all kept. Small buckets (‖row‖² < 1)
+    and a folded scale: the least-squares scale must be exact, not clamped."""
+    spec = hash_spec((3, 2, 2, 2), 2.0, seed=4)
+    buckets = np.random.default_rng(3).normal(0, 0.01, spec.buckets).astype(np.float32)
+    scale = np.array([0.5, 3.0, 1.5])
+    kernel = (_hashed_kernel(spec, buckets) * scale[:, None, None, None]).astype(np.float32)
+    extra = {"bias": np.ones(3, np.float32), "wide": np.ones((4,), np.float32),
+             "deep": np.ones((3, 2, 2, 2, 1), np.float32), "ints": np.ones(spec.shape, np.int64)}
+    model = _identity_model(kernel)
+    model.graph.initializer.extend(numpy_helper.from_array(v, k) for k, v in extra.items())
+    model = hashed_graph(model, {"fc7": spec}, {"fc7": buckets})
+    names = {i.name for i in model.graph.initializer}
+    assert set(extra) | {"fc7__hash_buckets"} <= names and "w" not in names
+    np.testing.assert_allclose(_run(model), kernel, rtol=1e-5, atol=1e-9)
+    stored = next(i for i in model.graph.initializer if i.name == "fc7__hash_scale")
+    np.testing.assert_allclose(numpy_helper.to_array(stored).ravel(), scale, rtol=1e-5)
+
+
+def test_hashed_graph_tolerates_rounding_but_not_one_weight_off_by_a_percent():
+    spec = hash_spec((4, 3, 3, 3), 3.0, seed=6)
+    buckets = np.random.default_rng(4).normal(0, 1, spec.buckets).astype(np.float32)
+    kernel = _hashed_kernel(spec, buckets)
+    rounded = kernel * (1 + 1e-5 * np.random.default_rng(5).choice([-1, 1], kernel.shape))
+    np.testing.assert_allclose(_run(hashed_graph(_identity_model(rounded), {"fc6": spec},
+                                                 {"fc6": buckets})), kernel, rtol=1e-5, atol=1e-6)
+    off = kernel.copy()
+    big = np.unravel_index(np.argmax(np.abs(kernel)), kernel.shape)
+    off[big] *= 1.01  # |w| ≈ 2: off by ~0.02, far over rtol 1e-3 and atol 1e-6
+    with pytest.raises(InputError, match="up to a per-channel scale"):
+        hashed_graph(_identity_model(off), {"fc6": spec}, {"fc6": buckets})
+
+
+def test_hashed_graph_exports_an_all_zero_hashed_kernel():
+    """Zero buckets (a dead layer): the scale of a zero row is 0, not 0 / 0."""
+    spec = hash_spec((2, 2, 3, 3), 2.0, seed=8)
+    zeros = np.zeros(spec.buckets, np.float32)
+    model = hashed_graph(_identity_model(np.zeros(spec.shape, np.float32)), {"fc6": spec}, {"fc6": zeros})
+    np.testing.assert_array_equal(_run(model), np.zeros(spec.shape, np.float32))
+
+
+def test_hashed_conv_starts_an_empty_bucket_at_zero():
+    """Ratio 1 over 8 weights (seed 1): buckets 3, 4, 5 and 6 get no position by h(i), worked
+    out with Python integers; their least-squares start is 0 (no weights), not 0 / 0."""
+    conv = torch.nn.Conv2d(1, 2, 2, bias=False)
+    spec = hash_spec(tuple(conv.weight.shape), 1.0, seed=1)
+    used = {((spec.a * i + spec.b) % PRIME) % spec.buckets for i in range(spec.size)}
+    assert spec.buckets == 8 and set(range(8)) - used == {3, 4, 5, 6}
+    buckets = HashedConv2d(conv, spec).buckets.detach().numpy()
+    assert np.isfinite(buckets).all() and not buckets[[3, 4, 5, 6]].any()
