@@ -14,7 +14,15 @@ from edgeseg.benchmarks.crf_agreement import AgreementAccumulator
 from edgeseg.config.model import CRFConfig
 from edgeseg.errors import ConfigError, InputError
 from edgeseg.model.crf import CRFRNN
-from edgeseg.runtime.crf import CRFParameters, SeparableCRF
+from edgeseg.runtime.crf import (
+    CRFParameters,
+    SeparableCRF,
+    _block_mean,
+    _gaussian_taps,
+    _line_kernels,
+    _planes_block_mean,
+    _zero_border_sums,
+)
 from edgeseg.scenes.frames import synthetic_frames
 
 
@@ -191,3 +199,86 @@ def test_runtime_crf_does_not_import_torch() -> None:
             "bad = [m for m in ('torch', 'open3d', 'onnx') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_gaussian_taps_by_hand() -> None:
+    """Taps exp(−d²/2σ²) for d in [−r, r], r = max(1, ⌈4σ⌉): σ 0.5 → r 2 by hand; σ 0.2 →
+    ⌈0.8⌉ = 1; σ 2 → 17 taps."""
+    e = np.exp
+    np.testing.assert_allclose(_gaussian_taps(0.5), [e(-8.0), e(-2.0), 1.0, e(-2.0), e(-8.0)], rtol=1e-6)
+    np.testing.assert_allclose(_gaussian_taps(0.2), [e(-12.5), 1.0, e(-12.5)], rtol=1e-5)
+    d = np.arange(-8, 9)
+    np.testing.assert_allclose(_gaussian_taps(2.0), e(-d * d / 8.0), rtol=1e-6)
+    assert _gaussian_taps(2.0).dtype == np.float32
+
+
+@pytest.mark.parametrize("sigma", [0.5, 2.0])
+def test_zero_border_sums_equal_scipy_on_a_line_of_ones(sigma: float) -> None:
+    """The spatial normaliser: the centred 1-D filter of ones with zero borders, as
+    scipy.ndimage.correlate1d(mode='constant') computes it, lines shorter and longer than the taps."""
+    from scipy import ndimage
+
+    taps = _gaussian_taps(sigma)
+    for length in (1, 4, 11, 30):
+        expected = ndimage.correlate1d(np.ones(length), taps.astype(np.float64), mode="constant", cval=0.0)
+        got = _zero_border_sums(length, taps)
+        assert got.shape == (length,)
+        np.testing.assert_allclose(got, expected, rtol=1e-12)
+
+
+def _block_mean_oracle(plane: np.ndarray, f: int) -> np.ndarray:
+    """float64 means of the f x f blocks, partial blocks at the bottom/right over their pixels."""
+    h, w = plane.shape[:2]
+    out = np.zeros((-(-h // f), -(-w // f)) + plane.shape[2:])
+    for by in range(out.shape[0]):
+        for bx in range(out.shape[1]):
+            out[by, bx] = plane[by * f:(by + 1) * f, bx * f:(bx + 1) * f].astype(np.float64).mean(axis=(0, 1))
+    return out
+
+
+def test_block_mean_by_hand_and_against_the_oracle() -> None:
+    plane = np.arange(16, dtype=np.float32).reshape(4, 4)
+    np.testing.assert_array_equal(_block_mean(plane, 2), [[2.5, 4.5], [10.5, 12.5]])
+    np.testing.assert_array_equal(_block_mean(plane, 4), [[7.5]])
+    np.testing.assert_array_equal(_block_mean(plane, 3), [[5.0, 7.0], [13.0, 15.0]])  # 4 = 3 + 1
+    rng = np.random.default_rng(5)
+    for shape, f in (((10, 13), 4), ((16, 24), 8), ((9, 12, 3), 3), ((12, 18, 3), 2), ((7, 5), 8),
+                     ((3, 17), 4), ((17, 3, 3), 4), ((11, 11, 3), 4), ((6, 9), 1)):
+        plane = rng.uniform(0, 255, shape).astype(np.float32)
+        got = _block_mean(plane, f)
+        assert got.dtype == np.float32
+        np.testing.assert_allclose(got, _block_mean_oracle(plane, f), rtol=1e-5, err_msg=f"{shape} {f}")
+    for shape, f in (((3, 12, 10), 4), ((2, 10, 13), 4), ((4, 9, 9), 3), ((2, 5, 7), 1)):
+        planes = rng.uniform(-5, 5, shape).astype(np.float32)
+        expected = np.stack([_block_mean_oracle(p, f) for p in planes])
+        np.testing.assert_allclose(_planes_block_mean(planes, f), expected, rtol=1e-5, atol=1e-6,
+                                   err_msg=f"{shape} {f}")
+
+
+def test_line_kernels_match_the_formula() -> None:
+    """exp(−((a − b)²/σ² + |f_a − f_b|²)/2) per line, float64 by loops, floored at exp(−27.6):
+    the last line has a feature 20 units off, whose weights are the floor."""
+    rng = np.random.default_rng(2)
+    feats = rng.uniform(0, 2, (3, 5, 3)).astype(np.float32)
+    feats[2, 4] += 20.0
+    sigma = 1.7
+    expected = np.empty((3, 5, 5))
+    for m in range(3):
+        for a in range(5):
+            for b in range(5):
+                arg = -0.5 * ((a - b) ** 2 / sigma**2 + np.sum((feats[m, a].astype(np.float64) - feats[m, b]) ** 2))
+                expected[m, a, b] = np.exp(max(arg, -27.6))
+    assert expected[2, 4, :4].max() == pytest.approx(np.exp(-27.6))
+    np.testing.assert_allclose(_line_kernels(feats, sigma), expected, rtol=2e-4)
+
+
+def test_too_few_classes_and_mismatched_parameters_are_refused() -> None:
+    cfg = CRFConfig(downsample=2)
+    with pytest.raises(InputError, match="expected at least 2 classes, got 1"):
+        SeparableCRF(cfg, CRFParameters.initial(cfg, 1))
+    with pytest.raises(InputError, match=r"expected weights \(3,\) and compatibility \(3, 3\)"):
+        CRFParameters(np.ones(3, np.float32), np.ones(3, np.float32), np.ones((3, 2), np.float32))
+    with pytest.raises(InputError, match=r"expected weights \(3,\)"):
+        CRFParameters(np.ones(3, np.float32), np.ones(2, np.float32), np.ones((3, 3), np.float32))
+    with pytest.raises(InputError, match=r"expected keys \['crf.compatibility'\]"):
+        CRFParameters.from_state({"crf.spatial_weight": np.ones(2), "crf.bilateral_weight": np.ones(2)})
