@@ -20,6 +20,7 @@ from edgeseg.runtime.crf import (
     _block_mean,
     _gaussian_taps,
     _line_kernels,
+    _matmul_small,
     _planes_block_mean,
     _zero_border_sums,
 )
@@ -266,7 +267,8 @@ def test_line_kernels_match_the_formula() -> None:
     for m in range(3):
         for a in range(5):
             for b in range(5):
-                arg = -0.5 * ((a - b) ** 2 / sigma**2 + np.sum((feats[m, a].astype(np.float64) - feats[m, b]) ** 2))
+                colour = np.sum((feats[m, a].astype(np.float64) - feats[m, b]) ** 2)
+                arg = -0.5 * ((a - b) ** 2 / sigma**2 + colour)
                 expected[m, a, b] = np.exp(max(arg, -27.6))
     assert expected[2, 4, :4].max() == pytest.approx(np.exp(-27.6))
     np.testing.assert_allclose(_line_kernels(feats, sigma), expected, rtol=2e-4)
@@ -282,3 +284,14 @@ def test_too_few_classes_and_mismatched_parameters_are_refused() -> None:
         CRFParameters(np.ones(3, np.float32), np.ones(2, np.float32), np.ones((3, 3), np.float32))
     with pytest.raises(InputError, match=r"expected keys \['crf.compatibility'\]"):
         CRFParameters.from_state({"crf.spatial_weight": np.ones(2), "crf.bilateral_weight": np.ones(2)})
+
+
+def test_matmul_in_column_blocks_equals_the_float64_product() -> None:
+    """The mix at a grid larger than one BLAS call takes (6 classes: 3333 columns a call):
+    7000 columns in three blocks, the last partial, against numpy's float64 product."""
+    rng = np.random.default_rng(4)
+    a = rng.standard_normal((6, 10)).astype(np.float32)
+    b = rng.standard_normal((10, 7000)).astype(np.float32)
+    out = np.full((6, 7000), np.nan, np.float32)
+    assert _matmul_small(a, b, out) is out
+    np.testing.assert_allclose(out, a.astype(np.float64) @ b, rtol=1e-5, atol=1e-5)
