@@ -85,3 +85,41 @@ def test_the_export_check_catches_a_graph_that_differs_from_torch(tmp_path: Path
     with pytest.raises(ExportCheckError, match=r"agreement 1\.00000"):
         export_onnx(net, profile, target, verify=True, frames=frames, transform=shift_all)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_parity_report_catches_every_difference_of_a_hand_made_pair() -> None:
+    """compare_scores on two frames of different sizes whose answer is worked out by hand:
+    |Δ| 2.5 (frame 1), scale 4 (frame 2), 4 of 5 pixels agree, and the softmax of two classes
+    is the logistic function of the score difference."""
+    import math
+
+    import numpy as np
+    import pytest
+
+    from edgeseg.errors import InputError
+    from edgeseg.export.parity import ParityReport, compare_scores
+
+    ref = [np.array([[[2.0, 0.0, -1.0]], [[0.0, 1.0, 3.0]]], np.float32),  # (2, 1, 3): 0, 1, 1
+           np.array([[[0.0], [4.0]], [[1.0], [0.0]]], np.float32)]  # (2, 2, 1): 1, 0
+    ours = [np.array([[[2.0, 0.5, 1.0]], [[0.0, 1.0, 0.5]]], np.float32),  # 0, 1, 0
+            np.array([[[0.0], [4.0]], [[1.0], [-1.0]]], np.float32)]  # 1, 0
+    report = compare_scores(ours, ref, "hand")
+
+    def p0(s0: float, s1: float) -> float:  # softmax probability of class 0 of two
+        return 1.0 / (1.0 + math.exp(s1 - s0))
+
+    assert report.max_abs_diff == 2.5 and report.score_scale == 4.0 and report.max_rel_diff == 0.625
+    assert report.argmax_agreement == pytest.approx(4 / 5) and report.frames == 2
+    assert report.max_prob_diff == pytest.approx(p0(1.0, 0.5) - p0(-1.0, 3.0), abs=1e-6)
+    assert report.as_dict() == {"max_abs_diff": 2.5, "max_rel_diff": 0.625, "score_scale": 4.0,
+                                "max_prob_diff": report.max_prob_diff,
+                                "argmax_agreement": report.argmax_agreement, "frames": 2,
+                                "reference": "hand"}
+    same = compare_scores(ref[:1], ref[:1], "itself")
+    assert (same.max_abs_diff, same.max_prob_diff, same.argmax_agreement) == (0.0, 0.0, 1.0)
+    # a scale below 1 counts as 1: near-zero logits are compared absolutely, zero divides nothing
+    for scale, rel in ((0.0, 0.75), (0.5, 0.75), (1.5, 0.5)):
+        assert ParityReport(0.75, 1.0, 1, "x", score_scale=scale, max_prob_diff=0.0).max_rel_diff == rel
+    for short, long in ((ours[:1], ref), (ours, ref[:1]), ([], [])):
+        with pytest.raises(InputError, match=f"score maps .*, got {len(short)} and {len(long)}"):
+            compare_scores(short, long, "hand")
