@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import onnx
 import torch
 
@@ -123,3 +124,110 @@ def test_the_parity_report_catches_every_difference_of_a_hand_made_pair() -> Non
     for short, long in ((ours[:1], ref), (ours, ref[:1]), ([], [])):
         with pytest.raises(InputError, match=f"score maps .*, got {len(short)} and {len(long)}"):
             compare_scores(short, long, "hand")
+
+
+def _identity_graph() -> onnx.ModelProto:
+    from onnx import TensorProto, helper
+
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])
+    y = helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])
+    graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "identity", [x], [y])
+    return helper.make_model(graph, opset_imports=[helper.make_operatorsetid("", 17)])
+
+
+def test_the_written_file_check_catches_reports_outside_its_limits_only(tmp_path: Path) -> None:
+    """write_checked on hand-made reports: exactly at both limits is written (≤ and ≥), a hair
+    beyond either is refused with both limits named, ``max_rel_diff=None`` ignores any drift."""
+    import pytest
+
+    from edgeseg.errors import ExportCheckError
+    from edgeseg.export.onnx_graph import write_checked
+    from edgeseg.export.parity import ParityReport
+
+    model = _identity_graph()
+    target = tmp_path / "ok.onnx"
+    seen = []
+
+    def check_of(report: ParityReport):
+        def check(tmp: Path) -> ParityReport:
+            assert tmp.parent == tmp_path and tmp != target  # a temporary name beside the target
+            seen.append(onnx.load(str(tmp)).graph.node[0].op_type)
+            return report
+
+        return check
+
+    # max_rel_diff = 0.375 / max(1.5, 1) = 0.25, agreement 0.75: both exactly at their limits
+    at_limits = ParityReport(0.375, 0.75, 2, "hand", score_scale=1.5, max_prob_diff=0.1)
+    assert write_checked(model, target, check=check_of(at_limits), max_rel_diff=0.25,
+                         min_agreement=0.75) is at_limits
+    assert seen == ["Identity"] and onnx.load(str(target)).graph.node[0].op_type == "Identity"
+    drifting = ParityReport(1e3, 0.75, 1, "hand", score_scale=1.0, max_prob_diff=1.0)
+    assert write_checked(model, tmp_path / "any_drift.onnx", check=check_of(drifting),
+                         max_rel_diff=None, min_agreement=0.75) is drifting
+    assert write_checked(model, tmp_path / "unchecked.onnx", check=None) is None
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["any_drift.onnx", "ok.onnx", "unchecked.onnx"]
+
+    too_far = ParityReport(0.376, 0.75, 2, "hand", score_scale=1.5, max_prob_diff=0.1)
+    too_few = ParityReport(0.375, 0.7499, 2, "hand", score_scale=1.5, max_prob_diff=0.1)
+    for report in (too_far, too_few):
+        with pytest.raises(ExportCheckError, match=r"^bad\.onnx: expected ONNX Runtime to match hand "
+                           r"\(\|Δ\| ≤ 0\.25 of the score scale, argmax agreement ≥ 0\.75\), got max "
+                           r"\|Δ\| 0\.37\d = 2\.5\de-01 of the scale 1\.5, agreement 0\.7(5000|4990) on 2 "
+                           r"frame\(s\); nothing written$"):
+            write_checked(model, tmp_path / "bad.onnx", check=check_of(report), max_rel_diff=0.25,
+                          min_agreement=0.75)
+    with pytest.raises(ExportCheckError, match=r"match hand \(argmax agreement ≥ 0\.75\), got"):
+        write_checked(model, tmp_path / "bad.onnx", check=check_of(too_few), max_rel_diff=None,
+                      min_agreement=0.75)
+    assert not (tmp_path / "bad.onnx").exists()
+
+
+def test_export_options_place_the_crf_and_store_the_train_camera(tmp_path: Path) -> None:
+    """A net with a CRF exported three ways, each read back from the file: "graph" keeps the
+    CRF (graph and metadata) and stores the profile's camera (warehouse scene: Kinect v2,
+    fx = fy = 1081.37 px at 1920x1080, scaled to tiny's 160x90); "none" is the FCN alone
+    (ONNX Runtime matches torch's forward_fcn, not the CRF's forward) with the CRF off in the
+    stored profile and a given camera kept; "stage" stores the trained CRF, and no camera
+    with scale_stage=False. Without a CRF, "stage" is refused and "graph" becomes "none"."""
+    import pytest
+
+    from edgeseg.errors import InputError
+    from edgeseg.runtime.model_file import TrainCamera
+
+    overrides = ["model.width_multiplier=0.03125", "model.norm=none", "model.input=rgb_h",
+                 "model.fusion=early", "encoding.channels=h", "crf.iterations_infer=1"]
+    profile = load_profile("tiny", overrides)
+    torch.manual_seed(0)
+    net = build_model_from_profile(profile).eval()
+    with torch.no_grad():  # "trained": not the −I a fresh CRF starts from
+        net.crf.compatibility.add_(torch.arange(36.0).reshape(6, 6) / 64)
+    g = torch.Generator().manual_seed(2)
+    rgb, depth = torch.randn(1, 3, 40, 56, generator=g) * 50, torch.randn(1, 1, 40, 56, generator=g) * 50
+
+    graph = read_pipeline_metadata(export_onnx(net, profile, tmp_path / "graph.onnx").path)
+    assert graph.crf.placement == "graph" and graph.profile.crf.enabled
+    scale = 1081.37 / 12  # 160 / 1920 = 90 / 1080
+    camera = graph.train_camera
+    assert (camera.width, camera.height) == (160, 90)
+    assert camera.fx == pytest.approx(scale) and camera.fy == pytest.approx(scale)
+
+    given = TrainCamera(50.0, 60.0, 64, 48)
+    path = export_onnx(net, profile, tmp_path / "none.onnx", crf="none", train_camera=given).path
+    none = read_pipeline_metadata(path)
+    assert none.crf.placement == "none" and not none.profile.crf.enabled and none.train_camera == given
+    fcn = verify_onnx(path, net, rgb, depth, crf="none")
+    assert fcn.max_abs_diff < 1e-3 and fcn.argmax_agreement >= 0.999, fcn
+    assert verify_onnx(path, net, rgb, depth, crf="graph").max_abs_diff > 1e-2  # the CRF is not in it
+
+    stage = read_pipeline_metadata(export_onnx(net, profile, tmp_path / "stage.onnx", crf="stage",
+                                               scale_stage=False).path)
+    assert stage.crf.placement == "stage" and stage.profile.crf.enabled and stage.train_camera is None
+    expected = np.arange(36.0).reshape(6, 6) / 64 - np.eye(6)
+    assert np.allclose(stage.crf.parameters.compatibility, expected)
+
+    plain_profile = load_profile("tiny", overrides + ["crf.enabled=false"])
+    plain = build_model_from_profile(plain_profile).eval()
+    with pytest.raises(InputError, match="crf 'stage': expected a net with a CRF"):
+        export_onnx(plain, plain_profile, tmp_path / "refused.onnx", crf="stage")
+    assert read_pipeline_metadata(export_onnx(plain, plain_profile, tmp_path / "plain.onnx").path
+                                  ).crf.placement == "none"
