@@ -231,3 +231,45 @@ def test_export_options_place_the_crf_and_store_the_train_camera(tmp_path: Path)
         export_onnx(plain, plain_profile, tmp_path / "refused.onnx", crf="stage")
     assert read_pipeline_metadata(export_onnx(plain, plain_profile, tmp_path / "plain.onnx").path
                                   ).crf.placement == "none"
+
+
+def test_the_graph_feed_catches_missing_and_extra_inputs(tmp_path: Path) -> None:
+    """Hand-built graphs run by ONNX Runtime: ``scores = rgb`` and ``scores = rgb + depth``
+    (depth broadcast over the 3 channels), so onnx_scores must return the frame's own numbers;
+    a frame whose depth the graph lacks, or lacks the depth the graph needs, is refused."""
+    import pytest
+    from onnx import TensorProto, helper
+
+    from edgeseg.errors import InputError
+    from edgeseg.export.parity import NetFrame, onnx_scores, ort_session
+
+    def graph(path: Path, with_depth: bool) -> Path:
+        shape = ["n", 3, "h", "w"]
+        inputs = [helper.make_tensor_value_info("rgb", TensorProto.FLOAT, shape)]
+        node = helper.make_node("Identity", ["rgb"], ["scores"])
+        if with_depth:
+            inputs.append(helper.make_tensor_value_info("depth", TensorProto.FLOAT, ["n", 1, "h", "w"]))
+            node = helper.make_node("Add", ["rgb", "depth"], ["scores"])
+        out = helper.make_tensor_value_info("scores", TensorProto.FLOAT, shape)
+        model = helper.make_model(helper.make_graph([node], "g", inputs, [out]),
+                                  opset_imports=[helper.make_operatorsetid("", 17)])
+        onnx.save(model, str(path))
+        return path
+
+    rng = np.random.default_rng(3)
+    rgb = [rng.standard_normal((3, 4, 5)).astype(np.float32) for _ in range(2)]
+    depth = [rng.standard_normal((1, 4, 5)).astype(np.float32) for _ in range(2)]
+    labels = np.zeros((4, 5), np.uint8)
+    rgb_only = [NetFrame(f"f{i}", rgb[i], None, labels) for i in range(2)]
+    rgb_h = [NetFrame(f"f{i}", rgb[i], depth[i], labels) for i in range(2)]
+    plain = ort_session(graph(tmp_path / "rgb.onnx", False))
+    summed = ort_session(graph(tmp_path / "rgbh.onnx", True))
+
+    got = onnx_scores(plain, rgb_only)
+    assert len(got) == 2 and all(g.shape == (3, 4, 5) and np.array_equal(g, r) for g, r in zip(got, rgb))
+    got = onnx_scores(summed, rgb_h)
+    assert all(np.array_equal(g, r + d) for g, r, d in zip(got, rgb, depth))
+    with pytest.raises(InputError, match=r"expected graph inputs \['depth', 'rgb'\], got \['rgb'\]"):
+        onnx_scores(plain, rgb_h)
+    with pytest.raises(InputError, match=r"expected graph inputs \['rgb'\], got \['depth', 'rgb'\]"):
+        onnx_scores(summed, rgb_only)
