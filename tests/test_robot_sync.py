@@ -122,3 +122,27 @@ def test_a_queue_of_one_keeps_only_the_newest_message():
     assert sync.add(1, 52 * MS, "cloud1") == ("img1", "cloud1")
     with pytest.raises(InputError, match="queue size: expected at least 1, got 0"):
         ApproximateTimeSynchronizer(2, slop_ns=1, queue_size=0)
+
+
+def test_default_queue_holds_ten_messages_per_topic():
+    # 11 images, no cloud yet: the oldest is pushed out of the default queue of 10
+    sync = ApproximateTimeSynchronizer(2, slop_ns=MS)
+    for i in range(11):
+        assert sync.add(0, i * MS, i) is None
+    counts = sync.counts()
+    assert counts.received == [11, 0] and counts.evicted == [1, 0] and counts.pending == [10, 0]
+    assert counts.matched == [0, 0] and counts.unmatched == 11
+    assert sorted(sync.queues[0]) == [i * MS for i in range(1, 11)]
+    # pair_stamps' default too: the clouds at 20..30 ms take the images nearest first (10, 9, …);
+    # the last cloud finds the queue empty, because the image at 0 was pushed out before
+    images, clouds = [i * MS for i in range(11)], [(20 + i) * MS for i in range(11)]
+    assert pair_stamps([images, clouds], slop_ns=100 * MS) == [((10 - k) * MS, (20 + k) * MS)
+                                                                for k in range(10)]
+
+
+def test_a_zero_slop_is_accepted_and_pairs_nothing():
+    # the set's spread must be strictly below the slop: even equal stamps do not pair at 0
+    sync = ApproximateTimeSynchronizer(2, slop_ns=0)
+    assert sync.add(0, 5 * MS, "img") is None
+    assert sync.add(1, 5 * MS, "cloud") is None
+    assert sync.counts().pending == [1, 1] and sync.counts().received == [1, 1]
