@@ -146,3 +146,25 @@ def test_a_zero_slop_is_accepted_and_pairs_nothing():
     assert sync.add(0, 5 * MS, "img") is None
     assert sync.add(1, 5 * MS, "cloud") is None
     assert sync.counts().pending == [1, 1] and sync.counts().received == [1, 1]
+
+
+def test_slop_and_queue_size_are_keyword_only():
+    # a bare number could be either (nanoseconds or messages): both must be named
+    with pytest.raises(TypeError):
+        ApproximateTimeSynchronizer(2, 30 * MS)
+    with pytest.raises(TypeError):
+        pair_stamps([[0], [1]], 30 * MS)
+
+
+def test_a_late_message_pairs_with_those_queued_before_it():
+    # an image stamped 0 (the bag's first instant) arriving after its cloud still pairs
+    sync = ApproximateTimeSynchronizer(2, slop_ns=30 * MS)
+    assert sync.add(1, 5 * MS, "cloud5") is None
+    assert sync.add(0, 0, "img0") == ("img0", "cloud5")
+    # three topics: c at 15 ms is within 20 ms of a (0) and of b (30) alone, but the set would
+    # span 30 ms; a later a at 25 ms makes a set of spread 15 ms with the queued b and c
+    sync = ApproximateTimeSynchronizer(3, slop_ns=20 * MS)
+    assert sync.add(0, 0, "a0") is None and sync.add(1, 30 * MS, "b30") is None
+    assert sync.add(2, 15 * MS, "c15") is None
+    assert sync.add(0, 25 * MS, "a25") == ("a25", "b30", "c15")
+    assert sync.counts().pending == [1, 0, 0]
