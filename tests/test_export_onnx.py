@@ -161,7 +161,7 @@ def test_the_written_file_check_catches_reports_outside_its_limits_only(tmp_path
     assert write_checked(model, target, check=check_of(at_limits), max_rel_diff=0.25,
                          min_agreement=0.75) is at_limits
     assert seen == ["Identity"] and onnx.load(str(target)).graph.node[0].op_type == "Identity"
-    drifting = ParityReport(1e3, 0.75, 1, "hand", score_scale=1.0, max_prob_diff=1.0)
+    drifting = ParityReport(1e3, 1.0, 1, "hand", score_scale=1.0, max_prob_diff=1.0)  # agreement > limit
     assert write_checked(model, tmp_path / "any_drift.onnx", check=check_of(drifting),
                          max_rel_diff=None, min_agreement=0.75) is drifting
     assert write_checked(model, tmp_path / "unchecked.onnx", check=None) is None
@@ -180,6 +180,19 @@ def test_the_written_file_check_catches_reports_outside_its_limits_only(tmp_path
         write_checked(model, tmp_path / "bad.onnx", check=check_of(too_few), max_rel_diff=None,
                       min_agreement=0.75)
     assert not (tmp_path / "bad.onnx").exists()
+
+    # the full check infers shapes: Add of static [2] and [3] passes onnx's basic check only
+    from onnx import TensorProto, helper
+
+    x, y = (helper.make_tensor_value_info(n, TensorProto.FLOAT, [d]) for n, d in (("x", 2), ("y", 3)))
+    mismatched = helper.make_model(
+        helper.make_graph([helper.make_node("Add", ["x", "y"], ["z"])], "add", [x, y],
+                          [helper.make_tensor_value_info("z", TensorProto.FLOAT, [2])]),
+        opset_imports=[helper.make_operatorsetid("", 17)])
+    onnx.checker.check_model(mismatched)
+    with pytest.raises(Exception, match="Incompatible dimensions"):
+        write_checked(mismatched, tmp_path / "mismatched.onnx", check=None)
+    assert not (tmp_path / "mismatched.onnx").exists()
 
 
 def test_export_options_place_the_crf_and_store_the_train_camera(tmp_path: Path) -> None:
@@ -204,7 +217,9 @@ def test_export_options_place_the_crf_and_store_the_train_camera(tmp_path: Path)
     g = torch.Generator().manual_seed(2)
     rgb, depth = torch.randn(1, 3, 40, 56, generator=g) * 50, torch.randn(1, 1, 40, 56, generator=g) * 50
 
-    graph = read_pipeline_metadata(export_onnx(net, profile, tmp_path / "graph.onnx").path)
+    graph_path = export_onnx(net, profile, tmp_path / "graph.onnx").path
+    assert [(o.domain, o.version) for o in onnx.load(str(graph_path)).opset_import] == [("", 17)]
+    graph = read_pipeline_metadata(graph_path)
     assert graph.crf.placement == "graph" and graph.profile.crf.enabled
     scale = 1081.37 / 12  # 160 / 1920 = 90 / 1080
     camera = graph.train_camera
