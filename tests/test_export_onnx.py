@@ -164,8 +164,12 @@ def test_the_written_file_check_catches_reports_outside_its_limits_only(tmp_path
     drifting = ParityReport(1e3, 1.0, 1, "hand", score_scale=1.0, max_prob_diff=1.0)  # agreement > limit
     assert write_checked(model, tmp_path / "any_drift.onnx", check=check_of(drifting),
                          max_rel_diff=None, min_agreement=0.75) is drifting
+    inside = ParityReport(0.1, 1.0, 1, "hand", score_scale=4.0, max_prob_diff=0.0)  # 0.025, 1.0
+    assert write_checked(model, tmp_path / "inside.onnx", check=check_of(inside), max_rel_diff=0.25,
+                         min_agreement=0.75) is inside
     assert write_checked(model, tmp_path / "unchecked.onnx", check=None) is None
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["any_drift.onnx", "ok.onnx", "unchecked.onnx"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["any_drift.onnx", "inside.onnx", "ok.onnx",
+                                                          "unchecked.onnx"]
 
     too_far = ParityReport(0.376, 0.75, 2, "hand", score_scale=1.5, max_prob_diff=0.1)
     too_few = ParityReport(0.375, 0.7499, 2, "hand", score_scale=1.5, max_prob_diff=0.1)
