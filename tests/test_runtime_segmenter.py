@@ -172,27 +172,38 @@ def test_objects_have_camera_frame_positions():
     assert find_objects(labels, scene.points, ("a", "b"), plane=scene.plane) == []
     with pytest.raises(InputError, match="expected"):
         find_objects(labels, scene.points[:10], ("person",))
+    with pytest.raises(InputError, match=r"^points: expected \(180, 320, 3\)"):  # wider, not shorter
+        find_objects(labels, np.zeros((180, 320, 4), np.float32), ("person",))
+    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels[..., None]):
+        with pytest.raises(InputError, match=r"^labels: expected uint8 \(H, W\)"):
+            find_objects(bad, np.zeros(bad.shape + (3,), np.float32), ("person",))
 
 
-def _pitched_camera(height_m: float, pitch_deg: float) -> tuple[np.ndarray, np.ndarray, GroundPlane]:
+def _pitched_camera(height_m: float, pitch_deg: float,
+                    roll_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray, GroundPlane]:
     """A camera ``height_m`` over the floor, pitched down ``pitch_deg``, looking along the
-    ground frame's x (forward; y left, z up). Returns (R, c, plane): p_ground = R p_camera + c
-    with camera axes x right, y down, z forward, and the floor plane in the camera frame."""
-    t = np.radians(pitch_deg)
+    ground frame's x (forward; y left, z up), rolled ``roll_deg`` about its optical axis.
+    Returns (R, c, plane): p_ground = R p_camera + c with camera axes x right, y down,
+    z forward, and the floor plane in the camera frame."""
+    t, r = np.radians(pitch_deg), np.radians(roll_deg)
     forward = np.array([np.cos(t), 0.0, -np.sin(t)])  # the optical axis, in ground coordinates
-    right = np.array([0.0, -1.0, 0.0])
-    down = np.cross(forward, right)
+    right0 = np.array([0.0, -1.0, 0.0])
+    down0 = np.cross(forward, right0)
+    # the roll turns right and down within the image plane; the optical axis stays
+    right, down = np.cos(r) * right0 + np.sin(r) * down0, np.cos(r) * down0 - np.sin(r) * right0
     rotation = np.stack([right, down, forward], axis=1)  # columns: camera axes in the ground frame
     up_in_camera = rotation.T @ np.array([0.0, 0.0, 1.0])
     plane = GroundPlane.from_coefficients([*up_in_camera, height_m])
     return rotation, np.array([0.0, 0.0, height_m]), plane
 
 
-def test_objects_in_a_scene_built_in_the_ground_frame():
+@pytest.mark.parametrize("roll_deg", [0.0, 15.0])
+def test_objects_in_a_scene_built_in_the_ground_frame(roll_deg):
     """A person (a 0.4 x 1.8 m board facing the camera) exactly 2 m ahead and 0.5 m left of the
     camera's foot point, a pallet 3 m ahead and 1 m right, the floor elsewhere; camera 1.2 m
-    up, pitched 20° down. Expected values are the construction's, not ground_frame's."""
-    rotation, camera, plane = _pitched_camera(1.2, 20.0)
+    up, pitched 20° down, level or rolled 15° (forward is still the optical axis on the floor,
+    not image-up). Expected values are the construction's, not ground_frame's."""
+    rotation, camera, plane = _pitched_camera(1.2, 20.0, roll_deg)
     h, w = 60, 80
     ground = np.zeros((h, w, 3))
     xs, ys = np.meshgrid(np.linspace(1.0, 4.0, w), np.linspace(1.5, -1.5, h))
@@ -224,30 +235,121 @@ def test_objects_in_a_scene_built_in_the_ground_frame():
     # Camera frame: the person is left (x < 0), below the lens (y > 0 near the feet), ahead.
     np.testing.assert_allclose(person.centroid_m, rotation.T @ (body.mean(axis=0) - camera), atol=1e-4)
     assert person.distance_m == pytest.approx(np.linalg.norm(body - camera, axis=1).min(), abs=1e-4)
-    assert person.centroid_m[0] == pytest.approx(-0.5, abs=1e-3)
+    if roll_deg == 0.0:
+        assert person.centroid_m[0] == pytest.approx(-0.5, abs=1e-3)
     np.testing.assert_allclose(pallet.ground_centroid_m, (3.0, -1.0, 0.075), atol=2e-3)
     assert pallet.ground_distance_m == pytest.approx(np.hypot(3.0, 0.6), abs=1e-4)
-    assert pallet.centroid_m[0] == pytest.approx(1.0, abs=1e-3)
+    if roll_deg == 0.0:
+        assert pallet.centroid_m[0] == pytest.approx(1.0, abs=1e-3)
     without_plane = find_objects(labels, points, names, min_pixels=5)
     assert without_plane[0].ground_centroid_m is None and without_plane[0].ground_distance_m is None
     np.testing.assert_allclose(without_plane[0].centroid_m, person.centroid_m)
     assert [o.class_name for o in find_objects(labels, points, names, min_pixels=300)] == ["person"]
 
 
-def test_objects_under_a_camera_looking_straight_down():
+@pytest.mark.parametrize("pitch_rad,roll_rad", [(0.0, 0.0), (5e-7, -6e-7)])
+def test_objects_under_a_camera_looking_straight_down(pitch_rad, roll_rad):
     """Camera 3 m over the floor, optical axis straight down, image-up = ground forward: a
     person 1 m ahead and 0.5 m left stands on points (−left, −forward, 3 − z) in the camera
-    frame (x right, y down, z along the axis)."""
+    frame (x right, y down, z along the axis). Then the same camera tipped under a
+    micro-radian in pitch (about left) and roll (about forward): still "straight down", so
+    forward is image-up on the floor, which both tips leave on the ground x axis — the
+    ground frame is exactly the construction's, to float64 rounding."""
     zs, ls = np.meshgrid(np.linspace(1.8, 0.0, 30), np.linspace(0.7, 0.3, 10), indexing="ij")
+    ground = np.stack([np.ones_like(ls), ls, zs], axis=-1)
+    down = np.array([[0.0, -1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])  # columns: camera axes
+    cp, sp, cr, sr = np.cos(pitch_rad), np.sin(pitch_rad), np.cos(roll_rad), np.sin(roll_rad)
+    pitch = np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])  # about ground y (left)
+    roll = np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]])  # about ground x (forward)
+    rotation = pitch @ roll @ down  # p_ground = R p_camera + (0, 0, 3)
+    camera = np.array([0.0, 0.0, 3.0])
     points = np.full((40, 30, 3), np.nan, np.float32)
-    points[5:35, 10:20] = np.stack([-ls, np.full_like(ls, -1.0), 3.0 - zs], axis=-1)
+    points[5:35, 10:20] = (ground - camera) @ rotation
+    if pitch_rad == 0.0:
+        np.testing.assert_array_equal(points[5:35, 10:20],
+                                      np.stack([-ls, -np.ones_like(ls), 3.0 - zs], -1).astype(np.float32))
     labels = np.zeros((40, 30), np.uint8)
     labels[5:35, 10:20] = 2
-    plane = GroundPlane.from_coefficients([0.0, 0.0, -1.0, 3.0])  # z_ground = 3 − z_camera
+    plane = GroundPlane.from_coefficients([*(rotation.T @ (0.0, 0.0, 1.0)), 3.0])
     names = ("ground", "pallet", "person", "forklift", "marker", "void")
     (person,) = find_objects(labels, points, names, plane=plane, min_pixels=5)
     np.testing.assert_allclose(person.ground_centroid_m, (1.0, 0.5, 0.9), atol=1e-4)
     assert person.ground_distance_m == pytest.approx(np.hypot(1.0, 0.3), abs=1e-4)
+    # the float32 points taken back to the ground frame by the construction's rotation
+    back = points[5:35, 10:20].reshape(-1, 3).astype(np.float64) @ rotation.T + camera
+    np.testing.assert_allclose(person.ground_centroid_m, back.mean(axis=0), rtol=0, atol=1e-10)
+    nearest = back[np.argmin(np.hypot(back[:, 0], back[:, 1]))]
+    np.testing.assert_allclose(person.ground_nearest_point_m, nearest, rtol=0, atol=1e-10)
+    # camera frame: 0.4 m wide (x), one forward distance (y), 1.8 m along the axis (z)
+    np.testing.assert_allclose(person.extent_m, (0.4, 0.0, 1.8), atol=1e-5)
+
+
+def test_objects_extent_is_the_2nd_to_98th_percentile_range_of_a_leaning_pole():
+    """A leaning pole in the image's first column (its box starts at row 0 and column 0): 101
+    points p_i = p_0 + i·d, so in any frame each coordinate is evenly spaced and its q-th
+    percentile is p_0 + q·d (numpy's linear rule on 0..100): extents are 0.96 · |100 d|,
+    the centroid is p_0 + 50 d. Camera 1.2 m up, pitched 20°, rolled 10°."""
+    rotation, camera, plane = _pitched_camera(1.2, 20.0, 10.0)
+    i = np.arange(101.0)[:, None]
+    start, step = np.array([2.0, 0.5, 0.0]), np.array([0.002, -0.003, 0.018])
+    ground = start + i * step  # ground frame: 0.2 m forward, 0.3 m right, 1.8 m up
+    points = np.full((101, 6, 3), np.nan, np.float32)
+    points[:, 0] = (ground - camera) @ rotation
+    labels = np.full((101, 6), 5, np.uint8)
+    labels[:, 0] = 2
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+    (pole,) = find_objects(labels=labels, points=points, class_names=names, plane=plane)
+    assert (pole.pixels, pole.valid_points, pole.bbox_px) == (101, 101, (0, 0, 1, 101))
+    np.testing.assert_allclose(pole.ground_extent_m, 0.96 * np.abs(100 * step), atol=1e-5)
+    np.testing.assert_allclose(pole.extent_m, 0.96 * np.abs(100 * step @ rotation), atol=1e-5)
+    np.testing.assert_allclose(pole.ground_centroid_m, start + 50 * step, atol=1e-5)
+    np.testing.assert_allclose(pole.centroid_m, (start + 50 * step - camera) @ rotation, atol=1e-5)
+    in_camera = (ground - camera) @ rotation
+    nearest = int(np.argmin(np.linalg.norm(in_camera, axis=1)))
+    np.testing.assert_allclose(pole.nearest_point_m, in_camera[nearest], atol=1e-5)
+    assert pole.distance_m == pytest.approx(np.linalg.norm(in_camera[nearest]), abs=1e-5)
+    closest = int(np.argmin(np.hypot(ground[:, 0], ground[:, 1])))
+    np.testing.assert_allclose(pole.ground_nearest_point_m, ground[closest], atol=1e-5)
+    with pytest.raises(TypeError):  # the options are keyword-only
+        find_objects(labels, points, names, plane)
+
+
+def test_objects_keep_regions_of_exactly_min_pixels_and_min_points():
+    """The defaults: regions of 50 pixels and 10 valid points are kept, 49 pixels or 9 points
+    dropped; a dropped region does not end its class's search (the regions below it are
+    still found); each region's statistics are its own pixels', not its box's."""
+    points = np.full((60, 60, 3), np.nan, np.float32)
+    labels = np.full((60, 60), 5, np.uint8)
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+
+    def put(rows: slice, cols: slice, label: int, depth: float, valid: int | None = None) -> None:
+        labels[rows, cols] = label
+        block = points[rows, cols]
+        y, x = np.mgrid[rows, cols]
+        block[:] = np.stack([x * 0.01, y * 0.01, np.full(x.shape, depth)], -1)
+        if valid is not None:  # only the first ``valid`` pixels in row-major order have a return
+            block[np.arange(y.size).reshape(y.shape) >= valid] = np.nan
+
+    put(slice(0, 7), slice(0, 7), 3, 1.0)  # forklift, 49 pixels: dropped
+    put(slice(0, 5), slice(10, 20), 3, 1.5)  # forklift, 50 pixels: kept
+    put(slice(0, 8), slice(30, 38), 2, 0.5, valid=9)  # person, 9 points: dropped
+    put(slice(20, 28), slice(30, 38), 2, 0.8, valid=10)  # person, 10 points: kept
+    # A pallet shaped like a C around a smaller pallet inside its box (another region).
+    put(slice(40, 60), slice(0, 20), 1, 2.0)
+    labels[43:57, 3:20], points[43:57, 3:20] = 5, np.nan
+    put(slice(46, 54), slice(6, 16), 1, 1.2)  # the inner pallet, 80 pixels
+    found = find_objects(labels, points, names)
+    assert [(o.class_name, o.pixels, o.valid_points) for o in found] == [
+        ("person", 64, 10), ("pallet", 80, 80), ("forklift", 50, 50),
+        ("pallet", 400 - 14 * 17, 400 - 14 * 17)]
+    c_shape, inner = found[3], found[1]
+    assert c_shape.bbox_px == (0, 40, 20, 20) and inner.bbox_px == (6, 46, 10, 8)
+    c_mask = np.ones((20, 20), bool)
+    c_mask[3:17, 3:] = False
+    ys, xs = np.nonzero(c_mask)
+    np.testing.assert_allclose(c_shape.centroid_m, (xs.mean() * 0.01, (ys + 40).mean() * 0.01, 2.0),
+                               atol=1e-6)
+    assert c_shape.distance_m == pytest.approx(np.hypot(0.4, 2.0), abs=1e-6)  # its pixel (0, 40)
 
 
 def _brightness_model(template: Path, path: Path) -> Path:
