@@ -92,6 +92,64 @@ def test_guided_upsampling_matches_the_oracle_at_junctions_and_borders(small, bi
     np.testing.assert_array_equal(got, expected)
 
 
+def _random_cells(small: tuple[int, int], big: tuple[int, int], noise: float,
+                  seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(labels, rgb, rgb_small): every cell its own random label of 7, the image its label's
+    colour plus Gaussian noise of ``noise`` (0: one colour per label, exactly)."""
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 7, small, dtype=np.uint8)
+    palette = rng.integers(0, 256, (7, 3)).astype(np.float64)
+    truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    rgb = np.clip(palette[truth] + rng.normal(0, noise, big + (3,)), 0, 255).astype(np.uint8)
+    return labels, rgb, cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("small,big", [((12, 20), (12, 60)), ((12, 20), (36, 50)), ((20, 30), (12, 17)),
+                                       ((5, 4), (40, 36)), ((1, 7), (3, 21)), ((7, 1), (21, 2))])
+def test_guided_upsampling_matches_the_oracle_at_odd_factors_and_single_rows(small, big) -> None:
+    """A factor of 1 on one axis, an integer factor on one axis only, labels shrunk, factors
+    of 8 and 9, one row and one column of cells (both neighbours clamped onto the cell)."""
+    labels, rgb, rgb_small = _random_cells(small, big, 25.0, sum(big))
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.02
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("small,big", [((12, 20), (12, 60)), ((5, 4), (40, 36)), ((7, 1), (21, 2)),
+                                       ((6, 8), (18, 24))])
+def test_guided_upsampling_matches_the_oracle_when_colour_says_nothing(small, big) -> None:
+    """One colour everywhere: the colour term is 0, the vote is space alone."""
+    labels, rgb, _ = _random_cells(small, big, 0.0, sum(big))
+    rgb[:] = rgb[0, 0]
+    rgb_small = np.broadcast_to(rgb[0, 0], small + (3,)).copy()
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.1
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("left,centre,right", [(1, 0, 2), (2, 0, 1), (3, 5, 4), (4, 5, 3)])
+def test_guided_upsampling_gives_exact_ties_to_the_lower_label(left, centre, right) -> None:
+    """3x3 cells, factor 3: the centre cell ``centre`` has ``left`` and ``right`` either side
+    of it, all the other cells are ``centre`` too. The centre block's pixels have the colour
+    of the left and right cells, every other cell a colour 200 away (weight floored), so each
+    pixel votes between left and right by distance alone: the left column of the block goes
+    left, the right column right, and the middle column, as far from both, ties exactly and
+    goes to the lower label."""
+    labels = np.full((3, 3), centre, np.uint8)
+    labels[1, 0], labels[1, 2] = left, right
+    rgb_small = np.full((3, 3, 3), 230, np.uint8)
+    rgb_small[1, 0] = rgb_small[1, 2] = 30
+    rgb = np.full((9, 9, 3), 230, np.uint8)
+    rgb[3:6, 3:6] = 30
+    got = upsample_labels(labels, (9, 9), rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    np.testing.assert_array_equal(got[3:6, 3:6], np.array([[left, min(left, right), right]] * 3))
+    np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, 13.0))
+
+
 def _vote_oracle_vectorised(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
                             sigma_color: float) -> np.ndarray:
     """``_vote_oracle`` for all pixels at once in float64 (votes per label by np.add.at)."""

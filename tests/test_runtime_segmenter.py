@@ -425,6 +425,29 @@ def test_guided_upsampling_follows_colour_edges_inside_cells():
     np.testing.assert_array_equal(upsample_labels(flat, (30, 30), rgb=big, rgb_small=small_rgb), 3)
 
 
+def test_upsampling_refuses_bad_labels_and_images_of_other_sizes():
+    """Labels must be uint8 (h, w); the two images must be exactly (H, W, 3) and (h, w, 3):
+    each wrong in either direction, alone, is refused with both shapes named. The same size
+    returns the labels as they are (no copy, no vote)."""
+    labels = np.zeros((4, 5), np.uint8)
+    labels[:, 2:] = 1
+    rgb, rgb_small = np.zeros((8, 10, 3), np.uint8), np.zeros((4, 5, 3), np.uint8)
+    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels[..., None], [[0, 1]]):
+        with pytest.raises(InputError, match=r"^labels: expected uint8 \(h, w\), got"):
+            upsample_labels(bad, (8, 10))
+    message = r"^rgb: expected \(8, 10, 3\) and \(4, 5, 3\) images, got"
+    for big in ((9, 10, 3), (7, 10, 3), (8, 11, 3), (8, 9, 3), (8, 10, 4), (8, 10)):
+        with pytest.raises(InputError, match=message):
+            upsample_labels(labels, (8, 10), rgb=np.zeros(big, np.uint8), rgb_small=rgb_small)
+    for small in ((5, 5, 3), (3, 5, 3), (4, 6, 3), (4, 4, 3), (4, 5, 1), (4, 5)):
+        with pytest.raises(InputError, match=message):
+            upsample_labels(labels, (8, 10), rgb=rgb, rgb_small=np.zeros(small, np.uint8))
+    assert upsample_labels(labels, (4, 5), rgb=rgb, rgb_small=rgb_small) is labels
+    # one colour everywhere: space alone votes, and here that gives nearest
+    np.testing.assert_array_equal(upsample_labels(labels, (8, 10), rgb=rgb, rgb_small=rgb_small),
+                                  np.repeat(np.repeat(labels, 2, 0), 2, 1))
+
+
 def _plane_frames(count: int, *, one_mount: bool) -> list[Frame]:
     """Frames of one camera mount (same cloud, other colours) or of different mounts (other
     floor planes); every odd frame carries a known plane (another one than the cloud's)."""
