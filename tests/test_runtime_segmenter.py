@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 import threading
-from dataclasses import replace
+from dataclasses import FrozenInstanceError, replace
 from pathlib import Path
 
 import numpy as np
@@ -169,12 +169,19 @@ def test_objects_have_camera_frame_positions():
     assert person.ground_distance_m < person.distance_m  # horizontal ≤ straight-line
     assert 0.0 <= person.ground_centroid_m[2] <= 3.0 and person.ground_centroid_m[0] > 0
     assert json.loads(json.dumps(person.to_dict()))["class_name"] == "person"
+    with pytest.raises(FrozenInstanceError):  # results are values: shared between threads, hashable
+        person.distance_m = 0.0  # type: ignore[misc]
+    assert len({person, person}) == 1
     assert find_objects(labels, scene.points, ("a", "b"), plane=scene.plane) == []
+    # no "pallet" among the names (the first object class) and "person" at index 2: still found
+    assert [o.class_name for o in find_objects(labels, scene.points, ("ground", "forklift", "person"),
+                                               plane=scene.plane, min_pixels=5)] == ["person"]
     with pytest.raises(InputError, match="expected"):
         find_objects(labels, scene.points[:10], ("person",))
     with pytest.raises(InputError, match=r"^points: expected \(180, 320, 3\)"):  # wider, not shorter
         find_objects(labels, np.zeros((180, 320, 4), np.float32), ("person",))
-    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels[..., None]):
+    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels > 0, labels[..., None],
+                labels[0]):
         with pytest.raises(InputError, match=r"^labels: expected uint8 \(H, W\)"):
             find_objects(bad, np.zeros(bad.shape + (3,), np.float32), ("person",))
 
@@ -282,6 +289,34 @@ def test_objects_under_a_camera_looking_straight_down(pitch_rad, roll_rad):
     np.testing.assert_allclose(person.ground_nearest_point_m, nearest, rtol=0, atol=1e-10)
     # camera frame: 0.4 m wide (x), one forward distance (y), 1.8 m along the axis (z)
     np.testing.assert_allclose(person.extent_m, (0.4, 0.0, 1.8), atol=1e-5)
+
+
+def test_objects_straight_down_threshold_is_strict():
+    """A camera 3 m up, its optical axis tipped toward image-down just so far that its
+    projection on the floor is exactly 1e-6 long (found here, on this machine's float64):
+    not below the documented threshold, so forward is still the optical axis on the floor,
+    i.e. image-down, and a person 1 m image-down, 0.5 m image-right is 1 m ahead, 0.5 m
+    left (image-up, the fallback, would put it 1 m behind)."""
+    def projection(b: float) -> float:
+        up = np.asarray(GroundPlane.from_coefficients([0.0, b, -1.0, 3.0]).normal)
+        return float(np.linalg.norm(np.array([0.0, 0.0, 1.0]) - up[2] * up))
+
+    lo, hi = 0.5e-6, 2e-6  # bisect to the tilt where the projection reaches 1e-6
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if projection(mid) < 1e-6 else (lo, mid)
+    hits = [b for b in hi + np.spacing(hi) * np.arange(-64, 65) if projection(b) == 1e-6]
+    if not hits:
+        pytest.skip("no float64 tilt gives a projection of exactly 1e-6 here")
+    zs, ls = np.meshgrid(np.linspace(1.8, 0.0, 30), np.linspace(0.7, 0.3, 10), indexing="ij")
+    points = np.full((40, 30, 3), np.nan, np.float32)
+    points[5:35, 10:20] = np.stack([ls, np.ones_like(ls), 3.0 - zs], axis=-1)
+    labels = np.zeros((40, 30), np.uint8)
+    labels[5:35, 10:20] = 2
+    plane = GroundPlane.from_coefficients([0.0, hits[0], -1.0, 3.0])
+    names = ("ground", "pallet", "person", "forklift", "marker", "void")
+    (person,) = find_objects(labels, points, names, plane=plane, min_pixels=5)
+    np.testing.assert_allclose(person.ground_centroid_m, (1.0, 0.5, 0.9), atol=1e-4)
 
 
 def test_objects_extent_is_the_2nd_to_98th_percentile_range_of_a_leaning_pole():
