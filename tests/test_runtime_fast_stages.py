@@ -63,7 +63,7 @@ def test_guided_upsampling_matches_the_per_pixel_oracle(small, big) -> None:
     truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_LINEAR)
     rgb = np.clip(palette[truth] + rng.normal(0, 12, big + (3,)), 0, 255).astype(np.uint8)
     rgb_small = cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
-    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small)  # the default σ: 13
     expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
     nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
     assert np.mean(expected != nearest) > 0.01  # the vote changes labels here
@@ -148,6 +148,28 @@ def test_guided_upsampling_gives_exact_ties_to_the_lower_label(left, centre, rig
     got = upsample_labels(labels, (9, 9), rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
     np.testing.assert_array_equal(got[3:6, 3:6], np.array([[left, min(left, right), right]] * 3))
     np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, 13.0))
+
+
+@pytest.mark.parametrize("margin,near,other", [(1.5, 1, 4), (1.5, 4, 1), (0.5, 1, 4), (0.5, 4, 1)])
+def test_guided_upsampling_floor_and_nearest_bonus_decide_a_knife_edge(margin, near, other) -> None:
+    """The floor e^-80 and the nearest bonus 1e-30, exactly. 3x3 cells, factor 3: the centre
+    cell ``near``, the other eight ``other``. The centre block is black, every cell white
+    (weights floored to F = e^-80) except the left one, grey 30, which σ makes weigh w at the
+    block's centre pixel (spatial distance 1). That pixel votes near: 1e-30 + F against
+    other: w + 7F, a tie at w = 1e-30 − 6F. With w = 1e-30 − 6F · margin, margin 1.5 goes
+    near and 0.5 other; a floor of e^-79 or e^-81 (or another bonus) would swap one side."""
+    floor = np.exp(-80.0)
+    weight = 1e-30 - 6 * floor * margin
+    sigma = float(np.sqrt(3 * 30**2 / (2 * (-np.log(weight) - 0.5 / SIGMA_CELLS**2))))
+    labels = np.full((3, 3), other, np.uint8)
+    labels[1, 1] = near
+    rgb_small = np.full((3, 3, 3), 255, np.uint8)
+    rgb_small[1, 0] = 30
+    rgb = np.repeat(np.repeat(rgb_small, 3, 0), 3, 1)
+    rgb[3:6, 3:6] = 0
+    got = upsample_labels(labels, (9, 9), rgb=rgb, rgb_small=rgb_small, sigma_color=sigma)
+    assert got[4, 4] == (near if margin > 1 else other)
+    np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, sigma))
 
 
 def _vote_oracle_vectorised(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
