@@ -172,6 +172,23 @@ def test_guided_upsampling_floor_and_nearest_bonus_decide_a_knife_edge(margin, n
     np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, sigma))
 
 
+def test_guided_upsampling_keeps_cells_two_rows_from_a_boundary() -> None:
+    """6 rows of cells → 9 pixel rows (factor 1.5): pixel row 7 lies half-way (cell row 4.5),
+    where OpenCV's nearest takes cell 5 and the vote would centre on cell 4 (rint to even).
+    Cells 0-3 are label 1, cells 4-5 label 2: cell 5's 3x3 neighbourhood (rows 4-5) is all 2,
+    so row 7 keeps 2 although its colour is label 1's — a vote reaching row 3, two cells up,
+    would take 1."""
+    labels = np.full((6, 4), 2, np.uint8)
+    labels[:4] = 1
+    colours = np.array([[0, 0, 0], [40, 60, 200], [220, 180, 30]], np.uint8)
+    nearest = cv2.resize(labels, (4, 9), interpolation=cv2.INTER_NEAREST_EXACT)
+    assert nearest[7, 0] == 2 and np.rint(np.float32((7 + 0.5) * 6 / 9 - 0.5)) == 4
+    rgb = colours[nearest]
+    rgb[7] = colours[1]
+    got = upsample_labels(labels, (9, 4), rgb=rgb, rgb_small=colours[labels])
+    np.testing.assert_array_equal(got, nearest)
+
+
 def _vote_oracle_vectorised(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
                             sigma_color: float) -> np.ndarray:
     """``_vote_oracle`` for all pixels at once in float64 (votes per label by np.add.at)."""
