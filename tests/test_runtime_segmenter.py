@@ -467,7 +467,8 @@ def test_upsampling_refuses_bad_labels_and_images_of_other_sizes():
     labels = np.zeros((4, 5), np.uint8)
     labels[:, 2:] = 1
     rgb, rgb_small = np.zeros((8, 10, 3), np.uint8), np.zeros((4, 5, 3), np.uint8)
-    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels[..., None], [[0, 1]]):
+    for bad in (labels.astype(np.uint16), labels.astype(np.float32), labels[..., None], labels[0],
+                [[0, 1]]):
         with pytest.raises(InputError, match=r"^labels: expected uint8 \(h, w\), got"):
             upsample_labels(bad, (8, 10))
     message = r"^rgb: expected \(8, 10, 3\) and \(4, 5, 3\) images, got"
