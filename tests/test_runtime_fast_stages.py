@@ -63,7 +63,7 @@ def test_guided_upsampling_matches_the_per_pixel_oracle(small, big) -> None:
     truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_LINEAR)
     rgb = np.clip(palette[truth] + rng.normal(0, 12, big + (3,)), 0, 255).astype(np.uint8)
     rgb_small = cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
-    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small)  # the default σ: 13
     expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
     nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
     assert np.mean(expected != nearest) > 0.01  # the vote changes labels here
@@ -90,6 +90,103 @@ def test_guided_upsampling_matches_the_oracle_at_junctions_and_borders(small, bi
     else:
         assert np.mean(expected != nearest) > 0.005
     np.testing.assert_array_equal(got, expected)
+
+
+def _random_cells(small: tuple[int, int], big: tuple[int, int], noise: float,
+                  seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(labels, rgb, rgb_small): every cell its own random label of 7, the image its label's
+    colour plus Gaussian noise of ``noise`` (0: one colour per label, exactly)."""
+    rng = np.random.default_rng(seed)
+    labels = rng.integers(0, 7, small, dtype=np.uint8)
+    palette = rng.integers(0, 256, (7, 3)).astype(np.float64)
+    truth = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    rgb = np.clip(palette[truth] + rng.normal(0, noise, big + (3,)), 0, 255).astype(np.uint8)
+    return labels, rgb, cv2.resize(rgb, small[::-1], interpolation=cv2.INTER_AREA)
+
+
+@pytest.mark.parametrize("small,big", [((12, 20), (12, 60)), ((12, 20), (36, 50)), ((20, 30), (12, 17)),
+                                       ((5, 4), (40, 36)), ((1, 7), (3, 21)), ((7, 1), (21, 2))])
+def test_guided_upsampling_matches_the_oracle_at_odd_factors_and_single_rows(small, big) -> None:
+    """A factor of 1 on one axis, an integer factor on one axis only, labels shrunk, factors
+    of 8 and 9, one row and one column of cells (both neighbours clamped onto the cell)."""
+    labels, rgb, rgb_small = _random_cells(small, big, 25.0, sum(big))
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.02
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("small,big", [((12, 20), (12, 60)), ((5, 4), (40, 36)), ((7, 1), (21, 2)),
+                                       ((6, 8), (18, 24))])
+def test_guided_upsampling_matches_the_oracle_when_colour_says_nothing(small, big) -> None:
+    """One colour everywhere: the colour term is 0, the vote is space alone."""
+    labels, rgb, _ = _random_cells(small, big, 0.0, sum(big))
+    rgb[:] = rgb[0, 0]
+    rgb_small = np.broadcast_to(rgb[0, 0], small + (3,)).copy()
+    got = upsample_labels(labels, big, rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, big[::-1], interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.1
+    np.testing.assert_array_equal(got, expected)
+
+
+@pytest.mark.parametrize("left,centre,right", [(1, 0, 2), (2, 0, 1), (3, 5, 4), (4, 5, 3)])
+def test_guided_upsampling_gives_exact_ties_to_the_lower_label(left, centre, right) -> None:
+    """3x3 cells, factor 3: the centre cell ``centre`` has ``left`` and ``right`` either side
+    of it, all the other cells are ``centre`` too. The centre block's pixels have the colour
+    of the left and right cells, every other cell a colour 200 away (weight floored), so each
+    pixel votes between left and right by distance alone: the left column of the block goes
+    left, the right column right, and the middle column, as far from both, ties exactly and
+    goes to the lower label."""
+    labels = np.full((3, 3), centre, np.uint8)
+    labels[1, 0], labels[1, 2] = left, right
+    rgb_small = np.full((3, 3, 3), 230, np.uint8)
+    rgb_small[1, 0] = rgb_small[1, 2] = 30
+    rgb = np.full((9, 9, 3), 230, np.uint8)
+    rgb[3:6, 3:6] = 30
+    got = upsample_labels(labels, (9, 9), rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    np.testing.assert_array_equal(got[3:6, 3:6], np.array([[left, min(left, right), right]] * 3))
+    np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, 13.0))
+
+
+@pytest.mark.parametrize("margin,near,other", [(1.5, 1, 4), (1.5, 4, 1), (0.5, 1, 4), (0.5, 4, 1)])
+def test_guided_upsampling_floor_and_nearest_bonus_decide_a_knife_edge(margin, near, other) -> None:
+    """The floor e^-80 and the nearest bonus 1e-30, exactly. 3x3 cells, factor 3: the centre
+    cell ``near``, the other eight ``other``. The centre block is black, every cell white
+    (weights floored to F = e^-80) except the left one, grey 30, which σ makes weigh w at the
+    block's centre pixel (spatial distance 1). That pixel votes near: 1e-30 + F against
+    other: w + 7F, a tie at w = 1e-30 − 6F. With w = 1e-30 − 6F · margin, margin 1.5 goes
+    near and 0.5 other; a floor of e^-79 or e^-81 (or another bonus) would swap one side."""
+    floor = np.exp(-80.0)
+    weight = 1e-30 - 6 * floor * margin
+    sigma = float(np.sqrt(3 * 30**2 / (2 * (-np.log(weight) - 0.5 / SIGMA_CELLS**2))))
+    labels = np.full((3, 3), other, np.uint8)
+    labels[1, 1] = near
+    rgb_small = np.full((3, 3, 3), 255, np.uint8)
+    rgb_small[1, 0] = 30
+    rgb = np.repeat(np.repeat(rgb_small, 3, 0), 3, 1)
+    rgb[3:6, 3:6] = 0
+    got = upsample_labels(labels, (9, 9), rgb=rgb, rgb_small=rgb_small, sigma_color=sigma)
+    assert got[4, 4] == (near if margin > 1 else other)
+    np.testing.assert_array_equal(got, _vote_oracle(labels, rgb, rgb_small, sigma))
+
+
+def test_guided_upsampling_keeps_cells_two_rows_from_a_boundary() -> None:
+    """6 rows of cells → 9 pixel rows (factor 1.5): pixel row 7 lies half-way (cell row 4.5),
+    where OpenCV's nearest takes cell 5 and the vote would centre on cell 4 (rint to even).
+    Cells 0-3 are label 1, cells 4-5 label 2: cell 5's 3x3 neighbourhood (rows 4-5) is all 2,
+    so row 7 keeps 2 although its colour is label 1's — a vote reaching row 3, two cells up,
+    would take 1."""
+    labels = np.full((6, 4), 2, np.uint8)
+    labels[:4] = 1
+    colours = np.array([[0, 0, 0], [40, 60, 200], [220, 180, 30]], np.uint8)
+    nearest = cv2.resize(labels, (4, 9), interpolation=cv2.INTER_NEAREST_EXACT)
+    assert nearest[7, 0] == 2 and np.rint(np.float32((7 + 0.5) * 6 / 9 - 0.5)) == 4
+    rgb = colours[nearest]
+    rgb[7] = colours[1]
+    got = upsample_labels(labels, (9, 4), rgb=rgb, rgb_small=colours[labels])
+    np.testing.assert_array_equal(got, nearest)
 
 
 def _vote_oracle_vectorised(labels: np.ndarray, rgb: np.ndarray, rgb_small: np.ndarray,
