@@ -116,6 +116,8 @@ def test_the_parity_report_catches_every_difference_of_a_hand_made_pair() -> Non
                                 "max_prob_diff": report.max_prob_diff,
                                 "argmax_agreement": report.argmax_agreement, "frames": 2,
                                 "reference": "hand"}
+    # Agreement is symmetric: the disagreeing pixel (0 against 1) counts the same either way.
+    assert compare_scores(ref, ours, "hand").argmax_agreement == pytest.approx(4 / 5)
     same = compare_scores(ref[:1], ref[:1], "itself")
     assert (same.max_abs_diff, same.max_prob_diff, same.argmax_agreement) == (0.0, 0.0, 1.0)
     # a scale below 1 counts as 1: near-zero logits are compared absolutely, zero divides nothing
