@@ -9,7 +9,7 @@ import onnx
 import torch
 
 from edgeseg.config.loader import load_profile
-from edgeseg.export.onnx_graph import export_onnx, verify_onnx
+from edgeseg.export.onnx_graph import export_onnx, verify_onnx, write_checked
 from edgeseg.model import build_model_from_profile
 from edgeseg.runtime.model_file import read_pipeline_metadata
 
@@ -231,6 +231,15 @@ def test_export_options_place_the_crf_and_store_the_train_camera(tmp_path: Path)
     camera = graph.train_camera
     assert (camera.width, camera.height) == (160, 90)
     assert camera.fx == pytest.approx(scale) and camera.fy == pytest.approx(scale)
+    # The CRF is in the "graph" file: ONNX Runtime matches torch's full forward, not the FCN's.
+    full = verify_onnx(graph_path, net, rgb, depth, crf="graph")
+    assert full.max_abs_diff < 1e-3 and full.argmax_agreement >= 0.999, full
+    assert verify_onnx(graph_path, net, rgb, depth, crf="none").max_abs_diff > 1e-2
+    # The options are keyword-only: a stray positional argument is an error, not an option.
+    with pytest.raises(TypeError):
+        export_onnx(net, profile, tmp_path / "positional.onnx", (64, 96))
+    with pytest.raises(TypeError):
+        write_checked(onnx.load(str(graph_path)), tmp_path / "positional.onnx", None)
 
     given = TrainCamera(50.0, 60.0, 64, 48)
     path = export_onnx(net, profile, tmp_path / "none.onnx", crf="none", train_camera=given).path
