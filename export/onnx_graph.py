@@ -193,10 +193,9 @@ def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: t
     if crf not in CRF_PLACEMENTS:
         raise InputError(f"crf: expected one of {list(CRF_PLACEMENTS)}, got {crf!r}")
     has_crf = getattr(net, "crf", None) is not None
-    if crf == "stage" and not has_crf:
-        raise InputError("crf 'stage': expected a net with a CRF, got one without (use crf='none')")
     if crf == "graph" and not has_crf:
         crf = "none"  # a net without a CRF: the graph is the FCN either way
+    # "stage" without a CRF: crf_parameters_of refuses it before anything is traced.
     parameters = crf_parameters_of(net) if crf == "stage" else None
     graph_module = net.eval() if crf == "graph" else fcn_only(net)
     if crf == "none" and profile.crf.enabled:
