@@ -31,8 +31,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-frames", type=int, default=0, help="evaluate the first N frames (0 = all)")
     p.add_argument("--trimap-width", type=float, default=20.0,
                    help="headline trimap band width in px (default 20, thesis § 4.2.1)")
-    p.add_argument("--trimap-widths", default="2,5,10,20,40,80",
-                   help="band widths of the trimap curve, px (default 2,5,10,20,40,80)")
+    p.add_argument("--trimap-widths", default=None,
+                   help="band widths of the trimap curve, px, comma-separated (default "
+                        "2,5,10,20,40,80: DEFAULT_TRIMAP_WIDTHS_PX)")
     p.add_argument("--threads", type=int, default=None, help="ONNX Runtime intra-op threads")
     p.add_argument("--device", default="cpu", help="torch device for checkpoints (default cpu)")
     p.add_argument("--fallback-plane", metavar="A,B,C,D",
@@ -48,8 +49,10 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate and write the report files."""
     from edgeseg.cli.common import parse_floats, prepare_out_dir
     from edgeseg.evaluation.job import evaluate_model
+    from edgeseg.evaluation.metrics import DEFAULT_TRIMAP_WIDTHS_PX
 
-    widths = parse_floats(args.trimap_widths, len(args.trimap_widths.split(",")), "--trimap-widths")
+    widths = (DEFAULT_TRIMAP_WIDTHS_PX if args.trimap_widths is None else parse_floats(
+        args.trimap_widths, len(args.trimap_widths.split(",")), "--trimap-widths"))
     # Checked first: a bad --out must not cost the whole evaluation. An existing folder is
     # written into (its metrics files replaced); a file or a read-only place is an error.
     prepare_out_dir(args.out, overwrite=True, require_empty=False)
