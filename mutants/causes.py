@@ -61,8 +61,8 @@ def _nearest_only(upsample):
     return lambda labels, size, **_: upsample(labels, size)
 
 
-def _auto_precision(engine):
-    return lambda path, threads, precision: engine(path, threads, "auto")
+def _bf16_always(engine):
+    return lambda path, threads, precision="auto": engine(path, threads, "bf16")
 
 
 BREAKS = [
@@ -122,7 +122,8 @@ BREAKS = [
      global_break("edgeseg.runtime.segmenter", "upsample_labels", _nearest_only),
      [SEGMENTER + "test_segmenter_upsamples_along_colour_edges_inside_model_cells"]),
     ("OpenVINO engine: bf16 for the in-graph CRF model (NaN scores)",
-     global_break("edgeseg.runtime.segmenter", "OpenVinoEngine", _auto_precision),
+     # engines' name, not segmenter's: measured_engine imports it from there at each call.
+     global_break("edgeseg.runtime.engines", "OpenVinoEngine", _bf16_always),
      [SEGMENTER + "test_openvino_auto_precision_runs_the_bundled_in_graph_crf_model"]),
 ]
 

@@ -43,8 +43,11 @@ def _venv(root: Path, requirements: list[str]) -> dict[str, str]:
            if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME")}
     env.update(PATH=f"{root / 'bin'}:/usr/bin:/bin", OMP_NUM_THREADS="1")
     for requirement in requirements:
+        # --no-compile: byte-compiling every installed module (torch, open3d) was most of the
+        # install's time; the commands below compile what they import.
         done = subprocess.run([str(root / "bin" / "python"), "-m", "pip", "install", "-q",
-                               requirement], capture_output=True, text=True, env=env)
+                               "--no-compile", requirement], capture_output=True, text=True,
+                              env=env)
         assert done.returncode == 0, done.stderr[-3000:]
     return env
 
