@@ -203,6 +203,42 @@ def test_full_augmenter_with_crop_gives_valid_frames(frames: list[Frame]) -> Non
     assert disabled(frames[0], np.random.default_rng(0)) is frames[0]
 
 
+def test_warping_straight_into_a_crop_equals_cropping_the_whole_warp(frames: list[Frame]) -> None:
+    """train.augment_crop_only rests on this: the warp with the window's corner moved by
+    (x0, y0) and the crop's size gives the pixels, points and camera of that crop of the
+    whole-frame warp (up to OpenCV's fixed-point interpolation weights)."""
+    frame = frames[2]
+    h, w = frame.size
+    for mirror, scale, angle, (ox, oy) in ((False, 1.0, 0.0, (0.0, 0.0)),
+                                             (True, 1.37, 4.0, (21.25, 9.5)),
+                                             (False, 0.8, -6.0, (-3.5, -2.25))):
+        whole = warp_frame(frame, mirror=mirror, scale=scale, angle_deg=angle, out_size=(w, h),
+                           offset_px=(ox, oy))
+        x0, y0, cw, ch = 37, 11, 96, 64
+        crop = warp_frame(frame, mirror=mirror, scale=scale, angle_deg=angle,
+                          out_size=(cw, ch), offset_px=(ox + x0, oy + y0))
+        assert crop.size == (ch, cw)
+        window = (slice(y0, y0 + ch), slice(x0, x0 + cw))
+        assert np.mean(crop.labels == whole.labels[window]) > 0.995
+        rgb_diff = np.abs(crop.rgb.astype(int) - whole.rgb[window].astype(int))
+        assert np.mean(rgb_diff <= 1) > 0.995
+        both = np.isfinite(crop.points[..., 2]) & np.isfinite(whole.points[window][..., 2])
+        assert np.mean(both) > 0.5
+        assert np.mean(np.abs(crop.points[both] - whole.points[window][both]) < 1e-5) > 0.995
+        assert crop.intrinsics.cx == pytest.approx(whole.intrinsics.cx - x0)
+        assert crop.intrinsics.cy == pytest.approx(whole.intrinsics.cy - y0)
+        assert crop.intrinsics.fx == pytest.approx(whole.intrinsics.fx)
+        _check_geometry(crop)
+
+
+def test_augmenter_out_size_overrides_the_configured_crop(frames: list[Frame]) -> None:
+    augment = FrameAugmenter(AugmentConfig(crop_size=(160, 96)), class_names=CLASS_NAMES)
+    out = augment(frames[0], np.random.default_rng(3), out_size=(128, 72))
+    assert out.size == (72, 128) and out.intrinsics.width == 128 and out.intrinsics.height == 72
+    _check_geometry(out)
+    assert augment(frames[0], np.random.default_rng(3)).size == (96, 160)
+
+
 SHORTCUT_BREAKERS = dict(grayscale_probability=1.0, blur_probability=1.0, noise_probability=1.0,
                          jpeg_probability=1.0)
 

@@ -127,3 +127,20 @@ def test_png_header_and_intrinsics_size_checks(generated: Path, tmp_path: Path) 
         read_dataset_info(root)
     with pytest.raises(InputError, match="expected a dataset folder with dataset.yaml"):
         read_dataset_info(tmp_path / "nothing")
+
+
+def test_dataset_yaml_parses_as_pythons_safe_loader_does(generated: Path) -> None:
+    """load_dataset_yaml (libyaml's C parser where present) against PyYAML's pure-Python
+    SafeLoader on a written dataset.yaml plus the scalars YAML resolves by their looks."""
+    from edgeseg.data.format import load_dataset_yaml
+
+    text = (generated / "dataset.yaml").read_text(encoding="utf-8")
+    tricky = ("\nextra:\n  a: 1e3\n  b: 0x1F\n  c: '007'\n  d: ~\n  e: yes\n  f: 2026-12-20\n"
+              "  g: [1.5, -0, .inf, .nan]\n  h: 12:30\n")
+    for source in (text, text + tricky):
+        expected = yaml.load(source, Loader=yaml.SafeLoader)
+        got = load_dataset_yaml(source)
+        assert repr(got) == repr(expected)  # repr: NaN != NaN, but both print nan
+    assert len(load_dataset_yaml(text)["frames"]) == len(read_dataset_info(generated).frames)
+    with pytest.raises(yaml.YAMLError):  # read_dataset_info turns it into an InputError
+        load_dataset_yaml("a: [1, 2")

@@ -208,6 +208,33 @@ def test_progressive_crops_follow_the_schedule(data_dir: Path) -> None:
         assert tuple(sample["labels"].shape) == (h, w)
 
 
+def test_augment_crop_only_warps_straight_to_each_scheduled_crop(data_dir: Path) -> None:
+    profile = tiny_rgbh_profile()
+    frames = SegmentationDataset(DatasetReader(data_dir, split="train"), profile, augment=True,
+                                 seed=0)
+    asked: list[tuple[int, int] | None] = []
+    augmenter = frames.augmenter
+
+    def recording(frame, rng, out_size=None):
+        asked.append(out_size)
+        return augmenter(frame, rng, out_size=out_size)
+
+    frames.augmenter = recording
+    schedule = dict(crop_size=(64, 48), crop_schedule=((0.5, 32, 16),), iterations=4,
+                    positions_per_step=2)
+    crop_first = SampleStream(frames, seed=0, stage_index=1, augment_crop_only=True, **schedule)
+    whole = SampleStream(frames, seed=0, stage_index=1, **schedule)
+    for position, size in ((0, (32, 16)), (3, (32, 16)), (4, (64, 48)), (7, (64, 48))):
+        for stream, expected in ((crop_first, size), (whole, None)):
+            asked.clear()
+            sample = stream[position]
+            assert asked == [expected], (position, asked)
+            assert tuple(sample["rgb"].shape) == (3, size[1], size[0])
+            assert tuple(sample["labels"].shape) == (size[1], size[0])
+    # The crop-first sample is not the whole-frame path's (another window of another draw).
+    assert not torch.equal(crop_first[5]["rgb"], whole[5]["rgb"])
+
+
 # --- schedule and weight average ----------------------------------------------------------------
 def test_warmup_then_cosine_schedule_values() -> None:
     cfg = replace(TrainConfig(), lr_schedule="cosine", warmup_steps=4)
@@ -243,7 +270,7 @@ LEVERS = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=4", "train.crf.iter
           "train.accumulate_steps=1", "train.checkpoint_every=1", "train.validate_every=2",
           "train.lr_schedule=cosine", "train.warmup_steps=1", "train.ema_decay=0.9",
           "train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 48, 32]]",
-          "train.channels_last=true", "train.data_cache=true")
+          "train.channels_last=true", "train.data_cache=true", "train.augment_crop_only=true")
 
 
 def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_path: Path) -> None:
@@ -335,8 +362,9 @@ def test_bench_train_step_writes_every_variant(data_dir: Path, tmp_path: Path) -
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads((out / "train_step.json").read_text())
     names = [v["name"] for v in report["variants"]]
-    assert names[:5] == ["all off", "data_cache", "num_workers=1", "channels_last", "bf16"]
-    assert names[5] == "all on" and names[6].startswith("auto")
+    assert names[:6] == ["all off", "data_cache", "num_workers=1", "augment_crop_only",
+                         "channels_last", "bf16"]
+    assert names[6] == "all on" and names[7].startswith("auto")
     for row in report["variants"]:
         parts = row["seconds"]
         assert parts["total"] == pytest.approx(sum(parts[p] for p in ("data", "forward",

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from edgeseg import __version__
 from edgeseg.annotate.prelabel import check_frame_files
@@ -32,6 +31,7 @@ from edgeseg.data.format import (
     LABEL_DIR,
     RGB_DIR,
     FrameRecord,
+    load_dataset_yaml,
     read_dataset_info,
     write_dataset_yaml,
 )
@@ -97,7 +97,7 @@ def rank_frames(scores: dict[str, tuple[float, float]], embeddings: dict[str, np
 def _subset_yaml(frames: Path, names: list[str]) -> dict[str, Any]:
     """dataset.yaml of ``frames`` with only the frames ``names`` (their entries unchanged)."""
     info = read_dataset_info(frames)
-    data = yaml.safe_load((frames / DATASET_FILE).read_text(encoding="utf-8"))
+    data = load_dataset_yaml((frames / DATASET_FILE).read_text(encoding="utf-8"))
     keep = set(names)
     if data.get("frames") is None:
         data["frames"] = [{"name": r.name, "rgb": r.rgb, "depth": r.depth, "label": r.label,

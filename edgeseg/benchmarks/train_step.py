@@ -59,17 +59,19 @@ class Variant:
     compile: bool = False
     num_workers: int = 0
     data_cache: bool = False
+    augment_crop_only: bool = False
 
 
 def lever_variants(with_compile: bool) -> list[Variant]:
     """All levers off first (the reference), each lever alone, then all on."""
     variants = [Variant("all off"), Variant("data_cache", data_cache=True),
                 Variant("num_workers=1", num_workers=1),
+                Variant("augment_crop_only", augment_crop_only=True),
                 Variant("channels_last", channels_last=True), Variant("bf16", bf16=True)]
     if with_compile:
         variants.append(Variant("compile", compile=True))
     variants.append(Variant("all on", channels_last=True, bf16=True, compile=with_compile,
-                            num_workers=1, data_cache=True))
+                            num_workers=1, data_cache=True, augment_crop_only=True))
     return variants
 
 
@@ -131,7 +133,8 @@ class _VariantRun:
         return {"name": self.variant.name, "levers": {
                     "channels_last": self.variant.channels_last, "bf16": self.variant.bf16,
                     "compile": self.variant.compile, "num_workers": self.variant.num_workers,
-                    "data_cache": self.variant.data_cache},
+                    "data_cache": self.variant.data_cache,
+                    "augment_crop_only": self.variant.augment_crop_only},
                 "steps_timed": len(totals),
                 "seconds": {**{p: statistics.median(v) for p, v in self.times.items()},
                             "total": total},
@@ -160,14 +163,16 @@ def bench_train_step(profile: Profile, data_dir: Path, out_dir: Path, *, stage: 
     cached.cache_frames = True
     for index in range(len(cached)):
         cached.load_frame(index)
-    streams = {flag: SampleStream(ds, seed=cfg.seed, stage_index=STAGE_ORDER.index(stage),
-                                  crop_size=cfg.crop_size,
-                                  ignore_index=stage_prof.classes.ignore_index)
-               for flag, ds in ((False, plain), (True, cached))}
+    # Keyed (data_cache, augment_crop_only).
+    streams = {(flag, crop_only): SampleStream(
+        ds, seed=cfg.seed, stage_index=STAGE_ORDER.index(stage), crop_size=cfg.crop_size,
+        ignore_index=stage_prof.classes.ignore_index, augment_crop_only=crop_only)
+        for flag, ds in ((False, plain), (True, cached)) for crop_only in (False, True)}
     net = build_model_from_profile(stage_prof, seed=cfg.seed)
-    auto = _auto_variant(stage_prof, streams[False], net, len(reader), cached)
+    auto = _auto_variant(stage_prof, streams[False, False], net, len(reader), cached)
     variants = lever_variants(with_compile) + [auto[0]]
-    runs = [_VariantRun(v, stage_prof, streams[v.data_cache], net, stage) for v in variants]
+    runs = [_VariantRun(v, stage_prof, streams[v.data_cache, v.augment_crop_only], net, stage)
+            for v in variants]
     from tqdm import tqdm
 
     with tqdm(total=rounds * len(runs), desc="bench train-step", unit="block",
@@ -218,8 +223,11 @@ def _auto_variant(profile: Profile, stream: SampleStream, net: torch.nn.Module, 
                                    torch.device("cpu"), remaining_steps=cfg.stage("rgbh").iterations)
     size = frame_bytes(cached.load_frame(0))
     cache, _ = data_cache_choice(replace(cfg, data_cache="auto"), frames, size)
+    # augment_crop_only is a recipe key (it changes which samples the net sees), not an auto
+    # lever: the auto row takes the profile's.
     return (Variant("auto (channels_last, bf16, data_cache)", channels_last=choice.channels_last,
-                    bf16=choice.bf16, data_cache=cache), choice)
+                    bf16=choice.bf16, data_cache=cache,
+                    augment_crop_only=profile.train.augment_crop_only), choice)
 
 
 def train_step_markdown(report: dict[str, Any]) -> str:

@@ -58,6 +58,10 @@ class TrainConfig:
     crop_schedule: progressive crops, ((until_fraction, width, height), ...): steps before
         until_fraction x iterations use that crop (the first matching entry), later steps use
         ``crop_size``. Small crops early make early steps cheap; the net ends at the full crop.
+    augment_crop_only: augment the training crop alone: the augmentation's warp lands straight
+        in the crop window (its corner uniform over the scaled frame), so colour jitter,
+        degradation and the height encoding skip the pixels the crop drops; False augments the
+        whole frame, then crops (the arithmetic of runs before this key, bit for bit).
     ema_decay: an exponential moving average of the weights (and BatchNorm statistics) with this
         decay per step, used for validation and written as the stage's model; 0 = off.
     validate_every / checkpoint_every: in optimiser steps; 0 = only at the end of a stage.
@@ -93,6 +97,7 @@ class TrainConfig:
     crop_schedule: tuple[tuple[float, int, int], ...] = ()
     ema_decay: float = 0.0
     augment: bool = True
+    augment_crop_only: bool = False
     train_split: str = "train"
     val_split: str = "val"
     validate_every: int = 200

@@ -322,8 +322,10 @@ class FrameAugmenter:
                              f"got {unknown}")
         self.paste_classes = [index[c] for c in config.cut_paste_classes]
 
-    def __call__(self, frame: Frame, rng: np.random.Generator) -> Frame:
-        """An augmented copy of ``frame``."""
+    def __call__(self, frame: Frame, rng: np.random.Generator,
+                 out_size: tuple[int, int] | None = None) -> Frame:
+        """An augmented copy of ``frame``, ``out_size`` (w, h) pixels (None: ``crop_size``
+        of the config, or the frame's own size): the warp lands straight in that window."""
         cfg = self.config
         if not cfg.enabled:
             return frame
@@ -354,7 +356,8 @@ class FrameAugmenter:
                 frame = paste_marker(frame, rng, size_m=float(rng.uniform(*cfg.marker_size_m)),
                                      ground_index=self.ground, marker_index=self.marker)
         h, w = frame.size
-        out_w, out_h = cfg.crop_size if cfg.crop_size is not None else (w, h)
+        out_w, out_h = (out_size if out_size is not None
+                        else cfg.crop_size if cfg.crop_size is not None else (w, h))
         scale = float(math.exp(rng.uniform(math.log(cfg.scale_range[0]),
                                            math.log(cfg.scale_range[1]))))
         # The crop window's corner in the scaled image: anywhere it fits (or centred-ish

@@ -84,18 +84,24 @@ class SegmentationDataset(torch.utils.data.Dataset):
             self._cache[index] = frame
         return frame
 
-    def frame(self, index: int) -> Frame:
-        """The (augmented) frame behind sample ``index``."""
+    def frame(self, index: int, out_size: tuple[int, int] | None = None) -> Frame:
+        """The (augmented) frame behind sample ``index``; ``out_size`` (w, h): the augmenter's
+        output window (ignored without augmentation)."""
         frame = self.load_frame(index)
         if self.augmenter is not None:
-            frame = self.augmenter(frame, self._rng(index, 1))
+            frame = self.augmenter(frame, self._rng(index, 1), out_size=out_size)
         return frame
 
     def _rng(self, index: int, stream: int) -> np.random.Generator:
         return np.random.default_rng(np.random.SeedSequence([self.seed, self.epoch, index, stream]))
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
-        frame = self.frame(index)
+        return self.sample(index)
+
+    def sample(self, index: int, out_size: tuple[int, int] | None = None
+               ) -> dict[str, torch.Tensor | int]:
+        """Sample ``index`` (see the class); ``out_size``: as in ``frame``."""
+        frame = self.frame(index, out_size)
         assert frame.rgb is not None and frame.labels is not None and frame.ground_plane
         net_input = self.preprocessor.network_input(frame)
         labels = frame.labels

@@ -34,6 +34,7 @@ from edgeseg.data.format import (
     LABEL_DIR,
     RGB_DIR,
     default_colours,
+    load_dataset_yaml,
     write_dataset_yaml,
 )
 from edgeseg.data.splits import assign_splits, parse_splits  # noqa: F401 (synth's API)
@@ -220,7 +221,7 @@ def completed_records(job: SynthJob) -> dict[int, dict[str, Any]]:
         raise InputError(f"--resume {out}: expected a folder an interrupted edgeseg synth left, "
                          f"got no {DATASET_FILE}")
     try:
-        data = yaml.safe_load(read_utf8(path, InputError))
+        data = load_dataset_yaml(read_utf8(path, InputError))
         generator = data["generator"]
         entries = data["frames"]
         done = {int(e["index"]): e for e in entries}

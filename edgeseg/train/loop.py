@@ -319,7 +319,7 @@ class StageRun:
                                    crop_size=cfg.crop_size, ignore_index=profile.classes.ignore_index,
                                    crop_schedule=cfg.crop_schedule, iterations=self.iterations,
                                    positions_per_step=cfg.batch_size * cfg.accumulate_steps,
-                                   sources=sources)
+                                   sources=sources, augment_crop_only=cfg.augment_crop_only)
         self.micro_steps = cfg.accumulate_steps // self.ctx.world_size
         self.loss_scale = self.ctx.world_size / cfg.accumulate_steps
         saved = resume["extra"].get("levers") if resume is not None else None

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from edgeseg.data.torch_dataset import SegmentationDataset
-from edgeseg.errors import InputError
+from edgeseg.errors import InputError, NoValidDepthError
 
 
 def sample_seed(seed: int, stage_index: int, position: int, stream: int) -> np.random.SeedSequence:
@@ -74,12 +74,16 @@ class SampleStream(torch.utils.data.Dataset):
     ``SegmentationDataset`` plus ``"position"`` and ``"source"`` (0 main, i + 1 ``sources[i]``).
     sources: resampled sources mixed into every step (``StreamSource``; empty: the stream of
     the main frames alone, position for position).
+    augment_crop_only: augmenting frames warp straight to the crop (``train.augment_crop_only``):
+    the colour work and the height encoding skip the pixels a crop of the whole augmented
+    frame would drop, and the crop's corner is uniform over the scaled frame.
     """
 
     def __init__(self, frames: SegmentationDataset, *, seed: int, stage_index: int,
                  crop_size: tuple[int, int] | None, ignore_index: int = 255,
                  crop_schedule: tuple[tuple[float, int, int], ...] = (), iterations: int = 1,
-                 positions_per_step: int = 1, sources: Sequence[StreamSource] = ()) -> None:
+                 positions_per_step: int = 1, sources: Sequence[StreamSource] = (),
+                 augment_crop_only: bool = False) -> None:
         if len(frames) == 0 or any(len(source.frames) == 0 for source in sources):
             raise InputError("training split: expected at least one frame, got none")
         self.frames = frames
@@ -91,6 +95,7 @@ class SampleStream(torch.utils.data.Dataset):
         self.iterations = iterations
         self.positions_per_step = positions_per_step
         self.sources = tuple(sources)
+        self.augment_crop_only = augment_crop_only
         self._orders: dict[tuple[int, int], np.ndarray] = {}
 
     def crop_of(self, position: int) -> tuple[int, int] | None:
@@ -129,10 +134,19 @@ class SampleStream(torch.utils.data.Dataset):
         epoch, index = self.frame_of(position, source)
         frames = self.frames if source == 0 else self.sources[source - 1].frames
         frames.set_epoch(epoch)
-        sample = dict(frames[index])
+        crop = self.crop_of(position)
+        crop_first = self.augment_crop_only and crop is not None and frames.augmenter is not None
+        try:
+            # Cropping first, the crop below is the whole sample (its corner draws stay, unused).
+            sample = dict(frames.sample(index, crop if crop_first else None))
+        except NoValidDepthError:
+            if not crop_first:
+                raise
+            # A window with no valid depth (all beyond the frame, or a hole) has nothing to
+            # encode: that sample takes the whole-frame path, as without the key.
+            sample = dict(frames.sample(index))
         sample["position"] = position
         sample["source"] = source
-        crop = self.crop_of(position)
         if crop is None:
             return sample
         width, height = crop
