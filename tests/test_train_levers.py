@@ -34,6 +34,7 @@ from edgeseg.train.levers import (
 from edgeseg.train.loop import RunSpec, TrainingInterrupted, read_run_spec, train_run
 from edgeseg.train.optim import learning_rate_factor
 from edgeseg.train.samples import SampleStream
+from edgeseg.train.stages import stage_profile
 from tests.train_data import make_dataset, tiny_rgbh_profile
 
 CPU = torch.device("cpu")
@@ -208,6 +209,27 @@ def test_progressive_crops_follow_the_schedule(data_dir: Path) -> None:
         assert tuple(sample["labels"].shape) == (h, w)
 
 
+def test_a_stage_takes_its_own_crop_schedule_and_warmup() -> None:
+    profile = tiny_rgbh_profile("train.crop_schedule=[[0.5, 48, 32]]", "train.warmup_steps=3",
+                                "train.crf.crop_schedule=[]", "train.crf.warmup_steps=0",
+                                "train.rgb.warmup_steps=7")
+    rgb, rgbh, crf = (stage_profile(profile, s).train for s in ("rgb", "rgbh", "crf"))
+    assert (rgb.crop_schedule, rgb.warmup_steps) == (((0.5, 48, 32),), 7)
+    assert (rgbh.crop_schedule, rgbh.warmup_steps) == (((0.5, 48, 32),), 3)
+    assert (crf.crop_schedule, crf.warmup_steps) == ((), 0)
+    assert stage_profile(stage_profile(profile, "crf"), "crf").train == crf  # idempotent
+    frames = SegmentationDataset(DatasetReader(Path(__file__).parent / "data" / "warehouse",
+                                               split="test"), profile, seed=0)
+    for train, first in ((rgbh, (48, 32)), (crf, (64, 48))):
+        stream = SampleStream(frames, seed=0, stage_index=1, crop_size=train.crop_size,
+                              crop_schedule=train.crop_schedule, iterations=4)
+        assert tuple(stream[0]["labels"].shape) == first[::-1]
+    with pytest.raises(ConfigError, match=r"crf\.crop_schedule\[0\]: expected crops no larger"):
+        tiny_rgbh_profile("train.crf.crop_schedule=[[0.5, 128, 32]]")
+    with pytest.raises(ConfigError, match="warmup_steps"):
+        tiny_rgbh_profile("train.crf.warmup_steps=-1")
+
+
 def test_augment_crop_only_warps_straight_to_each_scheduled_crop(data_dir: Path) -> None:
     profile = tiny_rgbh_profile()
     frames = SegmentationDataset(DatasetReader(data_dir, split="train"), profile, augment=True,
@@ -270,7 +292,8 @@ LEVERS = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=4", "train.crf.iter
           "train.accumulate_steps=1", "train.checkpoint_every=1", "train.validate_every=2",
           "train.lr_schedule=cosine", "train.warmup_steps=1", "train.ema_decay=0.9",
           "train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 48, 32]]",
-          "train.channels_last=true", "train.data_cache=true", "train.augment_crop_only=true")
+          "train.channels_last=true", "train.data_cache=true", "train.augment_crop_only=true",
+          "train.crf.crop_schedule=[]", "train.crf.warmup_steps=0")
 
 
 def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_path: Path) -> None:
@@ -298,6 +321,11 @@ def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_pat
     lrs = [r["lr"] for r in stage["extra"]["log"]["train"]]
     base = profile.train.rgbh.learning_rate
     assert lrs == pytest.approx([base * f for f in (1.0, 1.0, 0.75, 0.25)])
+    # The CRF stage's own warm-up of 0: cosine over both steps, 1 then 0.5 (with the section's
+    # warm-up of 1 it would be 1, 1).
+    crf_log = load_checkpoint(tmp_path / "a/crf/last.pt")["extra"]["log"]["train"]
+    assert [r["lr"] for r in crf_log] == pytest.approx(
+        [profile.train.crf.learning_rate * f for f in (1.0, 0.5)])
 
 
 def test_rgbh_from_the_start_trains_without_an_rgb_stage(data_dir: Path, tmp_path: Path) -> None:

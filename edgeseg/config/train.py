@@ -9,7 +9,7 @@ optimiser steps; one step consumes ``batch_size x accumulate_steps`` crops.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 from edgeseg.config.checks import check_range
@@ -30,15 +30,22 @@ class StageConfig:
     balance: apply the profile's ``balance`` section in this stage (the thesis: every stage).
         False trains on the natural class frequencies: a last stage run that way undoes the
         over-prediction of rare classes that ignore-label subsampling teaches (docs/training.md).
+    crop_schedule / warmup_steps: this stage's own ``train.crop_schedule`` / ``train.warmup_steps``
+        (None: the section's). The CRF stage learns the CRF's few kernel weights from messages
+        that cross the crop: ``[]`` trains it on full crops from its first step.
     """
 
     iterations: int = 1000
     learning_rate: float = 1e-4
     balance: bool = True
+    crop_schedule: tuple[tuple[float, int, int], ...] | None = None
+    warmup_steps: int | None = None
 
     def __post_init__(self) -> None:
         check_range("iterations", self.iterations, 1, 100_000_000)
         check_range("learning_rate", self.learning_rate, 0.0, 10.0)
+        if self.warmup_steps is not None:
+            check_range("warmup_steps", self.warmup_steps, 0, 100_000_000)
 
 
 @dataclass(frozen=True)
@@ -134,7 +141,11 @@ class TrainConfig:
             raise ConfigError(f"lr_schedule: expected poly, step, cosine or constant, got "
                               f"{self.lr_schedule!r}")
         check_range("warmup_steps", self.warmup_steps, 0, 100_000_000)
-        self._check_crop_schedule()
+        self._check_crop_schedule(self.crop_schedule, "crop_schedule")
+        for name in STAGE_ORDER:
+            schedule = getattr(self, name).crop_schedule
+            if schedule is not None:
+                self._check_crop_schedule(schedule, f"{name}.crop_schedule")
         check_range("ema_decay", self.ema_decay, 0.0, 0.99999)
         for name in ("data_cache", "channels_last", "bf16", "compile"):
             if getattr(self, name) not in (True, False, "auto"):
@@ -161,22 +172,31 @@ class TrainConfig:
         check_range("seed", self.seed, 0, 2**32 - 1)
         check_range("crf_lr_multiplier", self.crf_lr_multiplier, 0.0, 1e6)
 
-    def _check_crop_schedule(self) -> None:
+    def _check_crop_schedule(self, schedule: tuple[tuple[float, int, int], ...],
+                             where: str) -> None:
         previous = 0.0
-        for i, entry in enumerate(self.crop_schedule):
+        for i, entry in enumerate(schedule):
             until, w, h = entry
             if not previous < until <= 1.0:
-                raise ConfigError(f"crop_schedule[{i}]: expected until_fraction rising in (0, 1], "
+                raise ConfigError(f"{where}[{i}]: expected until_fraction rising in (0, 1], "
                                   f"got {until} after {previous}")
             if not (16 <= w <= 8192 and 16 <= h <= 8192):
-                raise ConfigError(f"crop_schedule[{i}]: expected width and height in 16..8192, "
+                raise ConfigError(f"{where}[{i}]: expected width and height in 16..8192, "
                                   f"got {[w, h]}")
             if self.crop_size is not None and (w > self.crop_size[0] or h > self.crop_size[1]):
-                raise ConfigError(f"crop_schedule[{i}]: expected crops no larger than crop_size "
+                raise ConfigError(f"{where}[{i}]: expected crops no larger than crop_size "
                                   f"{list(self.crop_size)}, got {[w, h]}")
             previous = until
-        if self.crop_schedule and self.crop_size is None:
-            raise ConfigError("crop_schedule: expected a crop_size to end at, got crop_size null")
+        if schedule and self.crop_size is None:
+            raise ConfigError(f"{where}: expected a crop_size to end at, got crop_size null")
+
+    def for_stage(self, name: str) -> TrainConfig:
+        """This section with stage ``name``'s own ``crop_schedule`` / ``warmup_steps`` (where
+        set) in place of the section's: what that stage trains with."""
+        stage = self.stage(name)
+        changes = {key: getattr(stage, key) for key in ("crop_schedule", "warmup_steps")
+                   if getattr(stage, key) is not None}
+        return replace(self, **changes) if changes else self
 
     def stage(self, name: str) -> StageConfig:
         """The ``StageConfig`` of stage ``name`` (rgb, rgbh or crf)."""

@@ -30,16 +30,18 @@ from edgeseg.model.weights import check_state_dict, load_vgg16_weights, load_wei
 
 
 def stage_profile(profile: Profile, stage: str) -> Profile:
-    """The profile whose ``model``/``crf`` sections describe stage ``stage``'s network."""
+    """The profile whose ``model``/``crf`` sections describe stage ``stage``'s network and
+    whose ``train`` section is the stage's recipe (``TrainConfig.for_stage``)."""
+    if stage not in STAGE_ORDER:
+        raise InputError(f"stage: expected one of {list(STAGE_ORDER)}, got {stage!r}")
+    profile = replace(profile, train=profile.train.for_stage(stage))
     if stage == "rgb":
         model = replace(profile.model, input="rgb", fusion="none", depth_backbone="vgg16",
                         fc7_l2_norm=False)
         return replace(profile, model=model, crf=replace(profile.crf, enabled=False, use_height=False))
     if stage == "rgbh":
         return replace(profile, crf=replace(profile.crf, enabled=False))
-    if stage == "crf":
-        return replace(profile, crf=replace(profile.crf, enabled=True))
-    raise InputError(f"stage: expected one of {list(STAGE_ORDER)}, got {stage!r}")
+    return replace(profile, crf=replace(profile.crf, enabled=True))
 
 
 def chain_problems(profile: Profile, stages: Sequence[str]) -> list[str]:
