@@ -8,7 +8,9 @@ CRF's MatMuls and Softmaxes stay FP32. The classifiers (score_fr, score_pool4, s
 convolutions into the class count) stay FP32 too: their outputs are L2-normalised per pixel
 (thesis eq. 4.9), which turns the rounding of small score vectors into large errors —
 measured on a tiny RGB-H net: argmax agreement with the FP32 parent 0.015 with them quantised,
-0.996 without. QDQ files also run in OpenVINO. Calibration frames go
+0.996 without. The first layer stays FP32 as well (``MIN_INT8_INPUT_CHANNELS``: its 3 input
+channels made ONNX Runtime's QLinearConv several times slower than the FP32 Conv), and so do
+the score upsamplers' sub-pixel convolutions. QDQ files also run in OpenVINO. Calibration frames go
 through the one preprocessing (``edgeseg.export.parity.load_net_frames``). The guard compares
 per-class IU of the INT8 graph with its FP32 parent on a named split and warns when person or
 pallet IU drops by more than 2 points.
@@ -78,18 +80,28 @@ def quantize_int8(model: Any, calibration: list[NetFrame]) -> Any:
     return quantized
 
 
+# ONNX Runtime's QLinearConv on the first convolution (3 input channels: im2col over 27
+# values per output, plus quantising the image) took 7x its FP32 Conv at 320x180 (ORT node
+# profile, docs/export.md): a convolution with fewer input channels than this stays FP32.
+MIN_INT8_INPUT_CHANNELS = 8
+
+
 def fp32_convs(model: Any) -> list[str]:
     """Conv nodes that stay FP32: those into the class count (classifiers, CRF compatibility),
-    those outside the FCN (the CRF's filters) and those whose kernel is not an initializer."""
+    those outside the FCN (the CRF's filters), those whose kernel is not an initializer, those
+    with fewer than ``MIN_INT8_INPUT_CHANNELS`` input channels (the first layer) and the score
+    upsamplers' sub-pixel convolutions (a Conv feeding a DepthToSpace, ``export/subpixel.py``)."""
     out = model.graph.output[0].type.tensor_type.shape.dim
     classes = out[1].dim_value if len(out) > 1 else 0
     kernels = {i.name: list(i.dims) for i in model.graph.initializer}
+    shuffled = {node.input[0] for node in model.graph.node if node.op_type == "DepthToSpace"}
     keep = []
     for node in model.graph.node:
         if node.op_type != "Conv":
             continue
         dims = kernels.get(node.input[1])
-        if dims is None or dims[0] == classes or not node.name.startswith("/fcn/"):
+        if (dims is None or dims[0] == classes or not node.name.startswith("/fcn/")
+                or dims[1] < MIN_INT8_INPUT_CHANNELS or node.output[0] in shuffled):
             keep.append(node.name)
     return keep
 

@@ -6,7 +6,8 @@ that INT8 graph simulated in its forward pass, then exported and statically quan
 the weights have learned to sit where the int8 grid puts them.
 
 What is simulated is what ``quantize_int8`` quantises: every Conv2d of the FCN except the
-classifiers (the convolutions into the class count, kept FP32 there), with
+classifiers (the convolutions into the class count, kept FP32 there) and the first layer
+(fewer than 8 input channels), with
 
 - weights: symmetric int8 per output channel, scale = max|w_c| / 127. The exporter folds
   BatchNorm into the kernel (w'_c = s_c · w_c); a per-channel scale commutes with that fold,
@@ -68,11 +69,14 @@ class InputObserver(nn.Module):
 
 
 def quantised_convs(net: nn.Module, num_classes: int) -> list[tuple[str, nn.Conv2d]]:
-    """(name, conv) of the FCN's convolutions the INT8 graph quantises (all but those into the
-    class count)."""
+    """(name, conv) of the FCN's convolutions the INT8 graph quantises: all but those into the
+    class count and those with fewer than ``MIN_INT8_INPUT_CHANNELS`` inputs (the first)."""
+    from edgeseg.compress.int8 import MIN_INT8_INPUT_CHANNELS
+
     # isinstance: a parametrised conv is a generated subclass of Conv2d.
     return [(name, m) for name, m in net.fcn.named_modules()
-            if isinstance(m, nn.Conv2d) and m.out_channels != num_classes]
+            if isinstance(m, nn.Conv2d) and m.out_channels != num_classes
+            and m.in_channels // m.groups >= MIN_INT8_INPUT_CHANNELS]
 
 
 def attach_fake_quant(net: nn.Module, num_classes: int) -> list[str]:

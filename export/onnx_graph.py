@@ -3,7 +3,8 @@
 ``export_onnx`` traces the network in eval mode (CRF with its inference iterations, or the
 FCN alone with ``crf="stage"``/``"none"``: the runtime then runs the trained CRF as its own
 stage) with standard ops only (MatMul, Conv, Resize, AveragePool, Pad, Softmax, …: no custom ops, no
-Unfold/Col2Im), optionally simplifies it, runs ``onnx.checker`` with the full check, attaches
+Unfold/Col2Im), rewrites the transposed-convolution upsamplers as Conv + DepthToSpace
+(``edgeseg.export.subpixel``), optionally simplifies it, runs ``onnx.checker`` with the full check, attaches
 the pipeline metadata, writes it to a temporary name, optionally checks it against torch on
 real frames, and only then renames it. ``verify_onnx`` compares a written file with torch on
 one input (max abs difference, argmax agreement).
@@ -33,6 +34,7 @@ from edgeseg.export.parity import (
     torch_scores,
 )
 from edgeseg.export.simplify import simplify_graph
+from edgeseg.export.subpixel import rewrite_conv_transposes
 from edgeseg.runtime.crf import CRFParameters
 from edgeseg.runtime.model_file import (
     CRF_PLACEMENTS,
@@ -204,6 +206,9 @@ def export_onnx(net: Any, profile: Profile, path: str | Path, *, example_size: t
         train_camera = train_camera_of(profile)
     model = trace_onnx(graph_module, example_size=example_size, opset=opset)
     traced = len(model.graph.node)
+    # The score upsamplers as Conv + DepthToSpace: the same map, several times cheaper in both
+    # engines (export/subpixel.py); the parity check below still compares with torch.
+    model, _ = rewrite_conv_transposes(model)
     if simplify:
         model = simplify_graph(model)
     if transform is not None:
