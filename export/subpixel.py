@@ -76,7 +76,8 @@ def subpixel_kernel(weight: np.ndarray, strides: tuple[int, int]) -> np.ndarray:
     (C_out·s_y·s_x, C_in, m_y, m_x), output channel c·s_y·s_x + r_y·s_x + r_x (CRD order):
     K[(c, r_y, r_x), i, a, b] = w[i, c, r_y + (m_y−1−a)·s_y, r_x + (m_x−1−b)·s_x]."""
     if weight.ndim != 4:
-        raise InputError(f"subpixel_kernel: expected a (C_in, C_out, kh, kw) weight, got shape {weight.shape}")
+        raise InputError(f"subpixel_kernel: expected a (C_in, C_out, kh, kw) weight, got shape "
+                         f"{weight.shape}")
     c_in, c_out, kh, kw = weight.shape
     sy, sx = strides
     if kh % sy or kw % sx:

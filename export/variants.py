@@ -514,7 +514,8 @@ class _Run:
         parent_path = self.files[base]
         parent_row = next(r for r in self.rows if r["variant"] == base)
         params = {"format": "QDQ", "activations": "uint8", "weights": "int8 per channel",
-                  "ops": "Conv of the FCN except the classifiers",
+                  "ops": "Conv of the FCN except the classifiers, the first layer and the score "
+                         "upsamplers",
                   "calibration": f"{len(self.calib)} frames, min/max"}
         path, parity = self._quantize(folder, name, onnx.load(str(parent_path)), base, params)
         notes: list[str] = []

@@ -17,10 +17,9 @@ from onnx import TensorProto, helper, numpy_helper
 
 from edgeseg.compress.int8 import MIN_INT8_INPUT_CHANNELS, fp32_convs
 from edgeseg.compress.qat import quantised_convs
+from edgeseg.config.loader import load_profile
 from edgeseg.export.onnx_graph import export_onnx
 from edgeseg.export.subpixel import rewrite_conv_transposes, subpixel_kernel
-
-from edgeseg.config.loader import load_profile
 from edgeseg.model import build_model_from_profile
 
 

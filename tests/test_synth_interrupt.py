@@ -72,3 +72,28 @@ def test_resume_refuses_other_options_and_complete_folders(tmp_path: Path,
     assert "complete dataset" in capsys.readouterr().err
     assert main(["synth", "--out", str(tmp_path / "none"), *small, "--resume"]) == 2
     assert "dataset.yaml" in capsys.readouterr().err
+
+
+def test_sigterm_takes_the_ctrl_c_path(tmp_path: Path) -> None:
+    """``kill`` (SIGTERM) of the edgeseg command unwinds like Ctrl-C (edgeseg.cli.main):
+    exit 130, a readable partial dataset, no temporary files. Python's default SIGTERM would
+    end the process on the spot, leaving neither."""
+    out = tmp_path / "killed"
+    command = [sys.executable, "-m", "edgeseg", "synth", "--out", str(out), *ARGS,
+               "--workers", "1"]
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and process.poll() is None:
+        if len(list((out / "label").glob("0*.png"))) >= 2:
+            break
+        time.sleep(0.05)
+    time.sleep(0.5)
+    assert process.poll() is None, process.communicate()
+    process.send_signal(signal.SIGTERM)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == 130, err
+    assert "Traceback" not in err and "--resume" in err
+    reader = DatasetReader(out, validate=True)
+    assert reader.info.extra["generator"]["complete"] is False and 1 <= len(reader) < 48
+    assert not [p for p in out.rglob(".*tmp*")]

@@ -1,12 +1,15 @@
 """The ``edgeseg`` command: subcommands, and one place that turns errors into exit codes.
 
 User mistakes (``EdgesegError``) print one line and exit 2; anything else is a failure:
-traceback, exit 1. Ctrl-C exits 130 after the subcommand has left its outputs valid.
+traceback, exit 1. Ctrl-C exits 130 after the subcommand has left its outputs valid; SIGTERM
+(``kill``, a service manager, a cluster cancelling a job) takes the same path and exit code,
+as it does in ``edgeseg train``.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import traceback
 from collections.abc import Sequence
@@ -43,10 +46,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM raises what Ctrl-C raises, so every cleanup written for Ctrl-C (temporary
+    folders, resumable states, partial datasets) runs for it too."""
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Python's default SIGTERM ends the process without unwinding: no finally, no cleanup.
+    # Only the main thread may install handlers (main() called from a worker thread keeps them).
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _interrupt)
+    except ValueError:
+        pass
     try:
         return int(args.run(args) or 0)
     except EdgesegError as err:
@@ -59,6 +75,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         traceback.print_exc()
         print(f"edgeseg {args.command}: failed (see the traceback above)", file=sys.stderr)
         return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":
