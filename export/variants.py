@@ -538,18 +538,21 @@ class _Run:
                   extra={"static_mIU_loss_points": loss_points, "qat": qat,
                          "finetune": None if qat is None else qat["finetune"]})
 
-    def _quantize(self, folder: Path, name: str, model: Any, base: str, params: dict[str, Any]
+    def _quantize(self, folder: Path, name: str, model: Any, base: str, params: dict[str, Any],
+                  reference: tuple[str, list[np.ndarray]] | None = None
                   ) -> tuple[Path, ParityReport]:
-        """Quantise an FP32 ModelProto into ``folder/name.onnx``, checked against ``base``."""
+        """Quantise an FP32 ModelProto into ``folder/name.onnx``, checked against the FP32
+        graph it was quantised from: ``base``'s, or ``reference`` = (what, scores on the parity
+        frames) when that graph is another net (the QAT-fine-tuned copy of ``base``)."""
         from edgeseg.compress.int8 import quantize_int8
 
         quantized = quantize_int8(model, self.calib)
         add_compression_step(quantized, variant="int8", parameters=params,
                              parent_sha256=file_sha256(self.files[base]))
-        reference = self.scores[base]
+        what, scores = reference if reference is not None else (f"parent {base}", self.scores[base])
 
         def check(tmp: Path) -> ParityReport:
-            return compare_scores(onnx_scores(ort_session(tmp), self.parity), reference, f"parent {base}")
+            return compare_scores(onnx_scores(ort_session(tmp), self.parity), scores, what)
 
         path = folder / f"{name}.onnx"
         parity = write_checked(quantized, path, check=check, max_rel_diff=None,
@@ -576,8 +579,17 @@ class _Run:
                                  verify=True, frames=self.parity, simplify=self.o.simplify,
                                  **self.o.extra_export_options)
             params["qat"] = True
-            path, parity = self._quantize(folder, name, onnx.load(str(report.path)), base, params)
-        return {"static_mIU_loss_points": static_loss, "finetune": result.as_dict()}, path, parity
+            # The INT8 check is of the quantisation: against the FP32 net it quantised (the
+            # QAT copy, whose weights moved), not the parent — a label-only QAT run drifts
+            # from the parent (argmax agreement 0.889 on the thesis network) with an INT8 graph
+            # as faithful to its own FP32 net as any. Its distance from the parent is the
+            # guard's and the mIU's to report.
+            own = onnx_scores(ort_session(report.path), self.parity)
+            path, parity = self._quantize(folder, name, onnx.load(str(report.path)), base, params,
+                                          reference=(f"its QAT-fine-tuned fp32 copy of {base}", own))
+            versus_parent = compare_scores(own, self.scores[base], f"parent {base}")
+        return {"static_mIU_loss_points": static_loss, "finetune": result.as_dict(),
+                "fp32_copy_vs_parent": versus_parent.as_dict()}, path, parity
 
     def _ft_params(self, result: Any) -> dict[str, Any]:
         """The fine-tuning parameters recorded with a variant (budget, steps run, distillation)."""

@@ -435,6 +435,13 @@ def test_int8_quantisation_aware_fine_tuning_replaces_the_static_graph(exported_
         assert row["qat"]["finetune"]["steps_run"] == 2, name
         assert row["parameters"]["qat"] is True
         assert any("quantisation-aware" in note for note in row["notes"]), row["notes"]
+        # The INT8 check is against the FP32 net it quantised (the QAT copy, which moved);
+        # the distance from the parent is reported beside it, not held to the INT8 limit.
+        base = row["parent"]
+        assert row["export_check"]["reference"] == f"its QAT-fine-tuned fp32 copy of {base}", name
+        assert row["export_check"]["argmax_agreement"] >= 0.9
+        assert row["parity_vs_parent"]["reference"] == f"parent {base}"
+        assert row["qat"]["fp32_copy_vs_parent"]["reference"] == f"parent {base}"
         chain = compression_chain(onnx.load(str(out / row["file"])))
         assert chain[-1]["variant"] == "int8" and chain[-1]["parameters"]["qat"] is True
 
