@@ -12,7 +12,7 @@ plot (pareto.png) stay in ``$EDGESEG_BENCH_OUT`` (default bench_out/compression)
 
 Budget and size: EDGESEG_BENCH_STEPS (fine-tuning budget per variant, default 600),
 EDGESEG_BENCH_FRAMES (frames rendered, default 200), EDGESEG_BENCH_REPEATS (latency rounds,
-default 9). A short budget measures the machinery, not the goals: the accuracy tests then fail.
+default 21). A short budget measures the machinery, not the goals: the accuracy tests then fail.
 """
 
 from __future__ import annotations
@@ -51,7 +51,10 @@ def bench(tmp_path_factory) -> tuple[Path, dict]:
         variants=("fp32", "structured", "pruned", "int8"), structured=0.3, prune=0.8,
         calib_dir=data, calib_frames=32, finetune_steps=steps, data_dir=data, eval_split="test",
         eval_frames=40, latency_sizes=((320, 180),), threads=1,
-        repeats=_env_int("EDGESEG_BENCH_REPEATS", 9), openvino=True, progress=True,
+        # 21 rounds: with 9, the pass straight after the fine-tuning measured the same graphs
+        # 10-30 % slower than a quiet re-timing and OpenVINO's time/MAC 0.77 against 0.80
+        # (docs/export.md, "with the new exporter"); the rounds cost about 2 s.
+        repeats=_env_int("EDGESEG_BENCH_REPEATS", 21), openvino=True, progress=True,
         # The bundled checkpoint's profile predates the patience of 8 (it carries 3, which
         # stopped the last structured round after 200 of 668 steps on a noisy 20-frame
         # validation loss: docs/export.md, "Stopping").
