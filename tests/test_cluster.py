@@ -34,6 +34,7 @@ from edgeseg.evaluation.job import evaluate_model  # noqa: E402
 from edgeseg.frame import Frame  # noqa: E402
 from edgeseg.robot.bag import BagReader  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
+from tests.interruptible import edgeseg_argv  # noqa: E402
 from tests.ray_cluster import COMMON, MODEL, local_ray_cluster  # noqa: E402
 from tests.robot_bags import DATA, mosd_arrays, read_bag, write_mosd_bag  # noqa: E402
 
@@ -280,7 +281,7 @@ def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, t
         shutil.copy(source, inputs / f"r{i}.bag")
     out = tmp_path / "job"
     command = ["run", "--bags", f"{inputs}/*.bag", "--out", str(out), *COMMON]
-    proc = subprocess.Popen([sys.executable, "-m", "edgeseg", *command, "--cluster", cluster],
+    proc = subprocess.Popen(edgeseg_argv(*command, "--cluster", cluster),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and proc.poll() is None:

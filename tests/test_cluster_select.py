@@ -9,7 +9,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -20,6 +19,7 @@ ray = pytest.importorskip("ray")
 pytest.importorskip("rosbags")
 
 from edgeseg.cli.main import main  # noqa: E402
+from tests.interruptible import edgeseg_argv  # noqa: E402
 from tests.ray_cluster import COMMON, local_ray_cluster  # noqa: E402
 from tests.robot_bags import DATA, write_mosd_bag  # noqa: E402
 
@@ -163,7 +163,7 @@ def test_ctrl_c_leaves_no_half_selection_and_the_same_command_then_picks(cluster
     write_mosd_bag(bag, 16)
     out = tmp_path / "picked"
     command = ["select", str(bag), "--count", "3", "--out", str(out), *COMMON]
-    proc = subprocess.Popen([sys.executable, "-m", "edgeseg", *command, "--cluster", cluster],
+    proc = subprocess.Popen(edgeseg_argv(*command, "--cluster", cluster),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 120
     while proc.poll() is None and time.monotonic() < deadline and not list(

@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 import tracemalloc
 from pathlib import Path
@@ -32,6 +31,7 @@ from edgeseg.robot.raw import BagError  # noqa: E402
 from edgeseg.robot.replay import ReplayJob, replay_bag, summary_paths  # noqa: E402
 from edgeseg.robot.segment import onnx_segmenter  # noqa: E402
 from edgeseg.runtime import SegmentationResult, Segmenter  # noqa: E402
+from tests.interruptible import edgeseg_argv  # noqa: E402
 from tests.robot_bags import (  # noqa: E402
     CLOUD_FRAME,
     COLOUR_FRAME,
@@ -204,9 +204,9 @@ def test_sigint_leaves_a_valid_readable_bag(tmp_path):
     out = tmp_path / "out.bag"
     env = dict(os.environ, OMP_NUM_THREADS="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "edgeseg", "run", "--model", str(MODEL), "--bag",
-         str(tmp_path / "long.bag"), "--out", str(out), "--ground-profile", "mosd",
-         "--threads", "1", "--no-progress"], env=env, stdout=subprocess.PIPE,
+        edgeseg_argv("run", "--model", str(MODEL), "--bag",
+                     str(tmp_path / "long.bag"), "--out", str(out), "--ground-profile", "mosd",
+                     "--threads", "1", "--no-progress"), env=env, stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True)
     staged = tmp_path / ".out.bag.partial" / "out.bag"
     deadline = time.monotonic() + 60

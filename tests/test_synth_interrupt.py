@@ -14,6 +14,7 @@ import pytest
 
 from edgeseg.cli.main import main
 from edgeseg.data.reader import DatasetReader
+from tests.interruptible import edgeseg_argv
 
 ARGS = ["--frames", "48", "--resolution", "160x90", "--seed", "5", "--no-progress"]
 # Stopping is bounded by terminating the pool, not by the frames in flight; the margin over
@@ -28,8 +29,7 @@ def _files(root: Path) -> dict[str, bytes]:
 
 def test_sigint_stops_fast_and_leaves_a_readable_dataset_that_resumes(tmp_path: Path) -> None:
     out = tmp_path / "cut"
-    command = [sys.executable, "-m", "edgeseg", "synth", "--out", str(out), *ARGS,
-               "--workers", "2"]
+    command = edgeseg_argv("synth", "--out", str(out), *ARGS, "--workers", "2")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
     deadline = time.monotonic() + 120
