@@ -89,8 +89,9 @@ MIN_INT8_INPUT_CHANNELS = 8
 def fp32_convs(model: Any) -> list[str]:
     """Conv nodes that stay FP32: those into the class count (classifiers, CRF compatibility),
     those outside the FCN (the CRF's filters), those whose kernel is not an initializer, those
-    with fewer than ``MIN_INT8_INPUT_CHANNELS`` input channels (the first layer) and the score
-    upsamplers' sub-pixel convolutions (a Conv feeding a DepthToSpace, ``export/subpixel.py``)."""
+    with fewer than ``MIN_INT8_INPUT_CHANNELS`` input channels per group (the first layer) and the
+    score upsamplers' sub-pixel convolutions (a Conv feeding a DepthToSpace,
+    ``export/subpixel.py``; with fewer than 8 classes the channel rule covers them too)."""
     out = model.graph.output[0].type.tensor_type.shape.dim
     classes = out[1].dim_value if len(out) > 1 else 0
     kernels = {i.name: list(i.dims) for i in model.graph.initializer}

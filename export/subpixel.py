@@ -35,22 +35,38 @@ def _attributes(node: Any) -> dict[str, Any]:
 
 
 def _constant_tensors(graph: Any) -> dict[str, np.ndarray]:
-    """Initializers, and the outputs of Identity nodes over them (the tracer shares equal
-    weights that way, e.g. two bilinear upsamplers before training)."""
+    """Initializers that are not graph inputs (a graph input may be fed another value), and
+    the outputs of Identity nodes over them (the tracer shares equal weights that way, e.g.
+    two bilinear upsamplers before training)."""
     from onnx import numpy_helper
 
-    values = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    inputs = {i.name for i in graph.input}
+    values = {i.name: numpy_helper.to_array(i) for i in graph.initializer if i.name not in inputs}
     for node in graph.node:  # topological order: a chain of Identities resolves in one pass
         if node.op_type == "Identity" and node.input[0] in values:
             values[node.output[0]] = values[node.input[0]]
     return values
 
 
+def _names_read(graph: Any) -> set[str]:
+    """Every tensor name a node of ``graph`` reads, subgraphs (If/Loop bodies) included."""
+    read: set[str] = set()
+    for node in graph.node:
+        read.update(name for name in node.input if name)
+        for attribute in node.attribute:
+            subgraphs = ([attribute.g] if attribute.HasField("g") else []) + list(attribute.graphs)
+            for sub in subgraphs:
+                read |= _names_read(sub)
+    return read
+
+
 def rewritable(node: Any, weights: dict[str, np.ndarray]) -> bool:
-    """Whether ``node`` is a 2-D ConvTranspose this module rewrites: weight an initializer,
-    group 1, dilation 1, no output padding or output shape, explicit pads, one stride s ≥ 2 for
-    both axes and kernel = m · s per axis (m ≥ 1)."""
+    """Whether ``node`` is a 2-D ConvTranspose this module rewrites: weight (and bias, if any)
+    constant, group 1, dilation 1, no output padding or output shape, explicit pads, one stride
+    s ≥ 2 for both axes and kernel = m · s per axis (m ≥ 1)."""
     if node.op_type != "ConvTranspose" or node.input[1] not in weights:
+        return False
+    if len(node.input) > 2 and node.input[2] and node.input[2] not in weights:
         return False
     w = weights[node.input[1]]
     att = _attributes(node)
@@ -104,14 +120,15 @@ def rewrite_conv_transposes(model: Any) -> tuple[Any, int]:
     out.CopyFrom(model)
     graph = out.graph
     weights = _constant_tensors(graph)
-    used = {name for node in graph.node for name in node.input}
     new_nodes = []
+    replaced: set[str] = set()  # the weight and bias names the rewritten nodes read
     count = 0
     for node in graph.node:
         if not rewritable(node, weights):
             new_nodes.append(node)
             continue
         count += 1
+        replaced.update(name for name in node.input[1:] if name)
         att = _attributes(node)
         strides = tuple(att.get("strides", [1, 1]))
         pads = att.get("pads", [0, 0, 0, 0])
@@ -124,9 +141,7 @@ def rewrite_conv_transposes(model: Any) -> tuple[Any, int]:
             subpixel_kernel(w, strides).astype(w.dtype), kernel_name))
         conv_inputs = [node.input[0], kernel_name]
         if len(node.input) > 2 and node.input[2]:
-            bias = weights.get(node.input[2])
-            if bias is None:
-                raise InputError(f"{base}: expected the ConvTranspose bias as an initializer")
+            bias = weights[node.input[2]]
             bias_name = f"{base}/subpixel_bias"
             graph.initializer.append(numpy_helper.from_array(np.repeat(bias, sy * sx), bias_name))
             conv_inputs.append(bias_name)
@@ -147,15 +162,27 @@ def rewrite_conv_transposes(model: Any) -> tuple[Any, int]:
                                           name=f"{base}/subpixel_Slice"))
     if not count:
         return out, 0
-    # Identities that fed only the rewritten weights, then initializers nothing reads any more
-    outputs = {o.name for o in graph.output}
-    read = {name for node in new_nodes for name in node.input}
-    new_nodes = [n for n in new_nodes
-                 if n.op_type != "Identity" or n.output[0] in read or n.output[0] in outputs]
     del graph.node[:]
     graph.node.extend(new_nodes)
-    still = {name for node in graph.node for name in node.input}
-    keep = [i for i in graph.initializer if i.name in still or i.name not in used]
+    _drop_unread(graph, replaced)
+    return out, count
+
+
+def _drop_unread(graph: Any, candidates: set[str]) -> None:
+    """Remove the Identity nodes and initializers among the rewritten weights' producers
+    (``candidates`` and what they were made of) that nothing reads any more — subgraphs and
+    graph outputs count as readers; anything else in the graph stays as it was."""
+    outputs = {o.name for o in graph.output}
+    while True:
+        read = _names_read(graph) | outputs
+        dead = [n for n in graph.node if n.op_type == "Identity" and n.output[0] in candidates
+                and n.output[0] not in read]
+        if not dead:
+            break
+        for node in dead:
+            candidates.add(node.input[0])  # its source may be unread now: the next round sees it
+            graph.node.remove(node)
+    read = _names_read(graph) | outputs
+    keep = [i for i in graph.initializer if i.name in read or i.name not in candidates]
     del graph.initializer[:]
     graph.initializer.extend(keep)
-    return out, count

@@ -271,7 +271,9 @@ def test_a_corrupt_bag_is_reported_and_the_others_finish(cluster, bags, tmp_path
     assert list(job["failed"]) == [str(bad)]
 
 
-def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, tmp_path, signum):
+    """Ctrl-C, or SIGTERM (which ray.init would turn into sys.exit(15) without the cleanup)."""
     source = tmp_path / "src.bag"
     write_mosd_bag(source, 12)
     expected = serial_run(source, tmp_path / "serial.bag")
@@ -290,7 +292,7 @@ def test_ctrl_c_of_the_driver_then_resume_redoes_only_unfinished_bags(cluster, t
             break
         time.sleep(0.02)
     assert proc.poll() is None, "the job ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     first = {b: e for b, e in _manifest(out)["bags"].items() if e["status"] == "done"}

@@ -94,6 +94,75 @@ def test_subpixel_kernel_by_hand():
     np.testing.assert_array_equal(k[3, 0], [[15, 13], [7, 5]])
 
 
+def test_rewrite_matches_torch_with_a_kernel_of_other_taps_per_axis():
+    """Kernel 4x2 at stride 2: two taps per phase down, one across (m_y 2, m_x 1)."""
+    rng = np.random.default_rng(11)
+    weight = rng.normal(size=(3, 2, 4, 2)).astype(np.float32)
+    x = rng.normal(size=(1, 3, 5, 4)).astype(np.float32)
+    model = _conv_transpose_model(weight, None, 5, 4, strides=[2, 2], pads=[1, 0, 1, 0],
+                                  kernel_shape=[4, 2])
+    rewritten, count = rewrite_conv_transposes(model)
+    assert count == 1
+    expected = F.conv_transpose2d(torch.from_numpy(x), torch.from_numpy(weight), stride=2,
+                                  padding=(1, 0)).numpy()
+    np.testing.assert_allclose(_run(rewritten, x), expected, rtol=1e-5, atol=1e-5)
+
+
+def _graph(nodes, inits, inputs=(), outputs=("y",)):
+    value = [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 2, 3, 3])]
+    value += [helper.make_tensor_value_info(n, TensorProto.FLOAT, list("abcd")) for n in inputs]
+    outs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, list("abcd")) for n in outputs]
+    return helper.make_model(helper.make_graph(nodes, "g", value, outs, inits),
+                             opset_imports=[helper.make_opsetid("", 17)])
+
+
+def _up(weight_name, bias_name=None, out="y"):
+    inputs = ["x", weight_name] + ([bias_name] if bias_name else [])
+    return helper.make_node("ConvTranspose", inputs, [out], strides=[2, 2], pads=[1] * 4,
+                            kernel_shape=[4, 4])
+
+
+W = numpy_helper.from_array(np.ones((2, 2, 4, 4), np.float32), "w0")
+
+
+def test_rewrite_resolves_identity_chains_and_removes_them_with_the_old_weight():
+    model = _graph([helper.make_node("Identity", ["w0"], ["w1"]),
+                    helper.make_node("Identity", ["w1"], ["w2"]), _up("w2")], [W])
+    rewritten, count = rewrite_conv_transposes(model)
+    assert count == 1
+    assert [n.op_type for n in rewritten.graph.node] == ["Conv", "DepthToSpace", "Slice"]
+    assert "w0" not in {i.name for i in rewritten.graph.initializer}
+
+
+def test_rewrite_keeps_what_something_else_still_reads():
+    """An Identity of the weight that is also a graph output, or read inside an If branch,
+    stays with its initializer."""
+    branch = helper.make_graph([helper.make_node("Identity", ["w1"], ["b"])], "branch", [],
+                               [helper.make_tensor_value_info("b", TensorProto.FLOAT, list("abcd"))])
+    condition = numpy_helper.from_array(np.array(True), "cond")
+    as_output = _graph([helper.make_node("Identity", ["w0"], ["w1"]), _up("w1")], [W],
+                       outputs=("y", "w1"))
+    in_branch = _graph([helper.make_node("Identity", ["w0"], ["w1"]), _up("w1"),
+                        helper.make_node("If", ["cond"], ["z"], then_branch=branch,
+                                         else_branch=branch)], [W, condition], outputs=("y", "z"))
+    for model in (as_output, in_branch):
+        rewritten, count = rewrite_conv_transposes(model)
+        assert count == 1
+        assert "Identity" in [n.op_type for n in rewritten.graph.node]
+        assert "w0" in {i.name for i in rewritten.graph.initializer}
+        onnx.checker.check_model(rewritten, full_check=True)
+
+
+def test_rewrite_leaves_weights_and_biases_that_are_graph_inputs_alone():
+    """An initializer listed as a graph input is a default the caller may override, and a
+    bias fed at run time is no constant: neither node is rewritten (nor refused)."""
+    weight_input = _graph([_up("w0")], [W], inputs=("w0",))
+    bias_input = _graph([_up("w0", "bias")], [W], inputs=("bias",))
+    for model in (weight_input, bias_input):
+        rewritten, count = rewrite_conv_transposes(model)
+        assert count == 0 and rewritten.SerializeToString() == model.SerializeToString()
+
+
 @pytest.mark.parametrize("attributes, kernel", [
     ({"strides": [2, 2], "pads": [1] * 4, "group": 2}, 4),
     ({"strides": [2, 2], "pads": [1] * 4, "dilations": [2, 2]}, 4),
@@ -154,3 +223,23 @@ def test_int8_keeps_the_first_layer_and_the_upsamplers_fp32_as_qat_simulates(tmp
     assert first and set(first) <= kept  # the 3-channel first layer
     upsamplers = [n.name for n in convs if "subpixel" in n.name]
     assert len(upsamplers) == 3 and set(upsamplers) <= kept
+
+
+def test_fp32_convs_by_hand():
+    """A hand-built graph with 12 classes, so that no rule stands in for another: the 3-channel
+    first conv and the 12-channel sub-pixel conv that feeds DepthToSpace stay FP32 (the latter
+    has ≥ 8 inputs: only the DepthToSpace rule keeps it), the classifier into the 12 classes
+    stays FP32, the 16 → 16 conv is quantised."""
+    def conv(name, x, y, c_out, c_in):
+        return helper.make_node("Conv", [x, f"{name}.w"], [y], name=f"/fcn/{name}/Conv",
+                                kernel_shape=[1, 1]), numpy_helper.from_array(
+            np.ones((c_out, c_in, 1, 1), np.float32), f"{name}.w")
+    parts = [conv("first", "x", "a", 16, 3), conv("middle", "a", "b", 16, 16),
+             conv("classifier", "b", "c", 12, 16), conv("subpixel", "c", "d", 48, 12)]
+    nodes = [p[0] for p in parts] + [helper.make_node("DepthToSpace", ["d"], ["scores"], blocksize=2,
+                                                      mode="CRD")]
+    x = helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 4, 4])
+    scores = helper.make_tensor_value_info("scores", TensorProto.FLOAT, [1, 12, 8, 8])
+    graph = helper.make_graph(nodes, "g", [x], [scores], [p[1] for p in parts])
+    kept = fp32_convs(helper.make_model(graph))
+    assert sorted(kept) == ["/fcn/classifier/Conv", "/fcn/first/Conv", "/fcn/subpixel/Conv"]

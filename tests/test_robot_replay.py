@@ -198,7 +198,9 @@ def test_cli_run_replays_and_reports(tmp_path, capsys):
     assert code == 2 and "expected a sensor_msgs/msg/Image topic" in err
 
 
-def test_sigint_leaves_a_valid_readable_bag(tmp_path):
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_sigint_leaves_a_valid_readable_bag(tmp_path, signum):
+    """Ctrl-C, and SIGTERM alike (``kill``): the frame in hand is finished, the bag is valid."""
     count = 120
     write_mosd_bag(tmp_path / "long.bag", count)
     out = tmp_path / "out.bag"
@@ -216,7 +218,7 @@ def test_sigint_leaves_a_valid_readable_bag(tmp_path):
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be interrupted"
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signum)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr

@@ -8,6 +8,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import re
+import signal
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -69,7 +71,10 @@ def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[tuple[A
     attempts = CLIENT_ATTEMPTS if cluster.startswith("ray://") else 1
     for attempt in range(1, attempts + 1):
         try:
-            ray.init(**options)
+            # ray.init replaces the SIGTERM handler with sys.exit(15), which would skip the
+            # Ctrl-C cleanup every edgeseg command gives SIGTERM (edgeseg.cli.main).
+            with _keep_sigterm_handler():
+                ray.init(**options)
             break
         except ConnectionAbortedError as err:  # the client server did not start: a new one may
             ray.shutdown()  # drop the half-made client connection before the next try
@@ -85,6 +90,21 @@ def ray_session(cluster: str, *, workers: int | None = None) -> Iterator[tuple[A
         yield ray, True
     finally:
         ray.shutdown()
+
+
+@contextlib.contextmanager
+def _keep_sigterm_handler() -> Iterator[None]:
+    """The SIGTERM handler as it was before the block (main thread only: elsewhere Python
+    cannot set handlers and Ray sets none)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.getsignal(signal.SIGTERM)
+    try:
+        yield
+    finally:
+        if before is not None:
+            signal.signal(signal.SIGTERM, before)
 
 
 def _first_line(err: BaseException) -> str:

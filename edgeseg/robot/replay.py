@@ -407,9 +407,9 @@ class _StopFlag:
 
 @contextlib.contextmanager
 def _stop_on_sigint() -> Iterator[_StopFlag]:
-    """While active, the first SIGINT asks the loop to stop after the current frame (a frame
-    is written whole); a second one raises ``KeyboardInterrupt`` at once. Outside the main
-    thread signals cannot be caught: the flag then never trips and Ctrl-C raises as usual."""
+    """While active, the first SIGINT or SIGTERM asks the loop to stop after the current frame
+    (a frame is written whole); a second one raises ``KeyboardInterrupt`` at once. Outside the
+    main thread signals cannot be caught: the flag then never trips and Ctrl-C raises as usual."""
     flag = _StopFlag()
     if threading.current_thread() is not threading.main_thread():
         yield flag
@@ -420,8 +420,9 @@ def _stop_on_sigint() -> Iterator[_StopFlag]:
             raise KeyboardInterrupt
         flag.requested = True
 
-    previous = signal.signal(signal.SIGINT, handle)
+    previous = {s: signal.signal(s, handle) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, h in previous.items():
+            signal.signal(s, h)
