@@ -27,6 +27,8 @@ import torch
 from torch import nn
 from torch.nn.utils import parametrize
 
+from edgeseg.compress.int8 import MIN_INT8_INPUT_CHANNELS
+
 EMA_MOMENTUM = 0.05
 
 
@@ -71,8 +73,6 @@ class InputObserver(nn.Module):
 def quantised_convs(net: nn.Module, num_classes: int) -> list[tuple[str, nn.Conv2d]]:
     """(name, conv) of the FCN's convolutions the INT8 graph quantises: all but those into the
     class count and those with fewer than ``MIN_INT8_INPUT_CHANNELS`` inputs (the first)."""
-    from edgeseg.compress.int8 import MIN_INT8_INPUT_CHANNELS
-
     # isinstance: a parametrised conv is a generated subclass of Conv2d.
     return [(name, m) for name, m in net.fcn.named_modules()
             if isinstance(m, nn.Conv2d) and m.out_channels != num_classes

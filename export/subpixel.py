@@ -34,14 +34,13 @@ def _attributes(node: Any) -> dict[str, Any]:
     return {a.name: onnx.helper.get_attribute_value(a) for a in node.attribute}
 
 
-def _constant_tensors(graph: Any) -> dict[str, np.ndarray]:
-    """Initializers that are not graph inputs (a graph input may be fed another value), and
-    the outputs of Identity nodes over them (the tracer shares equal weights that way, e.g.
-    two bilinear upsamplers before training)."""
-    from onnx import numpy_helper
-
+def _constant_tensors(graph: Any) -> dict[str, Any]:
+    """name → TensorProto of the initializers that are not graph inputs (a graph input may be
+    fed another value), and of the outputs of Identity nodes over them (the tracer shares equal
+    weights that way, e.g. two bilinear upsamplers before training). Not converted to arrays:
+    only the rewritten nodes' weights are (fc6 of the thesis network alone is 58 MB)."""
     inputs = {i.name for i in graph.input}
-    values = {i.name: numpy_helper.to_array(i) for i in graph.initializer if i.name not in inputs}
+    values = {i.name: i for i in graph.initializer if i.name not in inputs}
     for node in graph.node:  # topological order: a chain of Identities resolves in one pass
         if node.op_type == "Identity" and node.input[0] in values:
             values[node.output[0]] = values[node.input[0]]
@@ -60,7 +59,7 @@ def _names_read(graph: Any) -> set[str]:
     return read
 
 
-def rewritable(node: Any, weights: dict[str, np.ndarray]) -> bool:
+def rewritable(node: Any, weights: dict[str, Any]) -> bool:
     """Whether ``node`` is a 2-D ConvTranspose this module rewrites: weight (and bias, if any)
     constant, group 1, dilation 1, no output padding or output shape, explicit pads, one stride
     s ≥ 2 for both axes and kernel = m · s per axis (m ≥ 1)."""
@@ -68,9 +67,10 @@ def rewritable(node: Any, weights: dict[str, np.ndarray]) -> bool:
         return False
     if len(node.input) > 2 and node.input[2] and node.input[2] not in weights:
         return False
-    w = weights[node.input[1]]
+    kernel = list(weights[node.input[1]].dims)
     att = _attributes(node)
-    if w.ndim != 4 or att.get("group", 1) != 1 or att.get("auto_pad", b"NOTSET") not in (b"NOTSET", "NOTSET"):
+    implicit_pads = att.get("auto_pad", b"NOTSET") not in (b"NOTSET", "NOTSET")
+    if len(kernel) != 4 or att.get("group", 1) != 1 or implicit_pads:
         return False
     if any(d != 1 for d in att.get("dilations", [1, 1])) or any(att.get("output_padding", [0, 0])):
         return False
@@ -79,9 +79,8 @@ def rewritable(node: Any, weights: dict[str, np.ndarray]) -> bool:
     strides = att.get("strides", [1, 1])
     if strides[0] != strides[1]:  # DepthToSpace has one block size
         return False
-    kernel = list(w.shape[2:])
     for axis in range(2):
-        s, k = strides[axis], kernel[axis]
+        s, k = strides[axis], kernel[2 + axis]
         if s < 2 or k % s:
             return False
     return all(p >= 0 for p in att.get("pads", [0, 0, 0, 0]))
@@ -132,7 +131,7 @@ def rewrite_conv_transposes(model: Any) -> tuple[Any, int]:
         att = _attributes(node)
         strides = tuple(att.get("strides", [1, 1]))
         pads = att.get("pads", [0, 0, 0, 0])
-        w = weights[node.input[1]]
+        w = numpy_helper.to_array(weights[node.input[1]])
         sy, sx = strides
         my, mx = w.shape[2] // sy, w.shape[3] // sx
         base = node.name or node.output[0]
@@ -141,7 +140,7 @@ def rewrite_conv_transposes(model: Any) -> tuple[Any, int]:
             subpixel_kernel(w, strides).astype(w.dtype), kernel_name))
         conv_inputs = [node.input[0], kernel_name]
         if len(node.input) > 2 and node.input[2]:
-            bias = weights[node.input[2]]
+            bias = numpy_helper.to_array(weights[node.input[2]])
             bias_name = f"{base}/subpixel_bias"
             graph.initializer.append(numpy_helper.from_array(np.repeat(bias, sy * sx), bias_name))
             conv_inputs.append(bias_name)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -27,20 +26,27 @@ def _files(root: Path) -> dict[str, bytes]:
             if p.is_file() and p.name != "synth.json"}
 
 
-def test_sigint_stops_fast_and_leaves_a_readable_dataset_that_resumes(tmp_path: Path) -> None:
-    out = tmp_path / "cut"
-    command = edgeseg_argv("synth", "--out", str(out), *ARGS, "--workers", "2")
+def _synth_until(out: Path, workers: int, frames: int) -> subprocess.Popen:
+    """``edgeseg synth`` in a child, returned once it has finished ``frames`` frames and is
+    still running."""
+    command = edgeseg_argv("synth", "--out", str(out), *ARGS, "--workers", str(workers))
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and process.poll() is None:
-        if len(list((out / "label").glob("0*.png"))) >= 3:
+        if len(list((out / "label").glob("0*.png"))) >= frames:
             break
         time.sleep(0.05)
     # A frame counts as finished once the parent has its record: a worker writes the PNGs,
     # then hands the record over (the parent polls every 0.2 s). Give the hand-over time.
     time.sleep(0.5)
     assert process.poll() is None, process.communicate()
+    return process
+
+
+def test_sigint_stops_fast_and_leaves_a_readable_dataset_that_resumes(tmp_path: Path) -> None:
+    out = tmp_path / "cut"
+    process = _synth_until(out, workers=2, frames=3)
     sent = time.monotonic()
     process.send_signal(signal.SIGINT)
     _, err = process.communicate(timeout=60)
@@ -79,17 +85,7 @@ def test_sigterm_takes_the_ctrl_c_path(tmp_path: Path) -> None:
     exit 130, a readable partial dataset, no temporary files. Python's default SIGTERM would
     end the process on the spot, leaving neither."""
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "edgeseg", "synth", "--out", str(out), *ARGS,
-               "--workers", "1"]
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and process.poll() is None:
-        if len(list((out / "label").glob("0*.png"))) >= 2:
-            break
-        time.sleep(0.05)
-    time.sleep(0.5)
-    assert process.poll() is None, process.communicate()
+    process = _synth_until(out, workers=1, frames=2)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
