@@ -7,9 +7,12 @@ graph traces the net and finds those groups. Filters are ranked by L1 norm withi
 the same fraction ``ratio`` per layer, removed in rounds with fine-tuning between them
 (iterative pruning, as Torch-Pruning and NNCF do), kept counts rounded to a multiple the
 engines' convolution kernels block by (``compress.channel_multiple``; docs/export.md has the
-8 / 16 / 32 measurement); the decoder (classifiers over a fixed class count, the
-fixed bilinear upsamplers) and the CRF keep their shapes. The graph stays dense, so MACs and
-measured latency fall (the manifest measures both).
+8 / 16 / 32 measurement); convolutions with at most ``compress.min_filters`` filters keep
+them all: the thin full- and half-resolution blocks of a narrow net are memory-bound in the
+engines, so filters removed there cost accuracy and MACs but buy almost no time (measured on
+the default model: docs/export.md, "Thin layers"). The decoder (classifiers over a fixed class
+count, the fixed bilinear upsamplers) and the CRF keep their shapes. The graph stays dense,
+so MACs and measured latency fall (the manifest measures both).
 """
 
 from __future__ import annotations
@@ -39,7 +42,8 @@ class IterativeFilterPruner:
     """Removes ``ratio`` of the filters of every convolution of ``net.fcn``'s VGG16 streams
     and fc6/fc7 in ``rounds`` equal rounds (Torch-Pruning's linear schedule: after round k
     each layer keeps C₀ · (1 − ratio · k / rounds) filters, C₀ its original count, rounded by
-    ``round_channels`` to ``channel_multiple``). Between rounds the caller fine-tunes.
+    ``round_channels`` to ``channel_multiple``). Convolutions with at most ``min_filters``
+    filters are left whole (0: none). Between rounds the caller fine-tunes.
 
     The counts after round k depend only on (C₀, ratio, k, rounds, multiple), not on the
     weights, so a resumed run can rebuild the shapes of round k on a fresh copy of the parent
@@ -47,7 +51,7 @@ class IterativeFilterPruner:
     """
 
     def __init__(self, net: nn.Module, ratio: float, *, rounds: int = 1, channel_multiple: int = 1,
-                 example_size: tuple[int, int] = (96, 128)) -> None:
+                 min_filters: int = 0, example_size: tuple[int, int] = (96, 128)) -> None:
         import torch_pruning as tp
 
         if not 0.0 < ratio < 1.0:
@@ -60,7 +64,10 @@ class IterativeFilterPruner:
         inputs: tuple[torch.Tensor, ...] = (torch.randn(1, 3, h, w),)
         if net.depth_channels:
             inputs = inputs + (torch.randn(1, net.depth_channels, h, w),)
+        if min_filters < 0:
+            raise InputError(f"compress.min_filters: expected 0 or more, got {min_filters}")
         ignored = [m for name, m in fcn.named_modules() if name.endswith("decoder")]
+        ignored += [m for m in fcn.modules() if type(m) is nn.Conv2d and m.out_channels <= min_filters]
 
         class _NearestMultiple(tp.pruner.MagnitudePruner):
             # Torch-Pruning rounds the kept count down, which can leave a thin layer with 0
@@ -88,12 +95,12 @@ class IterativeFilterPruner:
         self.done += 1
 
 
-def prune_filters(net: nn.Module, ratio: float, *, channel_multiple: int = 1,
+def prune_filters(net: nn.Module, ratio: float, *, channel_multiple: int = 1, min_filters: int = 0,
                   example_size: tuple[int, int] = (96, 128)) -> nn.Module:
-    """Remove ``ratio`` of the filters of every FCN convolution at once (one round of
-    ``IterativeFilterPruner``) in place; returns ``net``."""
+    """Remove ``ratio`` of the filters of every FCN convolution with more than ``min_filters``
+    at once (one round of ``IterativeFilterPruner``) in place; returns ``net``."""
     IterativeFilterPruner(net, ratio, rounds=1, channel_multiple=channel_multiple,
-                          example_size=example_size).step()
+                          min_filters=min_filters, example_size=example_size).step()
     return net
 
 

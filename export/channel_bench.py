@@ -23,7 +23,8 @@ from edgeseg.atomic import atomic_write_text
 def measure_channel_multiples(checkpoint: str | Path, data_dir: str | Path, out_dir: str | Path, *,
                               ratio: float = 0.3, multiples: tuple[int, ...] = (1, 8, 16, 32),
                               size: tuple[int, int] = (320, 180), threads: int = 1, repeats: int = 7,
-                              crf: str = "stage", calib_frames: int = 16) -> dict[str, Any]:
+                              crf: str = "stage", calib_frames: int = 16,
+                              min_filters: int = 0) -> dict[str, Any]:
     """Export fp32 + int8 and structured(ratio, multiple m) + int8 for every m, time them all
     interleaved; returns and writes the table."""
     import onnx
@@ -44,7 +45,8 @@ def measure_channel_multiples(checkpoint: str | Path, data_dir: str | Path, out_
     width, height = size
     nets = {"fp32": net}
     for m in multiples:
-        nets[f"structured m{m}"] = prune_filters(copy.deepcopy(net), ratio, channel_multiple=m)
+        nets[f"structured m{m}"] = prune_filters(copy.deepcopy(net), ratio, channel_multiple=m,
+                                                 min_filters=min_filters)
     rows: dict[str, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory(prefix="edgeseg-channels-") as tmp:
         paths = {}
@@ -70,7 +72,8 @@ def measure_channel_multiples(checkpoint: str | Path, data_dir: str | Path, out_
                           for e in ("ort", "openvino")}
         row["time_per_mac"] = {e: (v / row["mac_ratio"] if v else None) for e, v in row["speedup"].items()}
     report = {"checkpoint": checkpoint_name(checkpoint, profile.name), "data": dataset_command(data_dir),
-              "ratio": ratio, "multiples": list(multiples), "size": key, "threads": threads,
+              "ratio": ratio, "min_filters": min_filters, "multiples": list(multiples), "size": key,
+              "threads": threads,
               "repeats": repeats, "crf": crf, "environment": {**environment_info(), "cpu_flags": sorted(
                   f for f in cpu_flags() if f.startswith(("avx", "amx", "fma", "vnni")))},
               "load_average": [round(v, 2) for v in os.getloadavg()], "rows": rows}
@@ -86,7 +89,9 @@ def channel_markdown(report: dict[str, Any]) -> str:
         return format(v, spec) if isinstance(v, (int, float)) else str(v)
 
     env = report["environment"]
-    lines = [f"# Structured pruning {report['ratio']:g}: filter counts rounded to multiples", "",
+    floor = report.get("min_filters", 0)
+    lines = [f"# Structured pruning {report['ratio']:g}: filter counts rounded to multiples"
+             + (f", layers of at most {floor} filters left whole" if floor else ""), "",
              f"{report['checkpoint']}; parity/calibration data `{report['data']}`; CRF {report['crf']}; "
              f"{report['size']}, batch 1, {report['threads']} thread(s), one interleaved pass, median of "
              f"{report['repeats']}; {env.get('cpu')}, flags {' '.join(env['cpu_flags'])}; load average "
@@ -112,10 +117,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--crf", default="stage", choices=("stage", "graph", "none"))
+    parser.add_argument("--min-filters", type=int, default=0,
+                        help="leave convolutions with at most this many filters whole (0: none)")
     args = parser.parse_args(argv)
     report = measure_channel_multiples(args.checkpoint, args.data, args.out, ratio=args.ratio,
                                        multiples=tuple(int(m) for m in args.multiples.split(",")),
-                                       threads=args.threads, repeats=args.repeats, crf=args.crf)
+                                       threads=args.threads, repeats=args.repeats, crf=args.crf,
+                                       min_filters=args.min_filters)
     print(channel_markdown(report))
     return 0
 

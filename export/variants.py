@@ -437,7 +437,8 @@ class _Run:
         multiple = cfg.channel_multiple if self.o.channel_multiple is None else self.o.channel_multiple
         rounds = cfg.structured_rounds if self.o.finetune_steps >= cfg.structured_rounds else 1
         net = copy.deepcopy(self.net)
-        pruner = IterativeFilterPruner(net, self.o.structured, rounds=rounds, channel_multiple=multiple)
+        pruner = IterativeFilterPruner(net, self.o.structured, rounds=rounds, channel_multiple=multiple,
+                                       min_filters=cfg.min_filters)
         share = self.o.finetune_steps // rounds
         results, before = [], None
         for k in range(rounds):
@@ -453,7 +454,8 @@ class _Run:
                                           stop_from_step=0 if last else steps + 1))
         done = [r for r in results if r is not None]
         params = {"filters_removed_per_layer": self.o.structured, "importance": "L1",
-                  "rounds": rounds, "channel_multiple": multiple, "lr_rewinding": True,
+                  "rounds": rounds, "channel_multiple": multiple, "min_filters": cfg.min_filters,
+                  "lr_rewinding": True,
                   "filters_kept": filter_counts(net), **self._ft_params(done[-1] if done else None)}
         params["finetune_steps_run"] = sum(r.steps_run for r in done)
         path = self._export(folder, "structured", net, self.profile, params)

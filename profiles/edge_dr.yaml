@@ -50,3 +50,8 @@ train:
   rgbh: {iterations: 1450, learning_rate: 0.001}
   crf: {iterations: 450, learning_rate: 0.0002, balance: false}
   crf_lr_multiplier: 50.0
+compress:
+  # Structured pruning leaves the 16- and 32-filter blocks (full and half resolution) whole:
+  # pruning them removed 13 % of the MACs for 3 % of the INT8 time and cost accuracy
+  # (docs/export.md, "Thin layers").
+  min_filters: 32

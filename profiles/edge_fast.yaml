@@ -56,3 +56,8 @@ train:
   data_cache: auto
   channels_last: auto
   bf16: auto
+compress:
+  # Structured pruning leaves the 16- and 32-filter blocks (full and half resolution) whole:
+  # pruning them removed 13 % of the MACs for 3 % of the INT8 time and cost accuracy
+  # (docs/export.md, "Thin layers").
+  min_filters: 32

@@ -99,6 +99,25 @@ def test_structured_pruning_rounds_counts_to_the_multiple():
         assert after[name] % 8 == 0 or after[name] == c0, name
 
 
+def test_structured_pruning_leaves_layers_at_or_below_min_filters_whole():
+    """Width 1/8: 8, 16, 32, 64 … filters. With min_filters 16 the 8- and 16-filter layers keep
+    every filter; the wider ones lose their 30 % as without the floor; the net still runs."""
+    net = tiny_net("model.width_multiplier=0.125")
+    before = filter_counts(net)
+    assert sorted(set(before.values()))[:3] == [6, 8, 16]
+    IterativeFilterPruner(net, 0.3, rounds=1, channel_multiple=1, min_filters=16,
+                          example_size=(64, 96)).step()
+    after = filter_counts(net)
+    for name, c0 in before.items():
+        expected = c0 if c0 <= 16 else int(c0 * 0.7)
+        assert after[name] == expected, (name, c0, after[name])
+    assert any(c0 > 16 and after[n] < c0 for n, c0 in before.items())
+    scores = net.eval()(torch.zeros(1, 3, 64, 96), torch.zeros(1, 1, 64, 96))
+    assert scores.shape == (1, 6, 64, 96)
+    with pytest.raises(Exception, match="min_filters"):
+        IterativeFilterPruner(tiny_net(), 0.3, min_filters=-1, example_size=(64, 96))
+
+
 def test_qat_rounds_weights_to_the_int8_grid_and_detaches_to_the_fp32_weights():
     net = tiny_net()
     convs = dict(quantised_convs(net, 6))

@@ -122,14 +122,15 @@ def assert_learned(model: Path, data: Path) -> None:
 
 def _all_variants(data: Path, finetune_steps: int) -> ExportOptions:
     """Every variant of the tiny net, small and fast: QAT always, no OpenVINO, no onnxslim
-    (half the time; the CLI test covers it), channel_multiple 1 (the MAC test below counts
-    exact halves)."""
+    (half the time; the CLI test covers it), channel_multiple 1 and min_filters 0 (the MAC test
+    below counts exact halves)."""
     return ExportOptions(variants=("fp32", "fc6-reduced", "pruned", "structured", "hashed", "int8"),
                          prune=SPARSITY, structured=RATIO, hash_ratio=HASH_K, calib_dir=data,
                          calib_frames=6, finetune_steps=finetune_steps, data_dir=data,
                          eval_frames=3, parity_frames=2, latency_sizes=SIZES, repeats=1,
                          openvino=False, channel_multiple=1,
-                         compress_overrides=("compress.qat_above_points=-1",), simplify=False)
+                         compress_overrides=("compress.qat_above_points=-1", "compress.min_filters=0"),
+                         simplify=False)
 
 
 @pytest.fixture(scope="module")

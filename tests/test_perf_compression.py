@@ -57,8 +57,9 @@ def bench(tmp_path_factory) -> tuple[Path, dict]:
         repeats=_env_int("EDGESEG_BENCH_REPEATS", 21), openvino=True, progress=True,
         # The bundled checkpoint's profile predates the patience of 8 (it carries 3, which
         # stopped the last structured round after 200 of 668 steps on a noisy 20-frame
-        # validation loss: docs/export.md, "Stopping").
-        compress_overrides=("compress.patience=8",),
+        # validation loss: docs/export.md, "Stopping") and edge_fast's min_filters of 32
+        # (docs/export.md, "Thin layers").
+        compress_overrides=("compress.patience=8", "compress.min_filters=32"),
         extra_export_options={"crf": "stage"},
         command=f"make bench (tests/test_perf_compression.py, EDGESEG_BENCH_STEPS={steps})")
     manifest = export_folder(CHECKPOINT, out, options, overwrite=True, log=print)
@@ -95,11 +96,14 @@ def test_structured_int8_speedup_goal(bench):
 
 
 @pytest.mark.parametrize("engine", ["ort", "openvino"])
-def test_structured_time_follows_its_macs(bench, engine):
-    entry = bench[1]["time_vs_macs"]["structured"]
+@pytest.mark.parametrize("variant", ["structured", "structured+int8"])
+def test_structured_time_follows_its_macs(bench, variant, engine):
+    """structured against fp32, structured+int8 against int8: time ratio >= 0.8 x MAC ratio."""
+    entry = bench[1]["time_vs_macs"][variant]
     follows = entry["follows"][engine][SIZE]
-    assert follows >= MIN_TIME_PER_MAC, (f"{engine}: speed-up {entry['speedup'][engine][SIZE]:.2f} "
-                                         f"for a MAC ratio {entry['mac_ratio']:.2f}")
+    assert follows >= MIN_TIME_PER_MAC, (f"{variant} on {engine}: speed-up "
+                                         f"{entry['speedup'][engine][SIZE]:.2f} against "
+                                         f"{entry['reference']} for a MAC ratio {entry['mac_ratio']:.2f}")
 
 
 @pytest.mark.parametrize("variant", sorted(MIU_BUDGET_POINTS))

@@ -22,6 +22,7 @@ from edgeseg.runtime.crf import (
     _line_kernels,
     _matmul_small,
     _planes_block_mean,
+    _spatial_is_identity,
     _zero_border_sums,
 )
 from edgeseg.scenes.frames import synthetic_frames
@@ -115,14 +116,17 @@ def _mean_field_oracle(unary: np.ndarray, rgb: np.ndarray, cfg: CRFConfig,
     return unary - pairwise
 
 
-@pytest.mark.parametrize("classes,scale,iterations", [(3, 1.0, 4), (4, 12.0, 3), (2, 1.0, 1)])
-def test_runtime_matches_a_pixel_by_pixel_mean_field(classes: int, scale: float, iterations: int) -> None:
+@pytest.mark.parametrize("classes,scale,iterations,theta_gamma", [(3, 1.0, 4, 0.8), (4, 12.0, 3, 0.8),
+                                                                (2, 1.0, 1, 0.8), (3, 1.0, 4, 0.15)])
+def test_runtime_matches_a_pixel_by_pixel_mean_field(classes: int, scale: float, iterations: int,
+                                                     theta_gamma: float) -> None:
     """Downsample 1 (no guided upsampling): the grid mean field against the formula. scale
     12 makes the pairwise bound exceed the softmax stabiliser's limit (the per-iteration max
-    path); 2 classes leave one filtered class."""
+    path); 2 classes leave one filtered class; θγ 0.15 is a spatial Gaussian the runtime skips
+    (``_spatial_is_identity``), which the oracle still computes tap by tap."""
     rng = np.random.default_rng(classes)
     h, w = 6, 7
-    cfg = CRFConfig(theta_alpha_px=2.5, theta_beta=40.0, theta_gamma_px=0.8, downsample=1,
+    cfg = CRFConfig(theta_alpha_px=2.5, theta_beta=40.0, theta_gamma_px=theta_gamma, downsample=1,
                     iterations_infer=iterations)
     params = CRFParameters(spatial_weight=scale * rng.uniform(1, 3, classes).astype(np.float32),
                            bilateral_weight=scale * rng.uniform(2, 4, classes).astype(np.float32),
@@ -211,6 +215,15 @@ def test_gaussian_taps_by_hand() -> None:
     d = np.arange(-8, 9)
     np.testing.assert_allclose(_gaussian_taps(2.0), e(-d * d / 8.0), rtol=1e-6)
     assert _gaussian_taps(2.0).dtype == np.float32
+
+
+@pytest.mark.parametrize("sigma,identity", [(0.1, True), (0.165, True), (0.168, False), (0.3, False),
+                                            (1.0, False)])
+def test_spatial_filter_is_skipped_only_below_float32_resolution(sigma: float, identity: bool) -> None:
+    """Below σ = 0.25 the taps are (e, 1, e) with e = exp(−1/(2σ²)); the 2-D kernel's
+    off-centre weight is (1 + 2e)² − 1 = 4e + 4e² (relative to the centre), under 2^-24 when
+    e < 2^-26 = 1.49e-8, i.e. σ < 1/sqrt(2·ln(2^26)) = 0.1666 (by hand)."""
+    assert _spatial_is_identity(_gaussian_taps(sigma)) is identity
 
 
 @pytest.mark.parametrize("sigma", [0.5, 2.0])

@@ -33,6 +33,13 @@ class CompressConfig:
         fine-tune, repeat), the learning-rate schedule rewound at each round.
     channel_multiple: kept filter counts of structured pruning are rounded to a multiple
         of this (at least one multiple); 1 = no rounding.
+    min_filters: structured pruning leaves convolutions with at most this many filters whole
+        (0 = prune every layer). Whether a thin layer is worth pruning is measured per network
+        (``python -m edgeseg.export.channel_bench … --min-filters N``): on the default model
+        pruning its 32-filter half-resolution block removed 13 % of the MACs for 3 % of the
+        INT8 time and cost accuracy, so the edge profiles set 32; on the thesis-width network
+        the same floor made structured pruning 2.26x → 1.73x, so it stays 0 there
+        (docs/export.md, "Thin layers").
     prune_ramp_fraction: gradual magnitude pruning reaches its sparsity after this fraction
         of the step budget; the rest fine-tunes at the final masks.
     qat_above_points: INT8 is fine-tuned quantisation-aware (within the same step budget)
@@ -48,6 +55,7 @@ class CompressConfig:
     min_improvement: float = 0.002
     structured_rounds: int = 3
     channel_multiple: int = 16
+    min_filters: int = 0
     prune_ramp_fraction: float = 0.5
     qat_above_points: float = 0.5
 
@@ -60,5 +68,6 @@ class CompressConfig:
         check_range("min_improvement", self.min_improvement, 0.0, 1.0)
         check_range("structured_rounds", self.structured_rounds, 1, 100)
         check_range("channel_multiple", self.channel_multiple, 1, 256)
+        check_range("min_filters", self.min_filters, 0, 65536)
         check_range("prune_ramp_fraction", self.prune_ramp_fraction, 0.0, 1.0)
         check_range("qat_above_points", self.qat_above_points, -100.0, 100.0)

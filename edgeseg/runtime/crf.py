@@ -9,20 +9,22 @@ test holds it to the torch layer. Only ``bilateral: separable`` is implemented h
 exact O(N²) kernel is a test oracle, not a runtime path).
 
 Why it is fast (measurements: ``edgeseg bench crf``, docs/results.md, docs/runtime.md): the
-grid state is planar (classes, rows, columns) in float32 buffers allocated once per frame. Both filters
-are normalised averages, so the last class's message is 1 − Σ of the others': C−1 classes are
-filtered and the last column of the (C, 2(C−1)) matrix that folds kernel weights and the
-compatibility becomes a constant folded into the unary. Each bilateral pass is one batched
-matmul of all filtered classes (Q·K per row, then per column), with the normaliser B(1)
+grid state is planar (classes, rows, columns) in float32 buffers allocated once per frame. Both
+filters are normalised averages, so the last class's message is 1 − Σ of the others': C−1
+classes are filtered and the last column of the (C, 2(C−1)) matrix that folds kernel weights
+and the compatibility becomes a constant folded into the unary. Each bilateral pass is one
+batched matmul of all filtered classes (Q·K per row, then per column), with the normaliser B(1)
 folded into the column kernels; each line kernel is one matmul of augmented features and one
 exp. The spatial Gaussian of every class is one OpenCV call over the planes stacked with zero
-rows between them. The one large product (the mix) goes in column blocks, so that at the
-bundled model's grid (80x45) no BLAS call starts OpenBLAS threads, which wait on each other
-when the cores are shared (20x slower, measured). At full resolution the pairwise term is computed relative
-to the last class (softmax and argmax do not change when a per-pixel constant is added to
-every class); the guided filter's statistics are planes of one tall image for one box filter
-call, its 3x3 algebra stacked-plane operations; per class the four coefficient planes are
-resized singly and applied by ``accumulateProduct``, and labels come from a running compare.
+rows between them, and no call at all when it is too narrow to move a float32 message (a tuned
+θγ under 1/6 of a grid cell: ``_spatial_is_identity``). The one large product (the mix) goes in
+column blocks, so that at the bundled model's grid (80x45) no BLAS call starts OpenBLAS
+threads, which wait on each other when the cores are shared (20x slower, measured). At full
+resolution the pairwise term is computed relative to the last class (softmax and argmax do not
+change when a per-pixel constant is added to every class); the guided filter's statistics are
+planes of one tall image for one box filter call, its 3x3 algebra stacked-plane operations; per
+class the four coefficient planes are resized singly and applied by ``accumulateProduct``, and
+labels come from a running compare.
 """
 
 from __future__ import annotations
@@ -80,6 +82,18 @@ def _gaussian_taps(sigma_px: float) -> np.ndarray:
     radius = max(1, math.ceil(4.0 * sigma_px))
     d = np.arange(-radius, radius + 1, dtype=np.float32)
     return np.exp(-0.5 * (d / np.float32(sigma_px)) ** 2).astype(np.float32)
+
+
+def _spatial_is_identity(taps: np.ndarray) -> bool:
+    """True when the normalised spatial Gaussian of ``taps`` moves no message by 2^-24 or more.
+
+    The 2-D kernel is the outer product of ``taps``; relative to its centre its other weights
+    sum to o = (Σ taps / centre)² − 1. A normalised average of Q ∈ [0, 1] then differs from
+    the centre value by at most o (absolute), under float32's resolution of the logits the
+    messages feed when o < 2^-24 (θγ below 0.1666 grid cells)."""
+    radius = len(taps) // 2
+    ratio = float(taps.sum(dtype=np.float64)) / float(taps[radius])
+    return ratio * ratio - 1.0 < 2.0**-24
 
 
 def _zero_border_sums(length: int, taps: np.ndarray) -> np.ndarray:
@@ -199,6 +213,10 @@ class SeparableCRF:
         self.config = config
         self.params = parameters
         self._taps = _gaussian_taps(config.grid_theta_gamma)
+        # A spatial Gaussian much narrower than a grid cell (the bundled model's tuned θγ is
+        # 0.14 cells: off-centre taps 2e-11) leaves Q as it is to within 4e-11, so its filter
+        # is skipped and Q is the spatial message (``_spatial_is_identity``).
+        self._spatial_identity = _spatial_is_identity(self._taps)
         # pairwise_c = Σ_l μ[c, l]·(w_b,l·B_l + w_s,l·S_l) with B, S the normalised messages.
         # Both filters are normalised averages, so the last class's message is 1 − Σ of the
         # others' (Σ_l Q_l = 1): only C−1 classes are filtered, and the last column of each
@@ -251,9 +269,10 @@ class SeparableCRF:
         # folded into column y of cols[x].
         row_sums = np.matmul(np.ones((1, w), np.float32), rows)  # (h, 1, w)
         cols /= np.matmul(np.ascontiguousarray(row_sums.transpose(2, 1, 0)), cols)  # (w, 1, h)
-        r = len(self._taps) // 2
-        inv_s = 1.0 / np.outer(_zero_border_sums(h, self._taps), _zero_border_sums(w, self._taps))
-        inv_s = inv_s.astype(np.float32)
+        if not self._spatial_identity:
+            r = len(self._taps) // 2
+            inv_s = 1.0 / np.outer(_zero_border_sums(h, self._taps), _zero_border_sums(w, self._taps))
+            inv_s = inv_s.astype(np.float32)
         # unary − shift − the mix's constant once; each iteration's logits are then one
         # subtraction (the first iteration has no pairwise term).
         stable = self._bound < 40.0
@@ -262,15 +281,16 @@ class SeparableCRF:
         logits = np.empty_like(unary_g)
         logits_2d = logits.reshape(c, h * w)
         total = np.empty((h, w), np.float32)
-        # Q of the first C−1 classes, each plane between r zero rows: one OpenCV call is then
-        # the spatial Gaussian (zero borders) of every plane.
-        q_padded = np.zeros((k, h + 2 * r, w), np.float32)
-        q = q_padded[:, r:r + h]
+        messages = np.empty((2 * k, h, w), np.float32)  # [bilateral | spatial], normalised
+        # Q of the first C−1 classes. With a spatial filter, each plane lies between r zero
+        # rows, so that one OpenCV call is the spatial Gaussian (zero borders) of every plane;
+        # without one, Q is written straight into the spatial half of the messages.
+        q_padded = None if self._spatial_identity else np.zeros((k, h + 2 * r, w), np.float32)
+        q = messages[k:] if self._spatial_identity else q_padded[:, r:r + h]
         q_rows = q.transpose(1, 0, 2)  # (h, C−1, w) view: per row the (C−1, w) matrix
         across = np.empty((h, k, w), np.float32)  # bilateral after the horizontal pass
         across_t = np.empty((w, k, h), np.float32)
         down = np.empty((w, k, h), np.float32)
-        messages = np.empty((2 * k, h, w), np.float32)  # [bilateral | spatial], normalised
         pairwise = np.empty((c, h * w), np.float32)  # without _mix_bias
         for i in range(cfg.iterations_infer):
             if i == 0:
@@ -289,9 +309,10 @@ class SeparableCRF:
             np.copyto(across_t, across.transpose(2, 1, 0))
             np.matmul(across_t, cols, out=down)
             np.copyto(messages[:k], down.transpose(1, 2, 0))
-            spatial = cv2.sepFilter2D(q_padded.reshape(-1, w), -1, self._taps, self._taps,
-                                      borderType=cv2.BORDER_CONSTANT)
-            np.multiply(spatial.reshape(k, h + 2 * r, w)[:, r:r + h], inv_s, out=messages[k:])
+            if not self._spatial_identity:
+                spatial = cv2.sepFilter2D(q_padded.reshape(-1, w), -1, self._taps, self._taps,
+                                          borderType=cv2.BORDER_CONSTANT)
+                np.multiply(spatial.reshape(k, h + 2 * r, w)[:, r:r + h], inv_s, out=messages[k:])
             _matmul_small(self._mix, messages.reshape(2 * k, h * w), pairwise)
         return (pairwise + self._mix_bias[:, None]).reshape(c, h, w)
 
