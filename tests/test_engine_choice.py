@@ -148,6 +148,29 @@ def test_cache_key_changes_with_the_file_and_threads(tmp_path) -> None:
     assert ec.cache_key(a, 2, candidates) != ec.cache_key(b, 2, candidates)
     assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 1, candidates)
     assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 2, candidates[:1])
+    # a reference whose threads sleep times differently: its own key; spinning keeps the old one
+    assert ec.cache_key(a, 2, candidates) == ec.cache_key(a, 2, candidates, True)
+    assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 2, candidates, False)
+
+
+def test_spin_wait_reaches_onnx_runtime_session_options() -> None:
+    """Read back from ONNX Runtime's own session: off sets allow_spinning 0 for both pools;
+    on leaves ORT's default (no entry)."""
+    from edgeseg.robot.segment import onnx_segmenter
+    from edgeseg.runtime.engines import OnnxRuntimeEngine
+
+    off = OnnxRuntimeEngine(default_model_path("runtime"), 1, spin_wait=False).session.get_session_options()
+    for pool in ("intra_op", "inter_op"):
+        assert off.get_session_config_entry(f"session.{pool}.allow_spinning") == "0"
+    on = OnnxRuntimeEngine(default_model_path("runtime"), 1).session.get_session_options()
+    with pytest.raises(Exception, match="allow_spinning"):
+        on.get_session_config_entry("session.intra_op.allow_spinning")
+    config = RuntimeConfig(engine="onnxruntime", threads=1, spin_wait=False)
+    seg = Segmenter.from_onnx(default_model_path("runtime"), config)
+    assert seg.engine.session.get_session_options().get_session_config_entry(
+        "session.intra_op.allow_spinning") == "0"
+    # the robot's streaming paths (replay, live worker) build their segmenter not spinning
+    assert onnx_segmenter(default_model_path("runtime"), threads=1).config.spin_wait is False
 
 
 @pytest.mark.skipif(not openvino_available(), reason="the [openvino] extra is not installed")

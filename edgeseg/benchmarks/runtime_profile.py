@@ -376,21 +376,22 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
                    frames: int = 300, warmup: int = 10, crf_iterations: int | None = None,
                    threads: int | None = 2, engine: str = "auto", precision: str = "auto",
                    data: str | Path | None = None, zoom: float = 1.0, queue_size: int = 1,
-                   check_frames: int = 16, progress: Callable[[int], None] | None = None
-                   ) -> dict[str, Any]:
+                   check_frames: int = 16, progress: Callable[[int], None] | None = None,
+                   spin_wait: bool = False) -> dict[str, Any]:
     """``Segmenter.stream`` on ``warmup + frames`` frames (a pool of 8 distinct ones, cycled):
     sustained frames/s after the warm-up, latency per frame (read from the input → result
     out) p50/p90/p99, RSS along the run; beside it in the same run, sequential calls on the
     same frames (frames/s, measured before and after the stream), and whether the first
     ``check_frames`` labels of the stream equal those of sequential calls (a fresh segmenter
-    each, so both see the same plane cache)."""
+    each, so both see the same plane cache). spin_wait: ONNX Runtime's threads busy-wait
+    (``RuntimeConfig.spin_wait``; off by default here, as on the robot paths that stream)."""
     from collections import deque
 
     if frames < 1 or warmup < 0:
         raise InputError(f"expected frames >= 1 and warmup >= 0, got {frames} and {warmup}")
     model = Path(model)
     config = RuntimeConfig(engine=engine, threads=threads, precision=precision,
-                           crf_iterations=crf_iterations, zoom=zoom)
+                           crf_iterations=crf_iterations, zoom=zoom, spin_wait=spin_wait)
     width, height = resolution
     pool = (dataset_frames(data, 8) if data is not None else synthetic_frames(8, width, height))
     total = warmup + frames
@@ -442,7 +443,8 @@ def profile_stream(model: str | Path, *, resolution: tuple[int, int] = (960, 540
         "command": "profile --stream", "model": str(model),
         "variant": seg.metadata.variant or model.stem, "engine": seg.engine.name,
         "engine_reason": seg.engine_reason, "precision": getattr(seg.engine, "precision", "as stored"),
-        "threads": threads, "crf_iterations": seg.crf_iterations, "queue_size": queue_size,
+        "threads": threads, "spin_wait": spin_wait, "crf_iterations": seg.crf_iterations,
+        "queue_size": queue_size,
         "input_size": [pool[0].size[1], pool[0].size[0]], "frames": frames, "warmup": warmup,
         "source": str(data) if data else "synthetic",
         "frames_per_s": frames / wall_s, "sequential_frames_per_s": sequential_mean,
@@ -467,7 +469,8 @@ def stream_markdown(report: dict[str, Any]) -> str:
             ["sequential calls, same run (mean of before/after)",
              report["sequential_frames_per_s"], "", "", ""]]
     return (f"# edgeseg profile --stream: {report['variant']}\n\n"
-            f"`{report['model']}` on {report['engine_reason']}, {report['threads']} thread(s); "
+            f"`{report['model']}` on {report['engine_reason']}, {report['threads']} thread(s) "
+            f"({'spinning' if report.get('spin_wait') else 'not spinning'}); "
             f"input {report['input_size'][0]}x{report['input_size'][1]}, CRF "
             f"{report['crf_iterations']} iterations; {report['frames']} frames after "
             f"{report['warmup']} warm-up ({report['source']}), queues of {report['queue_size']}.\n\n"

@@ -48,6 +48,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "frames/s, latency p50/p99, RSS; writes stream.json/.md/.png")
     p.add_argument("--queue-size", type=int, default=1,
                    help="--stream: frames per queue between the stage threads (default 1)")
+    p.add_argument("--spin-wait", action="store_true",
+                   help="--stream: let ONNX Runtime's idle threads busy-wait (its default for "
+                        "single calls; off in a stream, where they take the other stages' cores)")
     p.add_argument("--no-baselines", action="store_true", help="skip the baseline timings")
     p.add_argument("--checkpoint", type=Path, default=None,
                    help="checkpoint of the model, for the torch eager baseline")
@@ -104,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                                    warmup=args.warmup, crf_iterations=iterations[0],
                                    threads=args.threads, engine=args.engine,
                                    precision=args.precision, data=args.data, zoom=args.zoom,
-                                   queue_size=args.queue_size)
+                                   queue_size=args.queue_size, spin_wait=args.spin_wait)
         rp.write_stream(args.out, report)
         print(rp.stream_markdown(report))
         print(f"profile: wrote {args.out}/stream.json, stream.md, stream.png")

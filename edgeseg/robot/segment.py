@@ -27,9 +27,10 @@ def onnx_segmenter(model: str | Path, *, ground: GroundConfig | None = None,
     ground: the ground-plane prior of the rig when it differs from the one in the model's
     profile (e.g. a table-top sensor); None keeps the model's. threads: engine threads
     (ignored when ``config`` is given). config: the full ``RuntimeConfig`` (default: a
-    per-sequence plane, the model's engine choice).
+    per-sequence plane, the model's engine choice, ONNX Runtime's threads not spinning: the
+    replay and the live worker stream their frames, ``RuntimeConfig.spin_wait``).
     """
-    config = config or RuntimeConfig(threads=threads)
+    config = config or RuntimeConfig(threads=threads, spin_wait=False)
     segmenter = Segmenter.from_onnx(model, config)
     if ground is not None:
         # RuntimeConfig carries a known plane but no prior to fit one with: the rig's prior

@@ -27,6 +27,12 @@ class RuntimeConfig:
         labels agree with ONNX Runtime's on two frames (>= 0.99) is kept, cached per model file and CPU
         (``engine_choice.py``; ``Segmenter.engine_reason`` states the numbers).
     threads: intra-op threads of the engine (None: the engine's default, all cores).
+    spin_wait: ONNX Runtime's threads busy-wait between kernels (its default) or sleep. Spinning
+        makes one call faster, but in a stream the spinning threads take the cores the other
+        stages need: on 2 cores, side by side, sequential calls ran at 50.1 frames/s spinning
+        and 44.7 without, ``Segmenter.stream`` at 49.4 and 64.0 (docs/runtime.md). The robot
+        paths that stream (``onnx_segmenter``: ``edgeseg run``, the live worker) and
+        ``edgeseg profile --stream`` turn it off.
     precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the
         engine). ONNX Runtime runs the graph as stored (INT8 QDQ files as INT8 on both).
     crf_iterations: mean-field iterations of the CRF stage (None: the iterations the model's
@@ -50,6 +56,7 @@ class RuntimeConfig:
 
     engine: Literal["auto", "onnxruntime", "openvino"] = "auto"
     threads: int | None = None
+    spin_wait: bool = True
     precision: Literal["auto", "fp32", "bf16"] = "auto"
     crf_iterations: int | None = None
     scale_to_model: bool = True
@@ -70,6 +77,8 @@ class RuntimeConfig:
                                          or isinstance(self.threads, bool)
                                          or not 1 <= self.threads <= 1024):
             raise ConfigError(f"threads: expected None or an int in 1..1024, got {self.threads!r}")
+        if not isinstance(self.spin_wait, bool):
+            raise ConfigError(f"spin_wait: expected True or False, got {self.spin_wait!r}")
         if self.crf_iterations is not None and (
                 not isinstance(self.crf_iterations, int) or isinstance(self.crf_iterations, bool)
                 or not 0 <= self.crf_iterations <= 50):

@@ -144,8 +144,10 @@ def cache_dir() -> Path:
     return Path(base) / "edgeseg"
 
 
-def cache_key(path: str | Path, threads: int | None, candidates: Sequence[tuple[str, str]]) -> str:
-    """The cache key of a measurement: file content, CPU, library versions, threads, candidates."""
+def cache_key(path: str | Path, threads: int | None, candidates: Sequence[tuple[str, str]],
+              spin_wait: bool = True) -> str:
+    """The cache key of a measurement: file content, CPU, library versions, threads, candidates
+    and whether ONNX Runtime's threads spin (it moves the reference's time)."""
     from importlib.metadata import PackageNotFoundError, version
 
     digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -158,6 +160,8 @@ def cache_key(path: str | Path, threads: int | None, candidates: Sequence[tuple[
     cpu = hashlib.sha256((platform.processor() + _cpu_model() + " ".join(sorted(cpu_flags())))
                          .encode()).hexdigest()[:16]
     parts = [digest, cpu, *versions, f"threads={threads}", "|".join("/".join(c) for c in candidates)]
+    if not spin_wait:  # (spinning keys stay as they were: earlier caches remain valid)
+        parts.append("spin_wait=False")
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
 
 
@@ -234,9 +238,10 @@ def sample_feeds(metadata: PipelineMetadata, count: int = 2) -> list[Feed]:
 
 def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Engine, *,
                     engine: str, precision: str, threads: int | None,
-                    use_cache: bool = True) -> tuple[Engine, EngineChoice]:
+                    use_cache: bool = True, spin_wait: bool = True) -> tuple[Engine, EngineChoice]:
     """Resolve ``engine``/``precision`` ("auto" in either) by measurement for the file ``path``
-    (``reference``: it already open on ONNX Runtime); (the engine to use, the choice)."""
+    (``reference``: it already open on ONNX Runtime, with ``spin_wait``); (the engine to use,
+    the choice)."""
     from edgeseg.runtime.engines import OpenVinoEngine, openvino_available
 
     if not openvino_available():
@@ -264,7 +269,7 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
     def choosable(key: tuple[str, str]) -> bool:
         return engine == "auto" or key[0] == engine
 
-    key = cache_key(path, threads, [k for k in factories if choosable(k)])
+    key = cache_key(path, threads, [k for k in factories if choosable(k)], spin_wait)
     choice = load_cached(key) if use_cache else None
     if choice is None:
         choice = measure_engines(factories, sample_feeds(metadata), choosable=choosable)

@@ -48,13 +48,14 @@ class OnnxRuntimeEngine:
     """ONNX Runtime on the CPU: one session, intra-op ``threads`` (None: its default).
 
     memory_arena: ONNX Runtime's CPU memory arena (on, ORT's default; off only to measure
-    it, ``edgeseg bench memory``).
+    it, ``edgeseg bench memory``). spin_wait: idle intra-op threads busy-wait (ORT's default)
+    or sleep (``RuntimeConfig.spin_wait``).
     """
 
     name = "onnxruntime"
 
     def __init__(self, path: str | Path, threads: int | None = None, *,
-                 memory_arena: bool = True) -> None:
+                 memory_arena: bool = True, spin_wait: bool = True) -> None:
         import onnxruntime as ort
 
         options = ort.SessionOptions()
@@ -62,6 +63,10 @@ class OnnxRuntimeEngine:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1
         options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        if not spin_wait:  # idle threads sleep: the cores go to a stream's other stages
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+            options.add_session_config_entry("session.inter_op.allow_spinning", "0")
+        self.spin_wait = spin_wait
         # The CPU arena keeps the buffers of the largest input it has run for the session's
         # life; the scale stage's area cap (scale.py) bounds that input, so the arena stays
         # bounded on mixed sizes. Off, RSS over 1,000 random-size frames was the same (peak

@@ -110,7 +110,7 @@ class Segmenter:
         if not isinstance(config, RuntimeConfig):
             raise InputError(f"config: expected a RuntimeConfig, got {type(config).__name__}")
         # The metadata is read through ONNX Runtime in both cases: one parser, one contract.
-        ort_engine = OnnxRuntimeEngine(path, config.threads)
+        ort_engine = OnnxRuntimeEngine(path, config.threads, spin_wait=config.spin_wait)
         metadata = metadata_from_map(ort_engine.metadata_map(), path)
         segmenter = cls(ort_engine, metadata, config, path=path)
         if config.engine == "onnxruntime":
@@ -122,7 +122,7 @@ class Segmenter:
             segmenter._reference_engine = ort_engine
             segmenter.engine, segmenter.engine_choice = measured_engine(
                 path, metadata, ort_engine, engine=config.engine, precision=config.precision,
-                threads=config.threads)
+                threads=config.threads, spin_wait=config.spin_wait)
             segmenter.engine_reason = segmenter.engine_choice.reason
         return segmenter
 
