@@ -29,8 +29,8 @@ class RuntimeConfig:
     threads: intra-op threads of the engine (None: the engine's default, all cores).
     spin_wait: ONNX Runtime's threads busy-wait between kernels (its default) or sleep. Spinning
         makes one call faster, but in a stream the spinning threads take the cores the other
-        stages need: on 2 cores, side by side, sequential calls ran at 50.1 frames/s spinning
-        and 44.7 without, ``Segmenter.stream`` at 49.4 and 64.0 (docs/runtime.md). The robot
+        stages need: on 2 cores, side by side, sequential calls ran at 47.0 frames/s spinning
+        and 44.8 without, ``Segmenter.stream`` at 44.5 and 65.0 (docs/runtime.md). The robot
         paths that stream (``onnx_segmenter``: ``edgeseg run``, the live worker) and
         ``edgeseg profile --stream`` turn it off.
     precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the
