@@ -45,7 +45,7 @@ class IterativeFilterPruner:
     ``round_channels`` to ``channel_multiple``). Convolutions with at most ``min_filters``
     filters are left whole (0: none). Between rounds the caller fine-tunes.
 
-    The counts after round k depend only on (C₀, ratio, k, rounds, multiple), not on the
+    The counts after round k depend only on (C₀, ratio, k, rounds, multiple, min_filters), not on the
     weights, so a resumed run can rebuild the shapes of round k on a fresh copy of the parent
     and load the saved weights into them. ``example_size`` (H, W): the tracing input.
     """

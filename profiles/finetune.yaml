@@ -32,3 +32,7 @@ train:
   validate_every: 100
   val_max_frames: 10
   checkpoint_every: 50
+compress:
+  # As edge.yaml: structured pruning leaves the thin 16- and 32-filter blocks whole
+  # (docs/export.md, "Thin layers").
+  min_filters: 32

@@ -137,7 +137,7 @@ def test_finetune_profile_matches_the_default_model():
     import torch
 
     finetune, edge = profile_to_dict(load_profile("finetune")), profile_to_dict(load_profile("edge"))
-    for section in ("classes", "ground", "encoding", "model", "crf", "data"):
+    for section in ("classes", "ground", "encoding", "model", "crf", "data", "compress"):
         assert finetune[section] == edge[section], section
     stored = torch.load(ROOT / "edgeseg" / "pretrained" / "edge_rgbh_crf.pt", weights_only=True,
                         map_location="cpu")

@@ -135,7 +135,9 @@ def test_runtime_matches_a_pixel_by_pixel_mean_field(classes: int, scale: float,
     unary = (3.0 * rng.standard_normal((classes, h, w))).astype(np.float32)
     rgb = rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
     expected = _mean_field_oracle(unary.astype(np.float64), rgb, cfg, params)
-    got = SeparableCRF(cfg, params).refine_logits(unary, rgb)
+    runtime = SeparableCRF(cfg, params)
+    assert runtime._spatial_identity is (theta_gamma < 0.1666)  # the case takes the path it names
+    got = runtime.refine_logits(unary, rgb)
     np.testing.assert_allclose(_relative(got), _relative(expected), atol=2e-4 * scale)
     labels = SeparableCRF(cfg, params).refine_labels(unary, rgb)
     np.testing.assert_array_equal(labels, expected.argmax(0))

@@ -214,7 +214,7 @@ class SeparableCRF:
         self.params = parameters
         self._taps = _gaussian_taps(config.grid_theta_gamma)
         # A spatial Gaussian much narrower than a grid cell (the bundled model's tuned θγ is
-        # 0.14 cells: off-centre taps 2e-11) leaves Q as it is to within 4e-11, so its filter
+        # 0.14 cells: off-centre taps 2e-11) leaves Q as it is to within 8e-11, so its filter
         # is skipped and Q is the spatial message (``_spatial_is_identity``).
         self._spatial_identity = _spatial_is_identity(self._taps)
         # pairwise_c = Σ_l μ[c, l]·(w_b,l·B_l + w_s,l·S_l) with B, S the normalised messages.
