@@ -5,7 +5,7 @@
 # on the natural class frequencies (no ignore-label subsampling: a small real set is the
 # distribution the robot sees). The network, CRF and input size must be the checkpoint's:
 # profiles extend one level only, so edge.yaml's settings are repeated here
-# (tests/test_annotate_finetune.py checks they still match).
+# (tests/test_annotate_import.py checks they still match).
 extends: thesis.yaml
 name: finetune
 description: Short end-to-end fine-tuning of the default edge model on a small labelled set.
