@@ -256,8 +256,7 @@ class _Run:
         if steps <= 0:
             return None
         self.work_dir.mkdir(parents=True, exist_ok=True)
-        fingerprint = (f"{name} {self.checkpoint_sha} data={self.o.data_dir} "
-                       f"{json.dumps(_profile_compress(profile), sort_keys=True)}")
+        fingerprint = finetune_fingerprint(name, self.checkpoint_sha, self.o, profile)
         result = finetune(net, profile, self.o.data_dir, steps=steps, learning_rate=self.o.finetune_lr,
                           progress=self.o.progress, teacher=self.teacher, val_frames=self.val_frames,
                           first_step=first_step, state_path=self.work_dir / f"{name}.pt",
@@ -689,6 +688,21 @@ def _noise_frames(net: Any, profile: Profile, count: int) -> list[NetFrame]:
                  if net.depth_channels else None)
         frames.append(NetFrame(f"noise{k}", rgb, depth, np.full((height, width), 255, np.uint8)))
     return frames
+
+
+def finetune_fingerprint(name: str, checkpoint_sha: str, options: ExportOptions,
+                         profile: Profile) -> str:
+    """What a saved fine-tuning state of variant ``name`` must match to be resumed: the parent
+    file, the data, the profile's compress section and the options that shape the variant
+    (sparsity and its scope, filter fraction and rounding, hashing). ``finetune`` adds the
+    step budget, learning rate, distillation and parameter shapes; options that only measure
+    (evaluation frames, latency sizes) leave it unchanged."""
+    shaping = {"prune": options.prune, "prune_scope": options.prune_scope,
+               "structured": options.structured, "channel_multiple": options.channel_multiple,
+               "hash_ratio": options.hash_ratio, "hash_layers": list(options.hash_layers)}
+    return (f"{name} {checkpoint_sha} data={options.data_dir} "
+            f"{json.dumps(_profile_compress(profile), sort_keys=True)} "
+            f"{json.dumps(shaping, sort_keys=True)}")
 
 
 def _profile_compress(profile: Profile) -> dict[str, Any]:

@@ -26,7 +26,7 @@ from edgeseg.errors import ExportCheckError
 from edgeseg.export.onnx_graph import write_checked
 from edgeseg.export.parity import ParityReport, load_net_frames, torch_scores
 from edgeseg.export.provenance import compression_chain, file_sha256
-from edgeseg.export.variants import ExportOptions, export_folder
+from edgeseg.export.variants import ExportOptions, export_folder, finetune_fingerprint
 from edgeseg.runtime.model_file import read_pipeline_metadata
 from edgeseg.train.checkpoint import load_trained_net
 from edgeseg.train.loop import RunSpec, train_run
@@ -567,3 +567,24 @@ def test_finetune_trains_in_place_and_pruning_holds_its_schedule(tiny_trained):
         assert not torch.equal(weight[kept], before[name][kept]), name  # trained, not only masked
     assert not torch.equal(net.state_dict()["fcn.decoder.score_fr.bias"],
                            before["fcn.decoder.score_fr.bias"])
+
+
+def test_a_saved_finetuning_state_is_resumed_only_by_the_same_variant_options():
+    """A resumed export with another sparsity (same shapes: only the masks differ) must start
+    afresh; options that only measure must not stop a resume."""
+    from dataclasses import replace
+
+    from edgeseg.config import load_profile
+
+    profile = load_profile("tiny")
+    base = ExportOptions(variants=("fp32", "pruned"), prune=0.8, data_dir=Path("data"))
+    key = finetune_fingerprint("pruned", "abc", base, profile)
+    assert key == finetune_fingerprint("pruned", "abc", replace(base, eval_frames=7,
+                                                                latency_sizes=((64, 32),)), profile)
+    for changed in (dict(prune=0.5), dict(prune_scope="layer"), dict(structured=0.3),
+                    dict(channel_multiple=8), dict(hash_ratio=4.0), dict(hash_layers=("fc6",)),
+                    dict(data_dir=Path("other"))):
+        assert finetune_fingerprint("pruned", "abc", replace(base, **changed), profile) != key, changed
+    assert finetune_fingerprint("pruned", "abd", base, profile) != key
+    assert finetune_fingerprint("pruned", "abc", base, load_profile(
+        "tiny", ["compress.min_filters=32"])) != key
