@@ -269,10 +269,6 @@ class SeparableCRF:
         # folded into column y of cols[x].
         row_sums = np.matmul(np.ones((1, w), np.float32), rows)  # (h, 1, w)
         cols /= np.matmul(np.ascontiguousarray(row_sums.transpose(2, 1, 0)), cols)  # (w, 1, h)
-        if not self._spatial_identity:
-            r = len(self._taps) // 2
-            inv_s = 1.0 / np.outer(_zero_border_sums(h, self._taps), _zero_border_sums(w, self._taps))
-            inv_s = inv_s.astype(np.float32)
         # unary − shift − the mix's constant once; each iteration's logits are then one
         # subtraction (the first iteration has no pairwise term).
         stable = self._bound < 40.0
@@ -285,8 +281,14 @@ class SeparableCRF:
         # Q of the first C−1 classes. With a spatial filter, each plane lies between r zero
         # rows, so that one OpenCV call is the spatial Gaussian (zero borders) of every plane;
         # without one, Q is written straight into the spatial half of the messages.
-        q_padded = None if self._spatial_identity else np.zeros((k, h + 2 * r, w), np.float32)
-        q = messages[k:] if self._spatial_identity else q_padded[:, r:r + h]
+        if self._spatial_identity:
+            q = messages[k:]
+        else:
+            r = len(self._taps) // 2
+            inv_s = 1.0 / np.outer(_zero_border_sums(h, self._taps), _zero_border_sums(w, self._taps))
+            inv_s = inv_s.astype(np.float32)
+            q_padded = np.zeros((k, h + 2 * r, w), np.float32)
+            q = q_padded[:, r:r + h]
         q_rows = q.transpose(1, 0, 2)  # (h, C−1, w) view: per row the (C−1, w) matrix
         across = np.empty((h, k, w), np.float32)  # bilateral after the horizontal pass
         across_t = np.empty((w, k, h), np.float32)

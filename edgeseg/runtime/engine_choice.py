@@ -238,10 +238,10 @@ def sample_feeds(metadata: PipelineMetadata, count: int = 2) -> list[Feed]:
 
 def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Engine, *,
                     engine: str, precision: str, threads: int | None,
-                    use_cache: bool = True, spin_wait: bool = True) -> tuple[Engine, EngineChoice]:
+                    use_cache: bool = True) -> tuple[Engine, EngineChoice]:
     """Resolve ``engine``/``precision`` ("auto" in either) by measurement for the file ``path``
-    (``reference``: it already open on ONNX Runtime, with ``spin_wait``); (the engine to use,
-    the choice)."""
+    (``reference``: it already open on ONNX Runtime, an ``OnnxRuntimeEngine``, whose
+    ``spin_wait`` goes into the cache key); (the engine to use, the choice)."""
     from edgeseg.runtime.engines import OpenVinoEngine, openvino_available
 
     if not openvino_available():
@@ -269,7 +269,7 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
     def choosable(key: tuple[str, str]) -> bool:
         return engine == "auto" or key[0] == engine
 
-    key = cache_key(path, threads, [k for k in factories if choosable(k)], spin_wait)
+    key = cache_key(path, threads, [k for k in factories if choosable(k)], reference.spin_wait)
     choice = load_cached(key) if use_cache else None
     if choice is None:
         choice = measure_engines(factories, sample_feeds(metadata), choosable=choosable)

@@ -122,7 +122,7 @@ class Segmenter:
             segmenter._reference_engine = ort_engine
             segmenter.engine, segmenter.engine_choice = measured_engine(
                 path, metadata, ort_engine, engine=config.engine, precision=config.precision,
-                threads=config.threads, spin_wait=config.spin_wait)
+                threads=config.threads)
             segmenter.engine_reason = segmenter.engine_choice.reason
         return segmenter
 
