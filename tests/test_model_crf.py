@@ -11,7 +11,7 @@ import torch
 
 from edgeseg.config.model import CRFConfig
 from edgeseg.errors import InputError
-from edgeseg.model.crf import CRFRNN
+from edgeseg.model.crf import CRFRNN, box_filter
 from edgeseg.scenes.frames import draw_aisle_frame, fcn_like_unaries
 
 
@@ -131,3 +131,24 @@ def test_bad_inputs_name_both_sides() -> None:
     exact = CRFRNN(num_classes=3, config=CRFConfig(bilateral="exact", downsample=1))
     with pytest.raises(InputError, match="at most 4096 grid pixels"):
         exact(torch.randn(1, 3, 70, 70), torch.rand(1, 3, 70, 70))
+
+
+def test_box_filter_equals_a_windowed_mean_with_replicated_borders() -> None:
+    x = torch.randn(1, 2, 9, 13, dtype=torch.float64)
+    r = 2
+    padded = np.pad(x.numpy(), ((0, 0), (0, 0), (r, r), (r, r)), mode="edge")
+    expected = np.zeros_like(x.numpy())
+    for i in range(9):
+        for j in range(13):
+            expected[..., i, j] = padded[..., i:i + 2 * r + 1, j:j + 2 * r + 1].mean(axis=(-1, -2))
+    torch.testing.assert_close(box_filter(x, r), torch.from_numpy(expected), atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("name, value", [("downsample", 1.5), ("downsample", True),
+                                         ("guide_radius_px", 2.0), ("iterations_infer", 5.0)])
+def test_crf_config_refuses_non_integer_counts(name: str, value) -> None:
+    from edgeseg.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"crf.{name}: expected an integer, got {value!r}"):
+        CRFConfig(**{name: value})
+    CRFConfig(**{name: np.int64(2)})  # numpy integers (e.g. read from an array) are integers

@@ -43,6 +43,39 @@ def test_loss_decreases(data_dir: Path, tmp_path: Path) -> None:
     assert np.mean(losses[-5:]) < 0.5 * np.mean(losses[:5])
 
 
+def test_logs_are_rewritten_at_most_every_refresh_interval(data_dir: Path, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch) -> None:
+    """Between checkpoints the CSVs are rewritten by time, not per step (a per-step rewrite
+    grows with the rows: quadratic over a stage), and the final CSV still has every step."""
+    from edgeseg.train import loop
+    from edgeseg.train.logs import TrainLog
+
+    clock = {"t": 0.0}
+    monkeypatch.setattr(loop.time, "perf_counter", lambda: clock["t"])
+    writes: list[int] = []
+    original_write, original_step = TrainLog.write, loop.StageRun.optimizer_step
+
+    def counting_write(self, folder: Path) -> None:
+        writes.append(len(self.train_rows))
+        original_write(self, folder)
+
+    def slow_step(self, losses, bar) -> None:
+        clock["t"] += 0.5  # each step "takes" half a second
+        original_step(self, losses, bar)
+
+    monkeypatch.setattr(TrainLog, "write", counting_write)
+    monkeypatch.setattr(loop.StageRun, "optimizer_step", slow_step)
+    profile = tiny_rgbh_profile("train.stages=[rgbh]", "train.accumulate_steps=1",
+                                "train.rgbh.iterations=12", "train.validate_every=0",
+                                "train.checkpoint_every=0", "train.augment=false")
+    train_run(_spec(profile, data_dir, tmp_path / "run"))
+    # step 1 writes (t 0 → 0.5); then every LOG_REFRESH_S = 2 s of fake time, i.e. every
+    # fourth step; the end writes once more (save)
+    assert writes == [1, 5, 9, 12], writes
+    with open(tmp_path / "run/rgbh/train_log.csv") as f:
+        assert [int(r["step"]) for r in csv.DictReader(f)] == list(range(1, 13))
+
+
 def test_a_stage_without_balancing_trains_on_natural_frequencies(data_dir: Path,
                                                                    tmp_path: Path) -> None:
     common = ("train.stages=[rgbh]", "train.accumulate_steps=1", "train.rgbh.iterations=3",

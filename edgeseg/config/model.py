@@ -9,6 +9,7 @@ called by ``edgeseg.model.build_model_from_profile``, which sees the whole profi
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 from typing import Literal
 
@@ -158,6 +159,12 @@ class CRFConfig:
         check_range("theta_height", self.theta_height, 0.1, 1_000.0)
         if self.bilateral not in ("separable", "exact"):
             raise ConfigError(f"bilateral: expected 'separable' or 'exact', got {self.bilateral!r}")
+        for name in ("downsample", "guide_radius_px", "iterations_train", "iterations_infer"):
+            value = getattr(self, name)
+            # Grid factors and counts: a float here (built in code, not from YAML) would only
+            # fail later, deep in the CRF's upsampling.
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise ConfigError(f"crf.{name}: expected an integer, got {value!r}")
         check_range("downsample", self.downsample, 1, 32)
         check_range("guide_radius_px", self.guide_radius_px, 1, 32)
         check_range("guide_eps", self.guide_eps, 1e-8, 1.0)

@@ -39,7 +39,7 @@ from edgeseg.config.data import AugmentConfig
 from edgeseg.data.markers import draw_marker_paint, random_marker_code
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.geometry.camera import Intrinsics, pixel_rays
+from edgeseg.geometry.camera import Intrinsics
 from edgeseg.geometry.plane import GroundPlane
 
 
@@ -156,23 +156,28 @@ def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) ->
     _, donor_plane = _require(donor, "cut-and-paste donor")
     if donor.size != frame.size:
         raise InputError(f"cut-and-paste: expected a donor of size {frame.size}, got {donor.size}")
-    height = donor_plane.height_of(donor.points)
-    rays = pixel_rays(k)
+    # Only the mask's pixels (a few percent of the frame) are computed: a training crop pastes
+    # one to three objects, and whole-frame rays and heights were most of its sample time.
+    ys, xs = np.nonzero(mask)
+    height = donor_plane.height_of(donor.points[ys, xs][:, None, :])[:, 0]
+    rays = np.empty((ys.size, 3), np.float32)  # pixel_rays(k) at (xs, ys), the same float32 steps
+    rays[:, 0] = (xs.astype(np.float32) - np.float32(k.cx)) / np.float32(k.fx)
+    rays[:, 1] = (ys.astype(np.float32) - np.float32(k.cy)) / np.float32(k.fy)
+    rays[:, 2] = 1.0
     n = np.asarray(plane.normal, np.float32)
     denom = rays @ n
     with np.errstate(divide="ignore", invalid="ignore"):
         z = (height - np.float32(plane.offset_m)) / denom
-    new_points = rays * z[..., None]
     has_point = np.isfinite(z) & (z > 0.05) & (np.abs(denom) > 1e-3)
-    target_z = frame.points[..., 2]
-    in_front = ~np.isfinite(target_z) | ~has_point | (z < target_z)
-    paste = mask & in_front
+    target_z = frame.points[ys, xs, 2]
+    paste = ~np.isfinite(target_z) | ~has_point | (z < target_z)  # in front of the target
+    ys, xs = ys[paste], xs[paste]
     points = frame.points.copy()
-    points[paste] = np.where(has_point[paste][:, None], new_points[paste], np.nan)
+    points[ys, xs] = np.where(has_point[paste][:, None], rays[paste] * z[paste][:, None], np.nan)
     rgb = frame.rgb.copy()
-    rgb[paste] = donor.rgb[paste]
+    rgb[ys, xs] = donor.rgb[ys, xs]
     labels = frame.labels.copy()
-    labels[paste] = class_id
+    labels[ys, xs] = class_id
     return replace(frame, points=points, rgb=rgb, labels=labels)
 
 
@@ -250,19 +255,26 @@ def paste_marker(frame: Frame, rng: np.random.Generator, *, size_m: float, groun
     paint_img = cv2.warpPerspective(paint, homography, (w, h), flags=cv2.INTER_LINEAR)
     cover = cv2.warpPerspective(np.ones((px, px), np.float32), homography, (w, h),
                                 flags=cv2.INTER_LINEAR)
-    ground = frame.labels == ground_index
-    region = (cover > 0.5) & ground
+    # Outside the square's bounding box (plus the 1-pixel reach of bilinear sampling) both
+    # warps are 0, so only that window is blended (a far marker covers a few hundred pixels).
+    x0, y0 = (max(0, int(math.floor(v)) - 1) for v in corners.min(axis=0))
+    x1 = min(w, max(0, int(math.ceil(corners[:, 0].max())) + 2))
+    y1 = min(h, max(0, int(math.ceil(corners[:, 1].max())) + 2))
+    window = np.s_[y0:y1, x0:x1]
+    ground = frame.labels[window] == ground_index
+    region = (cover[window] > 0.5) & ground
     if not region.any():
         return frame
-    rgb = frame.rgb.astype(np.float32)
     brightness = float(rng.uniform(0.55, 1.0))
     tint = rng.uniform(0.93, 1.0, 3).astype(np.float32)
     paint_rgb = np.float32(255.0 * brightness) * tint
-    alpha = (paint_img * ground)[..., None]
-    rgb = rgb * (1 - alpha) + paint_rgb[None, None, :] * alpha
+    alpha = (paint_img[window] * ground)[..., None]
+    blended = frame.rgb[window].astype(np.float32) * (1 - alpha) + paint_rgb[None, None, :] * alpha
+    rgb = frame.rgb.copy()
+    rgb[window] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
     labels = frame.labels.copy()
-    labels[region] = marker_index
-    return replace(frame, rgb=np.clip(rgb + 0.5, 0, 255).astype(np.uint8), labels=labels)
+    labels[window][region] = marker_index
+    return replace(frame, rgb=rgb, labels=labels)
 
 
 def object_masks(labels: np.ndarray, class_id: int, min_pixels: int = 64) -> list[np.ndarray]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import signal
 import threading
 import time
@@ -65,6 +66,10 @@ from edgeseg.train.validation import validate
 RUN_FILE = "run.json"
 CHECKPOINT_NAME = "last.pt"
 MODEL_NAME = "model.pt"
+# Between checkpoints the CSV logs are rewritten at most this often (seconds). A rewrite costs
+# time in proportion to the stage's rows (11 ms at 1,800), so one per step grew quadratically:
+# minutes over a 10,000-step stage. Validations, checkpoints, stops and the end always write.
+LOG_REFRESH_S = 2.0
 # A should_stop hook: (stage, step) → True to stop before that step (tests use it to interrupt).
 StopHook = Callable[[str, int], bool]
 
@@ -249,6 +254,7 @@ class StageRun:
         self.scheduler = build_scheduler(self.optimizer, train=self.cfg, iterations=self.iterations)
         self.step, self.seconds_before = 0, 0.0
         self.log = TrainLog(self.names)
+        self.log_written = -math.inf  # perf_counter of the last CSV rewrite: the first step writes
         self.ema: WeightEMA | None = None
         if resume is not None:
             self._restore(resume)
@@ -458,8 +464,9 @@ class StageRun:
                           f"mPA {_fmt(v['mPA'])}, trimap mIU {_fmt(v['trimap_mIU'])}")
         if done or (cfg.checkpoint_every and self.step % cfg.checkpoint_every == 0):
             self.save(complete=done, plot=validated)
-        elif ctx.is_main:
+        elif ctx.is_main and time.perf_counter() - self.log_written >= LOG_REFRESH_S:
             self.log.write(self.folder)
+            self.log_written = time.perf_counter()
         ctx.barrier()
 
     def _validate(self) -> None:
@@ -496,6 +503,7 @@ class StageRun:
                         scheduler=self.scheduler.state_dict(), extra=extra,
                         ema=self.ema.state_dict() if self.ema is not None else None)
         self.log.write(self.folder)
+        self.log_written = time.perf_counter()
         if plot:  # matplotlib costs a fraction of a second: at validations and at the end
             self.log.plot(self.folder / "curves.png", f"{self.profile.name}: stage {self.stage}")
 
