@@ -402,3 +402,34 @@ def test_bench_train_step_writes_every_variant(data_dir: Path, tmp_path: Path) -
     assert report["variants"][0]["factor"] == 1.0
     assert "avx2" in report["environment"]["cpu_flags"] or report["environment"]["cpu_flags"] == []
     assert "| all off |" in (out / "train_step.md").read_text()
+
+
+def test_a_cached_run_decodes_each_training_frame_once_across_stages(
+        data_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """With ``data_cache`` the stages share the decoded frames: each training frame is read
+    from disk once in the run (without the cache, every epoch of every stage reads it)."""
+    from edgeseg.data.reader import DatasetReader
+
+    reads: list[tuple[str, int]] = []
+    original = DatasetReader.__getitem__
+
+    def counting(self, index):
+        reads.append((self.split, index))
+        return original(self, index)
+
+    monkeypatch.setattr(DatasetReader, "__getitem__", counting)
+    common = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=6", "train.crf.iterations=4",
+              "train.accumulate_steps=1", "train.validate_every=0", "train.crop_size=[64, 48]",
+              "train.augment=false")
+    train_run(RunSpec(profile=tiny_rgbh_profile(*common, "train.data_cache=true"),
+                      data_dir=data_dir, out_dir=tmp_path / "cached", stages=("rgbh", "crf"),
+                      progress=False))
+    train_reads = [i for split, i in reads if split == "train"]
+    frames = len(DatasetReader(data_dir, split="train"))
+    assert 10 > frames  # 10 steps of one crop: more than one epoch, so without sharing ...
+    assert sorted(train_reads) == list(range(frames))  # ... each frame once
+    reads.clear()
+    train_run(RunSpec(profile=tiny_rgbh_profile(*common, "train.data_cache=false"),
+                      data_dir=data_dir, out_dir=tmp_path / "plain", stages=("rgbh", "crf"),
+                      progress=False))
+    assert len([i for split, i in reads if split == "train"]) > frames

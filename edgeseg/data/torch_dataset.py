@@ -63,6 +63,15 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.reader)
 
+    def share_cache(self, store: dict[int, Frame] | None) -> None:
+        """Keep decoded frames in ``store`` (turns ``cache_frames`` on): datasets of the same
+        split and preprocessing (a run's stages) then decode each frame once, not once each.
+        The frames are the same either way (reader, resampling and plane fit are fixed by the
+        split, ``target_focal_px`` and ``profile.ground``, which a run's stages share).
+        None: no cache (off, and nothing kept)."""
+        self.cache_frames = store is not None
+        self._cache = store if store is not None else {}
+
     def set_epoch(self, epoch: int) -> None:
         """Make the next pass draw new augmentations (deterministically per epoch)."""
         self.epoch = int(epoch)

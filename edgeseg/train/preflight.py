@@ -15,6 +15,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from edgeseg.config.schema import Profile
 from edgeseg.data.format import DatasetInfo, FrameRecord, read_dataset_info, resolve_intrinsics
@@ -44,6 +45,9 @@ class TrainingData:
     train: DatasetReader
     val: DatasetReader | None
     resampled: tuple[ResampledData, ...] = field(default=())
+    # Decoded training frames per source (the ``data_cache`` lever), filled by the first stage
+    # that caches and read by the next ones: index → Frame.
+    frame_caches: dict[str, dict[int, Any]] = field(default_factory=dict)
 
 
 def _record_intrinsics(info: DatasetInfo, record: FrameRecord) -> Intrinsics | None:
