@@ -43,6 +43,10 @@ train:
   data_cache: auto
   channels_last: auto
   bf16: auto
+  # Augment the crop, not the whole frame (a recipe key: it changes the samples): with the
+  # levers it is the recipe that trained issue 18's time-to-accuracy runs, 1.8-2.1x faster to
+  # the same validation mIU as edge_dr without them (docs/training.md "Training speed").
+  augment_crop_only: true
 compress:
   # Structured pruning leaves the 16- and 32-filter blocks (full and half resolution) whole:
   # pruning them removed 13 % of the MACs for 3 % of the INT8 time and cost accuracy
