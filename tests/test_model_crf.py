@@ -133,7 +133,8 @@ def test_bad_inputs_name_both_sides() -> None:
         exact(torch.randn(1, 3, 70, 70), torch.rand(1, 3, 70, 70))
 
 
-def test_box_filter_equals_a_windowed_mean_with_replicated_borders() -> None:
+@pytest.mark.parametrize("grad", [False, True])  # avg_pool2d / the sliced sums of training
+def test_box_filter_equals_a_windowed_mean_with_replicated_borders(grad: bool) -> None:
     x = torch.randn(1, 2, 9, 13, dtype=torch.float64)
     r = 2
     padded = np.pad(x.numpy(), ((0, 0), (0, 0), (r, r), (r, r)), mode="edge")
@@ -141,7 +142,23 @@ def test_box_filter_equals_a_windowed_mean_with_replicated_borders() -> None:
     for i in range(9):
         for j in range(13):
             expected[..., i, j] = padded[..., i:i + 2 * r + 1, j:j + 2 * r + 1].mean(axis=(-1, -2))
-    torch.testing.assert_close(box_filter(x, r), torch.from_numpy(expected), atol=1e-12, rtol=0)
+    x.requires_grad_(grad)
+    out = box_filter(x, r)
+    torch.testing.assert_close(out.detach(), torch.from_numpy(expected), atol=1e-12, rtol=0)
+    if grad:  # d(Σ out·g)/dx by hand: each output spreads g/(2r+1)² over its padded window
+        g = torch.randn_like(out)
+        (grad_x,) = torch.autograd.grad(out, x, g)
+        spread = np.zeros_like(padded)
+        for i in range(9):
+            for j in range(13):
+                spread[..., i:i + 2 * r + 1, j:j + 2 * r + 1] += g[..., i, j, None, None].numpy() / 25
+        # replicate padding: the border rows/columns of the pad fold back onto the edge pixels
+        spread[..., r, :] += spread[..., :r, :].sum(-2)
+        spread[..., -r - 1, :] += spread[..., -r:, :].sum(-2)
+        spread[..., :, r] += spread[..., :, :r].sum(-1)
+        spread[..., :, -r - 1] += spread[..., :, -r:].sum(-1)
+        torch.testing.assert_close(grad_x, torch.from_numpy(spread[..., r:-r, r:-r]), atol=1e-12,
+                                   rtol=0)
 
 
 @pytest.mark.parametrize("name, value", [("downsample", 1.5), ("downsample", True),

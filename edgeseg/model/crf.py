@@ -58,12 +58,15 @@ def _line_kernels(features: torch.Tensor, sigma_px: float) -> torch.Tensor:
 def box_filter(x: torch.Tensor, radius: int) -> torch.Tensor:
     """Mean over a (2r+1)² window with replicated borders; NCHW → NCHW (same size).
 
-    Sums of 2r+1 shifted slices per axis: in a training step of the CRF stage,
-    ``avg_pool2d`` and its gradient took 3x as long at the radius and grid of the edge
-    profiles (7x7 windows on 64x36 grids of 18 planes), and they ran 8 times per step.
+    With a gradient to compute (training), as sums of 2r+1 shifted slices per axis: in a
+    training step of the CRF stage ``avg_pool2d`` with its gradient took 3x as long at the
+    radius and grid of the edge profiles (7x7 windows on 64x36 grids of 18 planes), 8 times
+    per step. Otherwise (inference, ONNX export) ``avg_pool2d``: one graph node, not 4r.
     """
     k = 2 * radius + 1
     x = F.pad(x, (radius, radius, radius, radius), mode="replicate")
+    if not x.requires_grad or torch.jit.is_tracing():
+        return F.avg_pool2d(x, k, stride=1)
     height, width = x.shape[-2] - 2 * radius, x.shape[-1] - 2 * radius
     rows = x[..., :, 0:width]
     for j in range(1, k):
