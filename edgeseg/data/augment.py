@@ -39,7 +39,7 @@ from edgeseg.config.data import AugmentConfig
 from edgeseg.data.markers import draw_marker_paint, random_marker_code
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
-from edgeseg.geometry.camera import Intrinsics
+from edgeseg.geometry.camera import Intrinsics, rays_at
 from edgeseg.geometry.plane import GroundPlane
 
 
@@ -160,10 +160,7 @@ def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) ->
     # one to three objects, and whole-frame rays and heights were most of its sample time.
     ys, xs = np.nonzero(mask)
     height = donor_plane.height_of(donor.points[ys, xs][:, None, :])[:, 0]
-    rays = np.empty((ys.size, 3), np.float32)  # pixel_rays(k) at (xs, ys), the same float32 steps
-    rays[:, 0] = (xs.astype(np.float32) - np.float32(k.cx)) / np.float32(k.fx)
-    rays[:, 1] = (ys.astype(np.float32) - np.float32(k.cy)) / np.float32(k.fy)
-    rays[:, 2] = 1.0
+    rays = rays_at(k, xs, ys)
     n = np.asarray(plane.normal, np.float32)
     denom = rays @ n
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -88,17 +88,30 @@ def mask_invalid_points(points: np.ndarray) -> tuple[np.ndarray, int]:
     return cleaned, count
 
 
+def _ray_coordinates(pixels: np.ndarray, centre: float, focal: float) -> np.ndarray:
+    """(pixel − c) / f in float32: one axis of a pixel's ray (the same steps everywhere)."""
+    return (pixels.astype(np.float32) - np.float32(centre)) / np.float32(focal)
+
+
 def pixel_rays(intrinsics: Intrinsics) -> np.ndarray:
     """Ray directions ((u - cx) / fx, (v - cy) / fy, 1) of every pixel (u, v), float32
     (H, W, 3), camera frame: a point at depth z on pixel (u, v) is z times its ray."""
-    u = (np.arange(intrinsics.width, dtype=np.float32) - np.float32(intrinsics.cx)) / np.float32(
-        intrinsics.fx)
-    v = (np.arange(intrinsics.height, dtype=np.float32) - np.float32(intrinsics.cy)) / np.float32(
-        intrinsics.fy)
+    u = _ray_coordinates(np.arange(intrinsics.width), intrinsics.cx, intrinsics.fx)
+    v = _ray_coordinates(np.arange(intrinsics.height), intrinsics.cy, intrinsics.fy)
     rays = np.empty((intrinsics.height, intrinsics.width, 3), np.float32)
     rays[..., 0] = u[None, :]
     rays[..., 1] = v[:, None]
     rays[..., 2] = 1.0
+    return rays
+
+
+def rays_at(intrinsics: Intrinsics, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``pixel_rays(intrinsics)[ys, xs]`` without the whole grid: float32 (N, 3) rays of the
+    pixels (xs[i], ys[i]), the same values bit for bit."""
+    rays = np.empty((len(xs), 3), np.float32)
+    rays[:, 0] = _ray_coordinates(xs, intrinsics.cx, intrinsics.fx)
+    rays[:, 1] = _ray_coordinates(ys, intrinsics.cy, intrinsics.fy)
+    rays[:, 2] = 1.0
     return rays
 
 

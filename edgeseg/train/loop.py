@@ -329,17 +329,17 @@ class StageRun:
         self.micro_steps = cfg.accumulate_steps // self.ctx.world_size
         self.loss_scale = self.ctx.world_size / cfg.accumulate_steps
         saved = resume["extra"].get("levers") if resume is not None else None
+        # A resumed stage keeps the levers it started with: the same arithmetic, bit for bit.
+        resumed = LeverChoice.from_state(saved) if saved else None
         # One frame cache for the run, so a later stage does not decode the PNGs again; shared
         # before the probe (whose reads then count) and dropped if the lever turns out off.
         caches = {f"{name}|{self.profile.ground}|{frames.target_focal_px}": frames
                   for name, frames in [("", self.frames)] + [(source.name, source.frames)
                                                              for source in self.stream.sources]}
-        maybe = (LeverChoice.from_state(saved).data_cache if saved
-                 else self.cfg.data_cache is not False)
+        maybe = resumed.data_cache if resumed is not None else self.cfg.data_cache is not False
         for key, frames in caches.items():
             frames.share_cache(data.frame_caches.setdefault(key, {}) if maybe else None)
-        # A resumed stage keeps the levers it started with: the same arithmetic, bit for bit.
-        self.levers = LeverChoice.from_state(saved) if saved else self._choose_levers()
+        self.levers = resumed if resumed is not None else self._choose_levers()
         if maybe and not self.levers.data_cache:
             for key, frames in caches.items():
                 frames.share_cache(None)

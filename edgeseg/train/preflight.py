@@ -15,13 +15,13 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from edgeseg.config.schema import Profile
 from edgeseg.data.format import DatasetInfo, FrameRecord, read_dataset_info, resolve_intrinsics
 from edgeseg.data.reader import DatasetReader, read_image_header, validate_dataset
 from edgeseg.data.splits import ALL_FRAMES
 from edgeseg.errors import InputError
+from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
 from edgeseg.preprocess.resample import scaled_size
 from edgeseg.train.stages import chain_problems
@@ -47,7 +47,7 @@ class TrainingData:
     resampled: tuple[ResampledData, ...] = field(default=())
     # Decoded training frames per source (the ``data_cache`` lever), filled by the first stage
     # that caches and read by the next ones: index → Frame.
-    frame_caches: dict[str, dict[int, Any]] = field(default_factory=dict)
+    frame_caches: dict[str, dict[int, Frame]] = field(default_factory=dict)
 
 
 def _record_intrinsics(info: DatasetInfo, record: FrameRecord) -> Intrinsics | None:
