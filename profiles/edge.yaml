@@ -43,8 +43,9 @@ train:
   data_cache: auto
   channels_last: auto
   bf16: auto
+  fused_optimizer: auto
   # Augment the crop, not the whole frame (a recipe key: it changes the samples): with the
-  # levers it is the recipe that trained issue 18's time-to-accuracy runs, 1.8-2.1x faster to
+  # levers it is the recipe that trained issue 18's time-to-accuracy runs, 1.6-2.4x faster to
   # the same validation mIU as edge_dr without them (docs/training.md "Training speed").
   augment_crop_only: true
 compress:

@@ -56,6 +56,7 @@ train:
   data_cache: auto
   channels_last: auto
   bf16: auto
+  fused_optimizer: auto
 compress:
   # Structured pruning leaves the 16- and 32-filter blocks (full and half resolution) whole:
   # pruning them removed 13 % of the MACs for 3 % of the INT8 time and cost accuracy

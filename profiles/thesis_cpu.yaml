@@ -47,3 +47,4 @@ train:
   data_cache: auto
   channels_last: auto
   bf16: auto
+  fused_optimizer: auto

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import cv2
 import numpy as np
 import pytest
 
@@ -17,7 +18,7 @@ from edgeseg.data.augment import (
     FrameAugmenter,
     degrade_colour,
     jitter_colour,
-    object_masks,
+    object_pixels,
     paste_marker,
     paste_object,
     random_background,
@@ -124,14 +125,71 @@ def _pool(frames: list[Frame]) -> DonorPool:
     return DonorPool(load=lambda i: frames[i], class_pixels=pixels)
 
 
+def _whole_background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """The reference: the whole image computed at once (the version before ``where``)."""
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    image = np.zeros((height, width, 3), np.float32)
+    for ch in range(3):
+        a, b = rng.uniform(-1, 1, 2) / max(height, width)
+        image[..., ch] = rng.uniform(40, 200) + rng.uniform(20, 80) * np.sin(
+            2 * np.pi * (a * xx + b * yy) * rng.uniform(1, 12) + rng.uniform(0, 6.3))
+    for _ in range(int(rng.integers(3, 12))):
+        centre = (int(rng.integers(0, width)), int(rng.integers(0, height)))
+        radius = int(rng.integers(max(2, width // 40), max(3, width // 6)))
+        colour = tuple(float(c) for c in rng.uniform(0, 255, 3))
+        if rng.random() < 0.5:
+            cv2.circle(image, centre, radius, colour, -1, cv2.LINE_AA)
+        else:
+            cv2.rectangle(image, centre, (centre[0] + radius, centre[1] + radius // 2), colour, -1)
+    image += rng.normal(0, rng.uniform(2, 15), image.shape).astype(np.float32)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.03, 0.5, 1.0])
+def test_random_background_on_some_pixels_is_the_whole_image_there(fraction: float) -> None:
+    for seed in range(4):
+        where = np.random.default_rng(50 + seed).random((90, 160)) < fraction
+        reference_rng, whole_rng, part_rng = (np.random.default_rng(seed) for _ in range(3))
+        reference = _whole_background(reference_rng, 90, 160)
+        assert np.array_equal(random_background(whole_rng, 90, 160), reference)
+        part = random_background(part_rng, 90, 160, where=where)
+        assert np.array_equal(part[where], reference[where]) and not part[~where].any()
+        # The same draws: the stream goes on identically after either.
+        assert reference_rng.random() == whole_rng.random() == part_rng.random()
+
+
+def test_object_pixels_are_the_8_connected_regions_scipy_finds() -> None:
+    """Oracle: scipy.ndimage.label with the 3x3 structure (8-connectivity); regions compared as
+    pixel sets, each in raster order, the small ones dropped."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(5)
+    labels = np.where(rng.random((60, 90)) < 0.3, PERSON, 0).astype(np.uint8)
+    labels[5:9, 80:84] = PERSON  # a square among the speckles
+    regions = object_pixels(labels, PERSON, min_pixels=12)
+    found, count = ndimage.label(labels == PERSON, structure=np.ones((3, 3)))
+    expected = {}
+    for i in range(1, count + 1):
+        ys, xs = np.nonzero(found == i)
+        if len(ys) >= 12:
+            expected[(int(ys[0]), int(xs[0]))] = (ys, xs)
+    assert len(regions) == len(expected) >= 3
+    for ys, xs in regions:
+        assert ys.dtype == np.int32 and xs.dtype == np.int32
+        ey, ex = expected[(int(ys[0]), int(xs[0]))]
+        assert np.array_equal(ys, ey) and np.array_equal(xs, ex)
+    assert object_pixels(labels, PERSON, min_pixels=10_000) == []
+    assert object_pixels(np.zeros((4, 4), np.uint8), PERSON) == []
+
+
 def test_cut_paste_keeps_donor_heights_on_the_target_floor(frames: list[Frame]) -> None:
     pool = _pool(frames)
     donor_index = pool.frame_with(PERSON, np.random.default_rng(0), min_pixels=100)
     assert donor_index is not None
     donor = frames[donor_index]
-    mask = object_masks(donor.labels, PERSON, min_pixels=50)[0]
+    pixels = object_pixels(donor.labels, PERSON, min_pixels=50)[0]
     target = frames[(donor_index + 1) % len(frames)]
-    out = paste_object(target, donor, mask, PERSON)
+    out = paste_object(target, donor, pixels, PERSON)
     pasted = (out.labels == PERSON) & (target.labels != PERSON)
     assert pasted.sum() > 20
     h_donor = donor.ground_plane.height_of(donor.points)

@@ -27,12 +27,13 @@ from edgeseg.train.ema import WeightEMA
 from edgeseg.train.levers import (
     autocast_fcn,
     choose_compute_levers,
+    choose_fused_optimizer,
     choose_num_workers,
     data_cache_choice,
     native_bf16,
 )
 from edgeseg.train.loop import RunSpec, TrainingInterrupted, read_run_spec, train_run
-from edgeseg.train.optim import learning_rate_factor
+from edgeseg.train.optim import build_optimizer, learning_rate_factor
 from edgeseg.train.samples import SampleStream
 from edgeseg.train.stages import stage_profile
 from tests.train_data import make_dataset, tiny_rgbh_profile
@@ -130,6 +131,74 @@ def test_num_workers_auto_keeps_a_worker_only_when_faster() -> None:
     assert choose_num_workers(replace(cfg, num_workers=2), {}.__getitem__)[:2] == (2, "profile: 2")
 
 
+def _build(train: TrainConfig):
+    stage = train.stage("rgbh")
+    return lambda net, fused: build_optimizer(net, train=train, stage=stage, fused=fused)
+
+
+@pytest.mark.parametrize("fused_seconds, expected", [(0.5, True), (0.97, False), (1.5, False)])
+def test_fused_optimizer_auto_keeps_the_fused_kernel_only_when_clearly_faster(
+        fused_seconds: float, expected: bool) -> None:
+    cfg = replace(TrainConfig(optimizer="adam"), fused_optimizer="auto")
+    kinds = []
+
+    def timer(optimizer: torch.optim.Optimizer) -> float:
+        fused = bool(optimizer.param_groups[0]["fused"])
+        kinds.append(fused)
+        return fused_seconds if fused else 1.0
+    net = _tiny_net()
+    state = torch.random.get_rng_state()
+    keep, reason, seconds = choose_fused_optimizer(cfg, net, _build(cfg), rounds=3, timer=timer)
+    assert keep is expected and reason.startswith(f"auto: {'on' if expected else 'off'}")
+    assert seconds == {"optimizer fused": fused_seconds, "optimizer loop": 1.0}
+    assert kinds == [False, True] * 4  # a warm-up step each, then 3 interleaved rounds
+    assert torch.equal(torch.random.get_rng_state(), state)  # the random gradients are undone
+    fixed = replace(cfg, fused_optimizer=True)
+    assert choose_fused_optimizer(fixed, _tiny_net(), _build(fixed))[:2] == (True, "profile: true")
+
+
+def test_fused_optimizer_auto_is_off_where_torch_has_no_fused_kernel() -> None:
+    cfg = replace(TrainConfig(optimizer="adam"), fused_optimizer="auto")
+
+    def build(net: torch.nn.Module, fused: bool) -> torch.optim.Optimizer:
+        if fused:  # what torch raises for a device or dtype without a fused kernel
+            raise RuntimeError("`fused=True` requires all the params to be floating point "
+                               "Tensors of supported devices: ['cuda', 'xpu'] but float32 and "
+                               "privateuseone")
+        return torch.optim.AdamW(net.parameters())
+    keep, reason, _ = choose_fused_optimizer(cfg, _tiny_net(), build,
+                                             timer=lambda optimizer: 1.0)
+    assert keep is False and reason.startswith("auto: off, no fused kernel here (")
+
+
+@pytest.mark.parametrize("optimizer", ["adam", "sgd"])
+def test_the_fused_kernel_matches_the_loop_kernel_to_float32_rounding(
+        optimizer: str) -> None:
+    """The oracle is torch's per-tensor loop: 5 steps on the same gradients, weight decay and
+    the CRF group included, agree to a few float32 ulps (the kernels round differently)."""
+    profile = tiny_rgbh_profile("train.stages=[crf]", "train.crf_lr_multiplier=10")
+    train = replace(profile.train, optimizer=optimizer, weight_decay=1e-2)
+    nets = [build_model_from_profile(profile, seed=0).train() for _ in range(2)]
+    optimizers = [build_optimizer(net, train=train, stage=train.stage("crf"), fused=fused)
+                  for net, fused in zip(nets, (False, True))]
+    assert [bool(g["fused"]) for g in optimizers[1].param_groups] == [True] * 3
+    assert not any(g["fused"] for g in optimizers[0].param_groups)
+    generator = torch.Generator().manual_seed(3)
+    trained = [[p for p in net.parameters() if p.requires_grad] for net in nets]
+    for _ in range(5):
+        grads = [torch.randn(p.shape, generator=generator) for p in trained[0]]
+        for params, optimizer_ in zip(trained, optimizers):
+            for param, grad in zip(params, grads):
+                param.grad = grad.clone()
+            optimizer_.step()
+    start = dict(build_model_from_profile(profile, seed=0).named_parameters())
+    names = [name for name, p in nets[0].named_parameters() if p.requires_grad]
+    for name, a, b in zip(names, *trained):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6, msg=name)
+        assert not torch.equal(a, start[name]), name  # every group stepped
+    assert any(name.startswith("crf.") for name in names)
+
+
 def test_data_cache_auto_follows_the_memory_budget() -> None:
     cfg = replace(TrainConfig(), data_cache="auto", data_cache_max_gb=1.0)
     assert data_cache_choice(cfg, 1000, 900_000)[0] is True     # 0.9 GB
@@ -184,7 +253,7 @@ def test_cached_frames_give_the_same_samples_over_epochs(data_dir: Path) -> None
     reader = DatasetReader(data_dir, split="train")
     plain = SegmentationDataset(reader, profile, augment=True, balance_labels=True, seed=0)
     cached = SegmentationDataset(reader, profile, augment=True, balance_labels=True, seed=0)
-    cached.cache_frames = True
+    cached.share_cache({})
     for epoch in (0, 1, 2):
         plain.set_epoch(epoch)
         cached.set_epoch(epoch)
@@ -193,6 +262,9 @@ def test_cached_frames_give_the_same_samples_over_epochs(data_dir: Path) -> None
             for key in ("rgb", "depth", "labels"):
                 assert torch.equal(a[key], b[key]), (epoch, index, key)
     assert len(cached._cache) == len(reader) and not plain._cache
+    # The donors' object regions are kept with the frames (and give the same samples above).
+    assert cached.donors.keep_objects and cached.donors._objects
+    assert not plain.donors.keep_objects and not plain.donors._objects
 
 
 def test_progressive_crops_follow_the_schedule(data_dir: Path) -> None:
@@ -283,8 +355,8 @@ def test_weight_average_matches_the_recurrence_by_hand() -> None:
         expected = decay * expected + (1 - decay) * value
         assert float(ema.state["weight"]) == pytest.approx(expected)
     with ema.applied(net):
-        assert float(net.weight) == pytest.approx(expected)
-    assert float(net.weight) == 4.0
+        assert float(net.weight.detach()) == pytest.approx(expected)
+    assert float(net.weight.detach()) == 4.0
 
 
 # --- the loop with levers -----------------------------------------------------------------------
@@ -293,7 +365,8 @@ LEVERS = ("train.stages=[rgbh, crf]", "train.rgbh.iterations=4", "train.crf.iter
           "train.lr_schedule=cosine", "train.warmup_steps=1", "train.ema_decay=0.9",
           "train.crop_size=[64, 48]", "train.crop_schedule=[[0.5, 48, 32]]",
           "train.channels_last=true", "train.data_cache=true", "train.augment_crop_only=true",
-          "train.crf.crop_schedule=[]", "train.crf.warmup_steps=0")
+          "train.crf.crop_schedule=[]", "train.crf.warmup_steps=0",
+          "train.optimizer=adam", "train.fused_optimizer=true")
 
 
 def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_path: Path) -> None:
@@ -311,6 +384,8 @@ def test_resume_with_levers_matches_an_uninterrupted_run(data_dir: Path, tmp_pat
         assert torch.equal(value, b["model"][key]), key
     stage = load_checkpoint(tmp_path / "a/rgbh/last.pt")
     assert stage["extra"]["levers"]["channels_last"] is True
+    assert stage["extra"]["levers"]["fused_optimizer"] is True
+    assert all(group["fused"] for group in stage["optimizer"]["param_groups"])
     # The stage's model is its weight average, which differs from the last iterate.
     assert "ema" in stage and any(not torch.equal(stage["ema"][k], v)
                                   for k, v in stage["model"].items() if v.is_floating_point())
@@ -390,9 +465,11 @@ def test_bench_train_step_writes_every_variant(data_dir: Path, tmp_path: Path) -
     assert done.returncode == 0, done.stderr[-2000:]
     report = json.loads((out / "train_step.json").read_text())
     names = [v["name"] for v in report["variants"]]
-    assert names[:6] == ["all off", "data_cache", "num_workers=1", "augment_crop_only",
-                         "channels_last", "bf16"]
-    assert names[6] == "all on" and names[7].startswith("auto")
+    assert names[:7] == ["all off", "data_cache", "num_workers=1", "augment_crop_only",
+                         "channels_last", "bf16", "fused_optimizer"]
+    assert names[7] == "all on" and names[8].startswith("auto")
+    assert report["variants"][6]["levers"]["fused_optimizer"] is True
+    assert "fused_optimizer" in report["auto"]["reasons"]
     for row in report["variants"]:
         parts = row["seconds"]
         assert parts["total"] == pytest.approx(sum(parts[p] for p in ("data", "forward",

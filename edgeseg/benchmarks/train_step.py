@@ -34,10 +34,12 @@ from edgeseg.train.levers import (
     LeverChoice,
     autocast_fcn,
     choose_compute_levers,
+    choose_fused_optimizer,
     data_cache_choice,
     frame_bytes,
     make_step_timer,
     native_bf16,
+    resolved,
     to_device,
 )
 from edgeseg.train.loss import segmentation_loss
@@ -60,6 +62,7 @@ class Variant:
     num_workers: int = 0
     data_cache: bool = False
     augment_crop_only: bool = False
+    fused_optimizer: bool = False
 
 
 def lever_variants(with_compile: bool) -> list[Variant]:
@@ -67,11 +70,13 @@ def lever_variants(with_compile: bool) -> list[Variant]:
     variants = [Variant("all off"), Variant("data_cache", data_cache=True),
                 Variant("num_workers=1", num_workers=1),
                 Variant("augment_crop_only", augment_crop_only=True),
-                Variant("channels_last", channels_last=True), Variant("bf16", bf16=True)]
+                Variant("channels_last", channels_last=True), Variant("bf16", bf16=True),
+                Variant("fused_optimizer", fused_optimizer=True)]
     if with_compile:
         variants.append(Variant("compile", compile=True))
     variants.append(Variant("all on", channels_last=True, bf16=True, compile=with_compile,
-                            num_workers=1, data_cache=True, augment_crop_only=True))
+                            num_workers=1, data_cache=True, augment_crop_only=True,
+                            fused_optimizer=True))
     return variants
 
 
@@ -87,7 +92,8 @@ class _VariantRun:
             self.net = self.net.to(memory_format=torch.channels_last)
         if variant.compile:
             self.net.fcn.compile()
-        self.optimizer = build_optimizer(self.net, train=cfg, stage=cfg.stage(stage))
+        self.optimizer = build_optimizer(self.net, train=cfg, stage=cfg.stage(stage),
+                                         fused=variant.fused_optimizer)
         self.step = 0
         self.times: dict[str, list[float]] = {part: [] for part in PARTS}
 
@@ -134,7 +140,8 @@ class _VariantRun:
                     "channels_last": self.variant.channels_last, "bf16": self.variant.bf16,
                     "compile": self.variant.compile, "num_workers": self.variant.num_workers,
                     "data_cache": self.variant.data_cache,
-                    "augment_crop_only": self.variant.augment_crop_only},
+                    "augment_crop_only": self.variant.augment_crop_only,
+                    "fused_optimizer": self.variant.fused_optimizer},
                 "steps_timed": len(totals),
                 "seconds": {**{p: statistics.median(v) for p, v in self.times.items()},
                             "total": total},
@@ -160,7 +167,7 @@ def bench_train_step(profile: Profile, data_dir: Path, out_dir: Path, *, stage: 
                                 seed=cfg.seed)
     cached = SegmentationDataset(reader, stage_prof, augment=cfg.augment, balance_labels=True,
                                  seed=cfg.seed)
-    cached.cache_frames = True
+    cached.share_cache({})
     for index in range(len(cached)):
         cached.load_frame(index)
     # Keyed (data_cache, augment_crop_only).
@@ -169,7 +176,7 @@ def bench_train_step(profile: Profile, data_dir: Path, out_dir: Path, *, stage: 
         ignore_index=stage_prof.classes.ignore_index, augment_crop_only=crop_only)
         for flag, ds in ((False, plain), (True, cached)) for crop_only in (False, True)}
     net = build_model_from_profile(stage_prof, seed=cfg.seed)
-    auto = _auto_variant(stage_prof, streams[False, False], net, len(reader), cached)
+    auto = _auto_variant(stage_prof, streams[False, False], net, len(reader), cached, stage)
     variants = lever_variants(with_compile) + [auto[0]]
     runs = [_VariantRun(v, stage_prof, streams[v.data_cache, v.augment_crop_only], net, stage)
             for v in variants]
@@ -206,10 +213,11 @@ def bench_train_step(profile: Profile, data_dir: Path, out_dir: Path, *, stage: 
 
 
 def _auto_variant(profile: Profile, stream: SampleStream, net: torch.nn.Module, frames: int,
-                  cached: SegmentationDataset) -> tuple[Variant, LeverChoice]:
+                  cached: SegmentationDataset, stage: str) -> tuple[Variant, LeverChoice]:
     """What the loop's ``auto`` levers choose here (the worker lever: the loop's own rule is a
     timing of 0 vs 1 worker on the first steps; the bench's num_workers rows show both)."""
-    cfg = replace(profile.train, channels_last="auto", bf16="auto", compile=False)
+    cfg = replace(profile.train, channels_last="auto", bf16="auto", compile=False,
+                  fused_optimizer="auto")
     sampler = PositionSampler(start_step=0, end_step=1, batch_size=cfg.batch_size,
                               accumulate_steps=1)
     batch = next(iter(torch.utils.data.DataLoader(stream, batch_size=cfg.batch_size,
@@ -220,14 +228,21 @@ def _auto_variant(profile: Profile, stream: SampleStream, net: torch.nn.Module, 
                                  ignore_index=profile.classes.ignore_index)
 
     choice = choose_compute_levers(cfg, net, make_step_timer(batch, loss, torch.device("cpu")),
-                                   torch.device("cpu"), remaining_steps=cfg.stage("rgbh").iterations)
+                                   torch.device("cpu"), remaining_steps=cfg.stage(stage).iterations)
     size = frame_bytes(cached.load_frame(0))
-    cache, _ = data_cache_choice(replace(cfg, data_cache="auto"), frames, size)
+    cache, cache_reason = data_cache_choice(replace(cfg, data_cache="auto"), frames, size)
+    fused, fused_reason, fused_seconds = choose_fused_optimizer(
+        cfg, net, lambda copied, on: build_optimizer(copied, train=cfg, stage=cfg.stage(stage),
+                                                     fused=on))
+    choice = resolved(choice, data_cache=cache, fused_optimizer=fused,
+                      reasons={"data_cache": cache_reason, "fused_optimizer": fused_reason},
+                      seconds=fused_seconds)
     # augment_crop_only is a recipe key (it changes which samples the net sees), not an auto
     # lever: the auto row takes the profile's.
-    return (Variant("auto (channels_last, bf16, data_cache)", channels_last=choice.channels_last,
-                    bf16=choice.bf16, data_cache=cache,
-                    augment_crop_only=profile.train.augment_crop_only), choice)
+    return (Variant("auto (channels_last, bf16, data_cache, fused_optimizer)",
+                    channels_last=choice.channels_last, bf16=choice.bf16, data_cache=cache,
+                    augment_crop_only=profile.train.augment_crop_only, fused_optimizer=fused),
+            choice)
 
 
 def train_step_markdown(report: dict[str, Any]) -> str:

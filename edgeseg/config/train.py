@@ -83,6 +83,10 @@ class TrainConfig:
         (FP32 master weights, loss and CRF; "auto" only on CPUs with native bf16, AVX512_BF16
         or AMX, and only if measured faster); ``torch.compile`` of the FCN ("auto": measured,
         with a fallback to eager when compiling fails). edgeseg.train.levers measures them.
+    fused_optimizer: the optimiser's fused kernel (one pass over each parameter for the whole
+        update, instead of a dozen tensor operations each); "auto": timed against the loop
+        implementation on copies of the stage's parameters, kept only where faster. It moves
+        the weights by rounding (a few float32 ulps), so runs before this key need it off.
     crf_lr_multiplier: the CRF parameters' learning rate relative to the stage's.
     """
 
@@ -118,6 +122,7 @@ class TrainConfig:
     channels_last: Lever = False
     bf16: Lever = False
     compile: Lever = False
+    fused_optimizer: Lever = False
     seed: int = 0
     # The CRF-RNN's parameters (kernel weights, compatibility) train with the stage's learning
     # rate times this. They are a handful of O(1) numbers next to a million small kernels: at
@@ -147,7 +152,7 @@ class TrainConfig:
             if schedule is not None:
                 self._check_crop_schedule(schedule, f"{name}.crop_schedule")
         check_range("ema_decay", self.ema_decay, 0.0, 0.99999)
-        for name in ("data_cache", "channels_last", "bf16", "compile"):
+        for name in ("data_cache", "channels_last", "bf16", "compile", "fused_optimizer"):
             if getattr(self, name) not in (True, False, "auto"):
                 raise ConfigError(f"{name}: expected true, false or auto, got {getattr(self, name)!r}")
         check_range("data_cache_max_gb", self.data_cache_max_gb, 0.0, 1e6)

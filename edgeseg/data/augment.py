@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -95,14 +95,21 @@ def warp_frame(frame: Frame, *, mirror: bool = False, scale: float = 1.0, angle_
 def jitter_colour(rgb: np.ndarray, rng: np.random.Generator, *, brightness: float,
                   contrast: float, saturation: float, hue_deg: float) -> np.ndarray:
     """Random brightness (±), contrast (±, about the mean), saturation (±) and hue (±°)."""
+    # In place, one float32 buffer: the same operations per element as (x - m) * c + m and
+    # g + (x - g) * s, so the same values, without a temporary array per operation.
     image = rgb.astype(np.float32)
     image *= np.float32(1.0 + rng.uniform(-brightness, brightness))
     mean = image.mean()
-    image = (image - mean) * np.float32(1.0 + rng.uniform(-contrast, contrast)) + mean
-    grey = image @ np.array([0.299, 0.587, 0.114], np.float32)
+    image -= mean
+    image *= np.float32(1.0 + rng.uniform(-contrast, contrast))
+    image += mean
+    grey = (image @ np.array([0.299, 0.587, 0.114], np.float32))[..., None]
     sat = np.float32(1.0 + rng.uniform(-saturation, saturation))
-    image = grey[..., None] + (image - grey[..., None]) * sat
-    out = np.clip(image + 0.5, 0, 255).astype(np.uint8)
+    image -= grey
+    image *= sat
+    image += grey
+    image += np.float32(0.5)
+    out = np.clip(image, 0, 255, out=image).astype(np.uint8)
     shift = rng.uniform(-hue_deg, hue_deg)
     if abs(shift) >= 1.0:
         hsv = cv2.cvtColor(out, cv2.COLOR_RGB2HSV)  # H in [0, 180): 2° per unit
@@ -130,8 +137,10 @@ def degrade_colour(rgb: np.ndarray, rng: np.random.Generator, config: AugmentCon
             out = cv2.GaussianBlur(out, (0, 0), sigma)
     if config.noise_probability > 0 and rng.random() < config.noise_probability:
         sigma = float(rng.uniform(*config.noise_sigma))
-        noisy = out.astype(np.float32) + rng.normal(0.0, sigma, out.shape).astype(np.float32)
-        out = np.clip(noisy + 0.5, 0, 255).astype(np.uint8)
+        noisy = rng.normal(0.0, sigma, out.shape).astype(np.float32)
+        noisy += out  # in place: the sum of the two float32 values, as out + noise
+        noisy += np.float32(0.5)
+        out = np.clip(noisy, 0, 255, out=noisy).astype(np.uint8)
     if config.jpeg_probability > 0 and rng.random() < config.jpeg_probability:
         quality = int(rng.integers(config.jpeg_quality[0], config.jpeg_quality[1] + 1))
         ok, data = cv2.imencode(".jpg", np.ascontiguousarray(out[..., ::-1]),
@@ -144,8 +153,10 @@ def degrade_colour(rgb: np.ndarray, rng: np.random.Generator, config: AugmentCon
     return np.ascontiguousarray(out)
 
 
-def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) -> Frame:
-    """Paste the ``mask`` pixels of ``donor`` (same size) into ``frame`` as class ``class_id``.
+def paste_object(frame: Frame, donor: Frame, pixels: tuple[np.ndarray, np.ndarray],
+                 class_id: int) -> Frame:
+    """Paste the ``pixels`` (ys, xs: integer arrays of row and column indices, one
+    ``object_pixels`` region) of ``donor`` (same size) into ``frame`` as class ``class_id``.
 
     Each pasted point keeps its height over the donor's floor and moves along the target
     pixel's ray to that height over the target's floor (so a pasted person stands on the
@@ -156,9 +167,9 @@ def paste_object(frame: Frame, donor: Frame, mask: np.ndarray, class_id: int) ->
     _, donor_plane = _require(donor, "cut-and-paste donor")
     if donor.size != frame.size:
         raise InputError(f"cut-and-paste: expected a donor of size {frame.size}, got {donor.size}")
-    # Only the mask's pixels (a few percent of the frame) are computed: a training crop pastes
-    # one to three objects, and whole-frame rays and heights were most of its sample time.
-    ys, xs = np.nonzero(mask)
+    # Only the object's pixels (a few percent of the frame) are computed: a training crop
+    # pastes one to three objects, and whole-frame rays and heights were most of its time.
+    ys, xs = pixels
     height = donor_plane.height_of(donor.points[ys, xs][:, None, :])[:, 0]
     rays = rays_at(k, xs, ys)
     n = np.asarray(plane.normal, np.float32)
@@ -192,25 +203,52 @@ def replace_void(frame: Frame, background: np.ndarray, void_index: int) -> Frame
     return replace(frame, rgb=rgb)
 
 
-def random_background(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+def random_background(rng: np.random.Generator, height: int, width: int,
+                      where: np.ndarray | None = None) -> np.ndarray:
     """A varied uint8 RGB image (gradients, stripes, blobs, noise) standing in for the
-    thesis's unlabelled VOC images as void content."""
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
-    image = np.zeros((height, width, 3), np.float32)
-    for ch in range(3):
-        a, b = rng.uniform(-1, 1, 2) / max(height, width)
-        image[..., ch] = rng.uniform(40, 200) + rng.uniform(20, 80) * np.sin(
-            2 * np.pi * (a * xx + b * yy) * rng.uniform(1, 12) + rng.uniform(0, 6.3))
+    thesis's unlabelled VOC images as void content.
+
+    where: (height, width) bool, the pixels the caller will read (void replacement reads the
+    void pixels only). The others are left 0, but every random number of the whole image is
+    still drawn, so ``rng`` ends in the same state and the ``where`` pixels have the values
+    of the whole image, bit for bit.
+    """
+    # The draws first, in the order of the whole-image version: three stripe patterns, then
+    # the shapes, then the noise's sigma (the pixel arithmetic draws nothing).
+    size = max(height, width)
+    stripes = []
+    for _ in range(3):
+        a, b = rng.uniform(-1, 1, 2) / size
+        base, amplitude = rng.uniform(40, 200), rng.uniform(20, 80)
+        stripes.append((a, b, base, amplitude, rng.uniform(1, 12), rng.uniform(0, 6.3)))
+    shapes = []
     for _ in range(int(rng.integers(3, 12))):
         centre = (int(rng.integers(0, width)), int(rng.integers(0, height)))
         radius = int(rng.integers(max(2, width // 40), max(3, width // 6)))
         colour = tuple(float(c) for c in rng.uniform(0, 255, 3))
-        if rng.random() < 0.5:
+        shapes.append((centre, radius, colour, bool(rng.random() < 0.5)))
+    sigma = rng.uniform(2, 15)
+    # The stripes are computed where the caller reads only: the shapes overwrite their pixels
+    # without reading them (OpenCV anti-aliases on 8-bit images only; on this float32 image
+    # LINE_AA draws like LINE_8), so no pixel outside ``where`` can reach one inside.
+    ys, xs = np.nonzero(np.ones((height, width), bool) if where is None else where)
+    yy, xx = ys.astype(np.float32), xs.astype(np.float32)
+    image = np.zeros((height, width, 3), np.float32)
+    for ch, (a, b, base, amplitude, frequency, phase) in enumerate(stripes):
+        image[ys, xs, ch] = base + amplitude * np.sin(2 * np.pi * (a * xx + b * yy) * frequency
+                                                      + phase)
+    for centre, radius, colour, circle in shapes:
+        if circle:
             cv2.circle(image, centre, radius, colour, -1, cv2.LINE_AA)
         else:
             cv2.rectangle(image, centre, (centre[0] + radius, centre[1] + radius // 2), colour, -1)
-    image += rng.normal(0, rng.uniform(2, 15), image.shape).astype(np.float32)
-    return np.clip(image, 0, 255).astype(np.uint8)
+    noise = rng.normal(0, sigma, image.shape).astype(np.float32)
+    if where is None:
+        image += noise
+        return np.clip(image, 0, 255).astype(np.uint8)
+    out = np.zeros((height, width, 3), np.uint8)
+    out[where] = np.clip(image[where] + noise[where], 0, 255).astype(np.uint8)
+    return out
 
 
 def paste_marker(frame: Frame, rng: np.random.Generator, *, size_m: float, ground_index: int,
@@ -274,12 +312,27 @@ def paste_marker(frame: Frame, rng: np.random.Generator, *, size_m: float, groun
     return replace(frame, rgb=rgb, labels=labels)
 
 
-def object_masks(labels: np.ndarray, class_id: int, min_pixels: int = 64) -> list[np.ndarray]:
-    """Connected regions (8-connected) of ``class_id`` with at least ``min_pixels`` pixels."""
+def object_pixels(labels: np.ndarray, class_id: int, min_pixels: int = 64
+                  ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Connected regions (8-connected) of ``class_id`` in ``labels`` (H, W) with at least
+    ``min_pixels`` pixels: (ys, xs) int32 index arrays each, in raster order (the order of
+    ``np.nonzero(region_mask)``), regions in OpenCV's label order."""
     count, components, stats, _ = cv2.connectedComponentsWithStats(
         (labels == class_id).astype(np.uint8), connectivity=8)
-    return [components == i for i in range(1, count)
-            if stats[i, cv2.CC_STAT_AREA] >= min_pixels]
+    keep = [i for i in range(1, count) if stats[i, cv2.CC_STAT_AREA] >= min_pixels]
+    if not keep:
+        return []
+    # One pass for all regions instead of one whole-frame comparison each: the labelled pixels
+    # in raster order, grouped by region with a stable sort (raster order kept within one).
+    flat = components.reshape(-1)
+    inside = np.flatnonzero(flat).astype(np.int32)
+    region = flat[inside]
+    order = np.argsort(region, kind="stable")
+    inside, region = inside[order], region[order]
+    starts = np.searchsorted(region, keep)
+    width = np.int32(labels.shape[1])
+    return [divmod(inside[start:start + stats[i, cv2.CC_STAT_AREA]], width)
+            for i, start in zip(keep, starts)]
 
 
 @dataclass
@@ -288,10 +341,32 @@ class DonorPool:
 
     load: index → Frame with intrinsics and ground plane (the Dataset fits planes first);
     class_pixels: (F, C) per-frame class pixel counts (from the reader).
+    keep_objects: remember each (frame, class)'s ``object_pixels`` after the first call (on
+    when the frames themselves are cached: then they never change).
     """
 
     load: Callable[[int], Frame]
     class_pixels: np.ndarray
+    keep_objects: bool = False
+    _objects: dict[tuple[int, int, int], list[tuple[np.ndarray, np.ndarray]]] = field(
+        default_factory=dict, repr=False)
+
+    def objects(self, index: int, class_id: int, min_pixels: int = 64
+                ) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``object_pixels`` of donor frame ``index`` for ``class_id``."""
+        key = (index, class_id, min_pixels)
+        found = self._objects.get(key)
+        if found is None:
+            found = object_pixels(self.load(index).labels, class_id, min_pixels)
+            if self.keep_objects:
+                self._objects[key] = found
+        return found
+
+    def set_keep_objects(self, keep: bool) -> None:
+        """Turn ``keep_objects`` on or off (off forgets what was kept)."""
+        self.keep_objects = keep
+        if not keep:
+            self._objects.clear()
 
     def class_weights(self, classes: Sequence[int], power: float) -> np.ndarray:
         """Probability of pasting each of ``classes``: ∝ (1 / frequency)^power (0 if absent)."""
@@ -350,15 +425,16 @@ class FrameAugmenter:
                 donor = self.donors.load(donor_index)
                 if donor.size != frame.size:
                     continue
-                masks = object_masks(donor.labels, class_id)
-                if masks:
-                    frame = paste_object(frame, donor, masks[int(rng.integers(len(masks)))],
+                objects = self.donors.objects(donor_index, class_id)
+                if objects:
+                    frame = paste_object(frame, donor, objects[int(rng.integers(len(objects)))],
                                          class_id)
         if self.void is not None and rng.random() < cfg.void_replace_probability:
             if self.donors is not None and rng.random() < 0.5:
                 background = self.donors.load(int(rng.integers(len(self.donors.class_pixels)))).rgb
             else:
-                background = random_background(rng, *frame.size)
+                background = random_background(rng, *frame.size,
+                                               where=frame.labels == self.void)
             frame = replace_void(frame, background, self.void)
         if self.ground is not None and self.marker is not None and rng.random() < cfg.marker_probability:
             for _ in range(int(rng.integers(1, cfg.marker_max_count + 1))):

@@ -54,11 +54,12 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.cache_frames = False
         self._cache: dict[int, Frame] = {}
         self.augmenter = None
+        self.donors: DonorPool | None = None
         if augment and profile.augment.enabled:
-            donors = DonorPool(load=self.load_frame, class_pixels=reader.class_pixels())
+            self.donors = DonorPool(load=self.load_frame, class_pixels=reader.class_pixels())
             self.augmenter = FrameAugmenter(profile.augment, class_names=names,
                                             ignore_index=profile.classes.ignore_index,
-                                            donors=donors)
+                                            donors=self.donors)
 
     def __len__(self) -> int:
         return len(self.reader)
@@ -68,9 +69,12 @@ class SegmentationDataset(torch.utils.data.Dataset):
         split and preprocessing (a run's stages) then decode each frame once, not once each.
         The frames are the same either way (reader, resampling and plane fit are fixed by the
         split, ``target_focal_px`` and ``profile.ground``, which a run's stages share).
-        None: no cache (off, and nothing kept)."""
+        None: no cache (off, and nothing kept). The cut-and-paste donors' object regions are
+        kept alongside (``DonorPool.keep_objects``): of fixed frames they are fixed too."""
         self.cache_frames = store is not None
         self._cache = store if store is not None else {}
+        if self.donors is not None:
+            self.donors.set_keep_objects(store is not None)
 
     def set_epoch(self, epoch: int) -> None:
         """Make the next pass draw new augmentations (deterministically per epoch)."""

@@ -1,8 +1,9 @@
 """The training loop's speed levers, and their ``auto`` choice by measurement on this machine.
 
 Levers (profile keys of ``train``): ``channels_last``, ``bf16`` (autocast of the FCN),
-``compile`` (``torch.compile`` of the FCN), ``num_workers`` (DataLoader processes) and
-``data_cache`` (decoded frames kept in memory). Each is on, off or ``"auto"``. An ``auto``
+``compile`` (``torch.compile`` of the FCN), ``num_workers`` (DataLoader processes),
+``data_cache`` (decoded frames kept in memory) and ``fused_optimizer`` (the optimiser's fused
+kernel). Each is on, off or ``"auto"``. An ``auto``
 lever is decided at the start of a stage by timing forward + backward passes of a copy of the
 stage's network on a real batch, candidates interleaved, and is kept only where it measured
 faster than off — flags alone are a guess: bf16 is several times slower on a CPU without native
@@ -56,6 +57,7 @@ class LeverChoice:
     compile: bool = False
     num_workers: int = 0
     data_cache: bool = False
+    fused_optimizer: bool = False
     reasons: dict[str, str] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
 
@@ -70,8 +72,8 @@ class LeverChoice:
 
     def summary(self) -> str:
         """One line for the training log."""
-        on = [name for name in ("channels_last", "bf16", "compile", "data_cache")
-              if getattr(self, name)]
+        on = [name for name in ("channels_last", "bf16", "compile", "data_cache",
+                                "fused_optimizer") if getattr(self, name)]
         return (f"levers: {', '.join(on) or 'none'}; {self.num_workers} data worker(s)"
                 + "".join(f"; {k}: {v}" for k, v in self.reasons.items()))
 
@@ -237,6 +239,57 @@ def choose_num_workers(cfg: TrainConfig, run_steps: Callable[[int], float], *,
     workers = 1 if keep else 0
     return workers, (f"auto: {workers}, measured {timed[0]:.3f} s/step without a worker, "
                      f"{timed[1]:.3f} with one"), {"workers=0": timed[0], "workers=1": timed[1]}
+
+
+# Seconds of one optimiser step (the gradients already in place).
+OptimizerTimer = Callable[[torch.optim.Optimizer], float]
+
+
+def time_optimizer_step(optimizer: torch.optim.Optimizer) -> float:
+    """Seconds of ``optimizer.step()`` (CUDA synchronised around it)."""
+    cuda = any(p.is_cuda for group in optimizer.param_groups for p in group["params"])
+    if cuda:
+        torch.cuda.synchronize()
+    start = time.perf_counter()
+    optimizer.step()
+    if cuda:
+        torch.cuda.synchronize()
+    return time.perf_counter() - start
+
+
+def choose_fused_optimizer(cfg: TrainConfig, net: torch.nn.Module,
+                           build: Callable[[torch.nn.Module, bool], torch.optim.Optimizer], *,
+                           rounds: int = 5, timer: OptimizerTimer = time_optimizer_step
+                           ) -> tuple[bool, str, dict[str, float]]:
+    """``fused_optimizer``: the profile's value, or ``auto``: ``build(copy of net, fused)``
+    with and without the fused kernel, random gradients on every trainable parameter, one
+    warm-up step each (it allocates the optimiser's state), then ``rounds`` interleaved steps;
+    fused is kept only where its median is below ``KEEP_FACTOR`` x the loop's. A kernel torch
+    does not have for this optimiser or device is off, with torch's reason."""
+    if cfg.fused_optimizer != "auto":
+        return bool(cfg.fused_optimizer), f"profile: {str(cfg.fused_optimizer).lower()}", {}
+    optimizers: dict[bool, torch.optim.Optimizer] = {}
+    with preserved_rng():
+        for fused in (False, True):
+            copied = copy.deepcopy(net)
+            for param in copied.parameters():
+                if param.requires_grad:
+                    param.grad = torch.randn_like(param) * 1e-3
+            try:
+                optimizers[fused] = build(copied, fused)
+            except (RuntimeError, ValueError) as err:  # torch refuses fused= it has no kernel for
+                return False, f"auto: off, no fused kernel here ({str(err).splitlines()[0][:120]})", {}
+        for optimizer in optimizers.values():
+            timer(optimizer)
+        times: dict[bool, list[float]] = {False: [], True: []}
+        for _ in range(rounds):
+            for fused, optimizer in optimizers.items():
+                times[fused].append(timer(optimizer))
+    loop, fused_s = statistics.median(times[False]), statistics.median(times[True])
+    keep = fused_s < KEEP_FACTOR * loop
+    return keep, (f"auto: {'on' if keep else 'off'}, measured {fused_s * 1e3:.1f} ms per step "
+                  f"fused, {loop * 1e3:.1f} ms without"), {"optimizer fused": fused_s,
+                                                            "optimizer loop": loop}
 
 
 @contextmanager

@@ -48,6 +48,7 @@ from edgeseg.train.levers import (
     LeverChoice,
     autocast_fcn,
     choose_compute_levers,
+    choose_fused_optimizer,
     choose_num_workers,
     data_cache_choice,
     frame_bytes,
@@ -333,13 +334,18 @@ class StageRun:
         resumed = LeverChoice.from_state(saved) if saved else None
         # One frame cache for the run, so a later stage does not decode the PNGs again; shared
         # before the probe (whose reads then count) and dropped if the lever turns out off.
+        # The validation frames are cached too: every validation reads the same ones.
+        named = [("train", self.frames)] + [(f"source {source.name}", source.frames)
+                                            for source in self.stream.sources]
+        if self.val_frames is not None:
+            named.append(("val", self.val_frames))
         caches = {f"{name}|{self.profile.ground}|{frames.target_focal_px}": frames
-                  for name, frames in [("", self.frames)] + [(source.name, source.frames)
-                                                             for source in self.stream.sources]}
+                  for name, frames in named}
         maybe = resumed.data_cache if resumed is not None else self.cfg.data_cache is not False
         for key, frames in caches.items():
             frames.share_cache(data.frame_caches.setdefault(key, {}) if maybe else None)
         self.levers = resumed if resumed is not None else self._choose_levers()
+        self._optimizer_kernel(resume)
         if maybe and not self.levers.data_cache:
             for key, frames in caches.items():
                 frames.share_cache(None)
@@ -368,7 +374,7 @@ class StageRun:
         """Resolve the profile's levers, measuring the ``auto`` ones (edgeseg.train.levers)."""
         cfg, device = self.cfg, self.ctx.device
         size = frame_bytes(self.frames.load_frame(0)) if cfg.data_cache == "auto" else 0
-        cache, cache_reason = data_cache_choice(cfg, len(self.frames), size)
+        cache, cache_reason = data_cache_choice(cfg, len(self.frames) + self._val_count(), size)
         # The probe times the stage's next step (its crop size), or its last when it is done.
         step = min(self.step, self.iterations - 1)
         batch = next(iter(self._loader(step, step + 1, 0)))
@@ -387,9 +393,37 @@ class StageRun:
             return time.perf_counter() - start
 
         workers, reason, seconds = choose_num_workers(cfg, run_steps, steps=4 * self.micro_steps)
-        return resolved(choice, num_workers=workers, data_cache=cache,
-                        reasons={"num_workers": reason, "data_cache": cache_reason},
-                        seconds=seconds)
+        fused, fused_reason, fused_seconds = choose_fused_optimizer(
+            cfg, self.net, lambda net, fused: build_optimizer(net, train=cfg, stage=self.stage_cfg,
+                                                              fused=fused))
+        return resolved(choice, num_workers=workers, data_cache=cache, fused_optimizer=fused,
+                        reasons={"num_workers": reason, "data_cache": cache_reason,
+                                 "fused_optimizer": fused_reason},
+                        seconds={**seconds, **fused_seconds})
+
+    def _val_count(self) -> int:
+        """How many validation frames a validation reads (what the cache keeps of them)."""
+        if self.val_frames is None:
+            return 0
+        limit = self.cfg.val_max_frames
+        return len(self.val_frames) if limit <= 0 else min(limit, len(self.val_frames))
+
+    def _optimizer_kernel(self, resume: dict[str, Any] | None) -> None:
+        """Give the optimiser the kernel the levers chose (``fused_optimizer``)."""
+        if resume is None:
+            if self.levers.fused_optimizer:  # a fresh stage: no state to carry over yet
+                self.optimizer = build_optimizer(self.net, train=self.cfg, stage=self.stage_cfg,
+                                                 fused=True)
+                self.scheduler = build_scheduler(self.optimizer, train=self.cfg,
+                                                 iterations=self.iterations)
+            return
+        # Torch restores each group's ``fused`` with the saved state, so a resumed stage steps
+        # with the kernel it was saved with; the record follows it (a checkpoint older than
+        # the lever has none, and its probe may have chosen otherwise).
+        fused = any(bool(group.get("fused")) for group in self.optimizer.param_groups)
+        if fused != self.levers.fused_optimizer:
+            self.levers = resolved(self.levers, fused_optimizer=fused, reasons={
+                "fused_optimizer": "resumed: the kernel of the checkpoint's optimiser state"})
 
     def batches(self) -> Iterator[dict[str, Any]]:
         """The stage's remaining batches, in stream order."""

@@ -16,12 +16,15 @@ from torch import nn
 from edgeseg.config.train import StageConfig, TrainConfig
 
 
-def build_optimizer(net: nn.Module, *, train: TrainConfig,
-                    stage: StageConfig) -> torch.optim.Optimizer:
+def build_optimizer(net: nn.Module, *, train: TrainConfig, stage: StageConfig,
+                    fused: bool = False) -> torch.optim.Optimizer:
     """``train.optimizer`` over ``net``'s trainable parameters: groups with and without
     weight decay (SGD: L2 added to the gradient; Adam: decoupled, as AdamW), and, when the
     net has a CRF, a third group of its parameters (undecayed) at ``stage.learning_rate x
-    train.crf_lr_multiplier``. The schedule scales every group's rate by the same factor."""
+    train.crf_lr_multiplier``. The schedule scales every group's rate by the same factor.
+
+    fused: torch's fused kernel (the ``fused_optimizer`` lever): the same update in one pass
+    per parameter, equal to the default implementation up to float32 rounding."""
     decay, no_decay, crf = [], [], []
     for name, param in net.named_parameters():
         if not param.requires_grad:
@@ -37,9 +40,12 @@ def build_optimizer(net: nn.Module, *, train: TrainConfig,
     if crf:
         groups.append({"params": crf, "weight_decay": 0.0,
                        "lr": stage.learning_rate * train.crf_lr_multiplier})
+    # Not fused: torch's default implementation (on a CPU the loop over parameter tensors).
+    kernel = {"fused": True} if fused else {}
     if train.optimizer == "adam":
-        return torch.optim.AdamW(groups, lr=stage.learning_rate, betas=(train.momentum, 0.999))
-    return torch.optim.SGD(groups, lr=stage.learning_rate, momentum=train.momentum)
+        return torch.optim.AdamW(groups, lr=stage.learning_rate, betas=(train.momentum, 0.999),
+                                 **kernel)
+    return torch.optim.SGD(groups, lr=stage.learning_rate, momentum=train.momentum, **kernel)
 
 
 def learning_rate_factor(step: int, *, train: TrainConfig, iterations: int) -> float:
