@@ -56,6 +56,13 @@ def test_reader_returns_frames_with_everything_recorded(generated: Path) -> None
     assert sum(splits.values()) == 5 and "train" in splits
     counts = reader.class_pixels()
     assert counts.shape == (5, 6) and (counts.sum(axis=1) == 160 * 90).all()
+    # A reader opened on the folder's already-read info is the same reader.
+    info = read_dataset_info(generated)
+    again = DatasetReader(info, split="train", validate=False)
+    assert again.info is info and len(again) == splits["train"]
+    first = DatasetReader(generated, split="train", validate=False)[0]
+    assert np.array_equal(again[0].rgb, first.rgb)
+    assert np.array_equal(again[0].points, first.points, equal_nan=True)
 
 
 def test_unknown_split_is_an_error(generated: Path) -> None:

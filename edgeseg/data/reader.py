@@ -183,13 +183,15 @@ def validate_dataset(root: str | Path | DatasetInfo, split: str | None = None,
 class DatasetReader:
     """Frames of one split of a dataset folder, as ``Frame`` (points from depth + intrinsics).
 
+    root: the folder, or its ``DatasetInfo`` when already read (a 1,400-frame dataset.yaml
+    takes a second to parse; training opens three readers on one folder).
     validate: run ``validate_dataset`` first and raise ``InputError`` listing every bad file.
     depth_scale_m: override the folder's ``depth_scale_m``.
     """
 
-    def __init__(self, root: str | Path, *, split: str | None = None, validate: bool = True,
-                 depth_scale_m: float | None = None) -> None:
-        self.info = read_dataset_info(root)
+    def __init__(self, root: str | Path | DatasetInfo, *, split: str | None = None,
+                 validate: bool = True, depth_scale_m: float | None = None) -> None:
+        self.info = root if isinstance(root, DatasetInfo) else read_dataset_info(root)
         self.split = split
         self.records = self.info.frames_in(split)
         self.depth_scale_m = depth_scale_m or self.info.depth_scale_m

@@ -195,7 +195,6 @@ def check_training_inputs(profile: Profile, data_dir: str | Path, *, stages: Seq
     sources = tuple(ResampledData(name, fraction, DatasetReader(root, split=split, validate=False,
                                                                 depth_scale_m=None), focal)
                     for name, fraction, root, split, focal in resampled)
-    train = DatasetReader(info.root, split=cfg.train_split, validate=False,
-                          depth_scale_m=None)
-    val = DatasetReader(info.root, split=cfg.val_split, validate=False) if has_val else None
+    train = DatasetReader(info, split=cfg.train_split, validate=False, depth_scale_m=None)
+    val = DatasetReader(info, split=cfg.val_split, validate=False) if has_val else None
     return TrainingData(train, val, sources)
