@@ -161,6 +161,28 @@ def test_box_filter_equals_a_windowed_mean_with_replicated_borders(grad: bool) -
                                    rtol=0)
 
 
+@pytest.mark.parametrize("theta_gamma", [0.4, 1.3])
+def test_the_spatial_gaussian_with_a_gradient_equals_the_convolutions(theta_gamma: float) -> None:
+    """Training filters by banded-matrix products, inference by two convolutions: the same
+    values (float64), and the products' gradient is the finite-difference one (gradcheck)."""
+    crf = CRFRNN(num_classes=3, config=CRFConfig(theta_gamma_px=theta_gamma, downsample=1)).double()
+    taps = crf.spatial_taps.numpy()
+    assert len(taps) >= 3
+    x = torch.randn(2, 3, 7, 11, dtype=torch.float64)
+    by_convolution = crf._spatial(x)
+    # the oracle: zero-padded 1-D filtering along each axis with numpy
+    r = len(taps) // 2
+    expected = np.zeros_like(x.numpy())
+    padded = np.pad(x.numpy(), ((0, 0), (0, 0), (r, r), (r, r)))
+    for dy in range(len(taps)):
+        for dx in range(len(taps)):
+            expected += taps[dy] * taps[dx] * padded[..., dy:dy + 7, dx:dx + 11]
+    torch.testing.assert_close(by_convolution, torch.from_numpy(expected), atol=1e-12, rtol=0)
+    x.requires_grad_(True)
+    torch.testing.assert_close(crf._spatial(x).detach(), by_convolution, atol=1e-12, rtol=0)
+    assert torch.autograd.gradcheck(crf._spatial, (x,))
+
+
 @pytest.mark.parametrize("name, value", [("downsample", 1.5), ("downsample", True),
                                          ("guide_radius_px", 2.0), ("iterations_infer", 5.0)])
 def test_crf_config_refuses_non_integer_counts(name: str, value) -> None:

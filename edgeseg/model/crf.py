@@ -77,6 +77,16 @@ def box_filter(x: torch.Tensor, radius: int) -> torch.Tensor:
     return out / (k * k)
 
 
+def _band_matrix(length: int, taps: torch.Tensor) -> torch.Tensor:
+    """(length, length) T with T[i, j] = taps[i − j + R] (0 beyond the taps, R = len // 2):
+    ``x @ T`` filters the last axis of x with ``taps``, zero borders, as ``conv2d`` does."""
+    radius = taps.numel() // 2
+    index = torch.arange(length, device=taps.device)
+    offset = index[:, None] - index[None, :] + radius
+    inside = (offset >= 0) & (offset < taps.numel())
+    return torch.where(inside, taps[offset.clamp(0, taps.numel() - 1)], taps.new_zeros(()))
+
+
 def guided_coefficients(p: torch.Tensor, guide: torch.Tensor, radius: int,
                         eps: float) -> tuple[torch.Tensor, torch.Tensor]:
     """Colour guided filter coefficients (He et al.): q = Σ_k a_k·I_k + b, locally linear in I.
@@ -149,9 +159,18 @@ class CRFRNN(nn.Module):
                                  f"match unary {tuple(unary.shape)}, got {got}")
 
     def _spatial(self, x: torch.Tensor) -> torch.Tensor:
-        """Unnormalised spatial Gaussian of NCHW ``x``: horizontal then vertical 1-D pass."""
+        """Unnormalised spatial Gaussian of NCHW ``x`` (zero borders): horizontal then vertical
+        1-D pass.
+
+        With a gradient to compute (training), as products with the banded matrices of the
+        taps: the depthwise convolutions' backward on single-plane images took 10 of the 75 ms
+        of an edge_dr CRF step (4 crops of 256x144, 5 iterations), the products are a few
+        BLAS calls. Otherwise (inference, ONNX export) two convolutions: two graph nodes.
+        """
         n, c, h, w = x.shape
         taps = self.spatial_taps
+        if x.requires_grad and not torch.jit.is_tracing():
+            return _band_matrix(h, taps).T @ (x @ _band_matrix(w, taps))
         r = taps.numel() // 2
         y = F.conv2d(x.reshape(n * c, 1, h, w), taps.view(1, 1, 1, -1), padding=(0, r))
         y = F.conv2d(y, taps.view(1, 1, -1, 1), padding=(r, 0))
