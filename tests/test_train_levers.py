@@ -31,6 +31,7 @@ from edgeseg.train.levers import (
     choose_num_workers,
     data_cache_choice,
     native_bf16,
+    settled,
 )
 from edgeseg.train.loop import RunSpec, TrainingInterrupted, read_run_spec, train_run
 from edgeseg.train.optim import build_optimizer, learning_rate_factor
@@ -107,6 +108,30 @@ def test_auto_levers_pick_the_fastest_combination_and_explicit_values_win() -> N
     assert (choice.channels_last, choice.bf16) == (False, True)
     assert {c[0] for c in calls} == {False}
     assert choice.reasons["channels_last"] == "profile: false"
+
+
+def test_settled_needs_the_leaders_slowest_round_clearly_under_every_other_fastest() -> None:
+    assert settled({"off": [1.0, 1.1, 0.9], "bf16": [0.5, 0.6, 0.8]})        # 0.8 < 0.855
+    assert not settled({"off": [1.0, 1.1, 0.84], "bf16": [0.5, 0.6, 0.8]})   # 0.8 ≥ 0.798
+    assert settled({"off": [1.0, 1.0, 1.0], "bf16": [2.0, 2.1, 1.9]})        # off leads clearly
+    assert not settled({"off": [1.0, 1.0, 1.0], "bf16": [1.0, 1.0, 1.0]})    # a tie never is
+
+
+def test_the_probe_stops_after_three_rounds_once_settled_and_runs_five_otherwise() -> None:
+    auto = replace(TrainConfig(), bf16="auto", channels_last=False)
+    clear, calls = _fake_timer({(False, False): 1.0, (False, True): 0.5})
+    choose_compute_levers(auto, _tiny_net(), clear, CPU, remaining_steps=10, flags=WITH_BF16)
+    assert len(calls) == 2 * (1 + 3)  # a warm-up each, then 3 rounds
+    sequence = iter([1.0, 0.9] + [1.0, 0.97, 0.9, 0.93] * 5)  # warm-ups, then rounds overlap
+
+    def close(net: torch.nn.Module, channels_last: bool, bf16: bool) -> float:
+        close.calls += 1
+        return next(sequence)
+    close.calls = 0
+    choice = choose_compute_levers(auto, _tiny_net(), close, CPU, remaining_steps=10,
+                                   flags=WITH_BF16)
+    assert close.calls == 2 * (1 + 5)
+    assert choice.bf16 is False  # median 0.97 against 1.0: not 5 % faster
 
 
 def test_compile_auto_is_not_tried_when_off_and_the_probe_keeps_the_rng() -> None:

@@ -135,21 +135,40 @@ def autocast_fcn(net: Any, enabled: bool) -> Iterator[None]:
 
 
 def _median_seconds(timer: StepTimer, candidates: dict[str, tuple[torch.nn.Module, bool, bool]],
-                    rounds: int) -> dict[str, float]:
-    """Median seconds per candidate: one warm-up each, then ``rounds`` interleaved rounds."""
+                    rounds: int, settle_after: int | None = None) -> dict[str, float]:
+    """Median seconds per candidate: one warm-up each, then ``rounds`` interleaved rounds, or
+    fewer once ``settled`` after at least ``settle_after`` rounds (None: all rounds)."""
     for net, cl, bf in candidates.values():
         timer(net, cl, bf)
     times: dict[str, list[float]] = {name: [] for name in candidates}
-    for _ in range(rounds):
+    for done in range(1, rounds + 1):
         for name, (net, cl, bf) in candidates.items():
             times[name].append(timer(net, cl, bf))
+        if settle_after is not None and done >= settle_after and settled(times):
+            break
     return {name: statistics.median(values) for name, values in times.items()}
+
+
+def settled(times: dict[str, list[float]]) -> bool:
+    """Whether more rounds are not needed: the candidate with the lowest median has its slowest
+    round below ``KEEP_FACTOR`` x every other candidate's fastest. Then its median is too,
+    so the choice and the keep rule (against all-off, or all-off against the rest) are decided
+    by margins wider than the spread of the rounds."""
+    medians = {name: statistics.median(values) for name, values in times.items()}
+    best = min(medians, key=medians.get)
+    return all(max(times[best]) < KEEP_FACTOR * min(values)
+               for name, values in times.items() if name != best)
 
 
 def choose_compute_levers(cfg: TrainConfig, net: torch.nn.Module, timer: StepTimer,
                           device: torch.device, *, remaining_steps: int, rounds: int = 5,
+                          settle_after: int = 3,
                           flags: frozenset[str] | None = None) -> LeverChoice:
     """Resolve ``channels_last``, ``bf16`` and ``compile`` (``auto`` by timing copies of ``net``).
+
+    The channels-last / bf16 candidates run up to ``rounds`` rounds and stop after
+    ``settle_after`` once the result is ``settled`` (each round of the 4 candidates is about a
+    second of a stage's start on the edge profiles).
 
     Torch's global RNG is saved and restored around the probe (dropout in the timed passes
     must not shift the training run's random stream).
@@ -170,7 +189,7 @@ def choose_compute_levers(cfg: TrainConfig, net: torch.nn.Module, timer: StepTim
     seconds: dict[str, float] = {}
     with preserved_rng():
         if len(candidates) > 1:
-            seconds = _median_seconds(timer, candidates, rounds)
+            seconds = _median_seconds(timer, candidates, rounds, settle_after)
             best = min(seconds, key=seconds.get)
             off = seconds[next(iter(candidates))]  # every auto lever off comes first
             if seconds[best] > KEEP_FACTOR * off:
