@@ -62,7 +62,7 @@ from edgeseg.train.optim import build_optimizer, build_scheduler
 from edgeseg.train.preflight import TrainingData, check_training_inputs
 from edgeseg.train.samples import PositionSampler, SampleStream, StreamSource, dropout_seed
 from edgeseg.train.stages import initialize_from, initialize_from_file, stage_profile
-from edgeseg.train.validation import validate
+from edgeseg.train.validation import frames_validated, validate
 
 RUN_FILE = "run.json"
 CHECKPOINT_NAME = "last.pt"
@@ -374,7 +374,10 @@ class StageRun:
         """Resolve the profile's levers, measuring the ``auto`` ones (edgeseg.train.levers)."""
         cfg, device = self.cfg, self.ctx.device
         size = frame_bytes(self.frames.load_frame(0)) if cfg.data_cache == "auto" else 0
-        cache, cache_reason = data_cache_choice(cfg, len(self.frames) + self._val_count(), size)
+        # The validation frames a validation reads are cached too.
+        val = 0 if self.val_frames is None else frames_validated(len(self.val_frames),
+                                                                 cfg.val_max_frames)
+        cache, cache_reason = data_cache_choice(cfg, len(self.frames) + val, size)
         # The probe times the stage's next step (its crop size), or its last when it is done.
         step = min(self.step, self.iterations - 1)
         batch = next(iter(self._loader(step, step + 1, 0)))
@@ -400,13 +403,6 @@ class StageRun:
                         reasons={"num_workers": reason, "data_cache": cache_reason,
                                  "fused_optimizer": fused_reason},
                         seconds={**seconds, **fused_seconds})
-
-    def _val_count(self) -> int:
-        """How many validation frames a validation reads (what the cache keeps of them)."""
-        if self.val_frames is None:
-            return 0
-        limit = self.cfg.val_max_frames
-        return len(self.val_frames) if limit <= 0 else min(limit, len(self.val_frames))
 
     def _optimizer_kernel(self, resume: dict[str, Any] | None) -> None:
         """Give the optimiser the kernel the levers chose (``fused_optimizer``)."""

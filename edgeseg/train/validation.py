@@ -20,6 +20,12 @@ def predict_labels(net: SegmentationNet, rgb: torch.Tensor, depth: torch.Tensor 
     return scores.argmax(1).to(torch.uint8).cpu().numpy()
 
 
+def frames_validated(available: int, max_frames: int) -> int:
+    """How many of ``available`` validation frames a validation reads (``max_frames`` <= 0:
+    all)."""
+    return available if max_frames <= 0 else min(max_frames, available)
+
+
 def validate(net: SegmentationNet, frames: SegmentationDataset, *, class_names: Sequence[str],
              ignore_index: int, trimap_widths_px: Sequence[float], max_frames: int = 0,
              device: torch.device | None = None) -> dict[str, Any]:
@@ -29,7 +35,7 @@ def validate(net: SegmentationNet, frames: SegmentationDataset, *, class_names: 
     """
     device = device or torch.device("cpu")
     accumulator = ConfusionAccumulator(class_names, ignore_index, trimap_widths_px)
-    count = len(frames) if max_frames <= 0 else min(max_frames, len(frames))
+    count = frames_validated(len(frames), max_frames)
     was_training = net.training
     net.eval()
     try:
