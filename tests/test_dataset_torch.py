@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,29 @@ def test_augmented_and_balanced_samples(data_dir: Path) -> None:
     assert not torch.equal(dataset[0]["rgb"], sample["rgb"])
     batch = next(iter(torch.utils.data.DataLoader(dataset, batch_size=2)))
     assert batch["rgb"].shape == (2, 3, 72, 128)
+
+
+def test_the_rgb_stage_samples_skip_only_the_depth(data_dir: Path) -> None:
+    # The rgb stage's net reads no depth: its samples are the full path's rgb and labels bit
+    # for bit (the same augmentation draws), with an empty depth instead of the encoded one.
+    from edgeseg.train.stages import stage_profile
+
+    profile = load_profile("tiny", ["augment.crop_size=[128, 72]"])
+    rgb_profile = stage_profile(profile, "rgb")
+    reader = DatasetReader(data_dir, split="train")
+    full = SegmentationDataset(reader, profile, augment=True, balance_labels=True, seed=3)
+    rgb_only = SegmentationDataset(reader, rgb_profile, augment=True, balance_labels=True, seed=3)
+    assert full.needs_depth and not rgb_only.needs_depth
+    for index in range(len(full)):
+        a, b = full.sample(index, out_size=(128, 72)), rgb_only.sample(index, out_size=(128, 72))
+        assert torch.equal(a["rgb"], b["rgb"]) and torch.equal(a["labels"], b["labels"])
+        assert a["depth"].shape == (3, 72, 128)
+        assert b["depth"].shape == (0, 72, 128) and b["depth"].dtype == torch.float32
+    batch = next(iter(torch.utils.data.DataLoader(rgb_only, batch_size=2)))
+    assert batch["depth"].shape == (2, 0, 72, 128)
+    with pytest.raises(InputError, match="expected uint8"):
+        FramePreprocessor(profile.ground, profile.encoding).rgb_input(
+            replace(reader[0], rgb=reader[0].rgb.astype(np.float32)))
 
 
 def test_class_list_must_match_the_profile(data_dir: Path) -> None:

@@ -156,6 +156,35 @@ def test_num_workers_auto_keeps_a_worker_only_when_faster() -> None:
     assert choose_num_workers(replace(cfg, num_workers=2), {}.__getitem__)[:2] == (2, "profile: 2")
 
 
+def _timeline(*seconds: float):
+    """run_steps answering ``seconds`` in turn, recording the worker counts asked for."""
+    asked: list[int] = []
+    answers = iter(seconds)
+
+    def run_steps(workers: int) -> float:
+        asked.append(workers)
+        return next(answers)
+    return run_steps, asked
+
+
+def test_num_workers_auto_measures_the_second_round_and_skips_it_when_the_worker_lost_the_first() -> None:
+    cfg = replace(TrainConfig(), num_workers="auto")
+    # The first round is a warm-up: a worker that won it is timed again, and the second round
+    # decides (here the worker loses it: 0 workers).
+    run_steps, asked = _timeline(4.0, 2.0, 1.0, 2.0)
+    workers, reason, seconds = choose_num_workers(cfg, run_steps, steps=4)
+    assert asked == [0, 1, 0, 1] and workers == 0
+    assert seconds == {"workers=0": 0.25, "workers=1": 0.5} and "first round" not in reason
+    run_steps, asked = _timeline(4.0, 2.0, 2.0, 1.0)
+    assert choose_num_workers(cfg, run_steps, steps=4)[0] == 1 and asked == [0, 1, 0, 1]
+    # A worker slower than 0 workers in the round that favours it is not timed again.
+    for first in ((1.0, 2.5), (1.0, 1.0)):
+        run_steps, asked = _timeline(*first)
+        workers, reason, seconds = choose_num_workers(cfg, run_steps, steps=4)
+        assert asked == [0, 1] and workers == 0 and "first round" in reason
+        assert seconds == {"workers=0": first[0] / 4, "workers=1": first[1] / 4}
+
+
 def _build(train: TrainConfig):
     stage = train.stage("rgbh")
     return lambda net, fused: build_optimizer(net, train=train, stage=stage, fused=fused)

@@ -24,7 +24,8 @@ SAMPLE_KEYS = ("rgb", "depth", "labels", "index")
 
 
 class SegmentationDataset(torch.utils.data.Dataset):
-    """Samples of one split: ``{"rgb": float32 (3, H, W), "depth": float32 (C, H, W),
+    """Samples of one split: ``{"rgb": float32 (3, H, W), "depth": float32 (C, H, W) (C = 0 for
+    a profile whose ``model.input`` is ``rgb``),
     "labels": int64 (H, W) (255 = ignore), "index": int}``, inputs minus the profile's means.
 
     augment: apply the profile's ``augment`` section (with cut-and-paste donors from this
@@ -49,6 +50,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
         self.preprocessor = FramePreprocessor(profile.ground, profile.encoding,
                                               plane_policy="per_frame")
         self.balance_labels = balance_labels and profile.balance.method == "ignore_subsample"
+        # A net without a depth input (the rgb stage) is given an empty depth: its samples skip
+        # the depth encoding and hole filling, about 3 ms of each 256x144 crop. The CRF cannot
+        # read height without a depth input (``check_combination``), so nothing else needs it.
+        self.needs_depth = profile.model.input != "rgb"
         # Decoded frames with their ground planes, kept after the first read when set (the
         # training loop's ``data_cache`` lever): later epochs skip PNG decoding and plane fits.
         self.cache_frames = False
@@ -116,10 +121,15 @@ class SegmentationDataset(torch.utils.data.Dataset):
         """Sample ``index`` (see the class); ``out_size``: as in ``frame``."""
         frame = self.frame(index, out_size)
         assert frame.rgb is not None and frame.labels is not None and frame.ground_plane
-        net_input = self.preprocessor.network_input(frame)
+        if self.needs_depth:
+            net_input = self.preprocessor.network_input(frame)
+            rgb, depth = net_input.rgb, net_input.depth
+        else:
+            rgb = self.preprocessor.rgb_input(frame)
+            depth = np.zeros((0, *rgb.shape[1:]), np.float32)
         labels = frame.labels
         if self.balance_labels:
             labels = subsample_ignore(labels, self.profile.balance.keep_fractions,
                                       self._rng(index, 2), self.profile.classes.ignore_index)
-        return {"rgb": torch.from_numpy(net_input.rgb), "depth": torch.from_numpy(net_input.depth),
+        return {"rgb": torch.from_numpy(rgb), "depth": torch.from_numpy(depth),
                 "labels": torch.from_numpy(labels.astype(np.int64)), "index": index}

@@ -12,6 +12,19 @@ from edgeseg.config.schema import EncodingConfig
 from edgeseg.errors import InputError, describe_array
 
 
+def prepare_rgb_input(rgb: np.ndarray, config: EncodingConfig) -> np.ndarray:
+    """Return rgb float32 (3, H, W) minus ``config.rgb_mean``: the colour half of
+    ``prepare_network_input``, alone for a net without a depth input (training's rgb stage).
+
+    rgb: uint8 (H, W, 3) RGB.
+    """
+    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3
+            and rgb.shape[2] == 3):
+        raise InputError(f"rgb: expected uint8 (H, W, 3), got {describe_array(rgb)}")
+    rgb_in = rgb.astype(np.float32) - np.asarray(config.rgb_mean, np.float32)
+    return np.ascontiguousarray(rgb_in.transpose(2, 0, 1))
+
+
 def prepare_network_input(rgb: np.ndarray, depth_u8: np.ndarray, config: EncodingConfig
                           ) -> tuple[np.ndarray, np.ndarray]:
     """Return (rgb float32 (3, H, W), depth float32 (C, H, W)), each minus its 8-bit mean.
@@ -19,9 +32,7 @@ def prepare_network_input(rgb: np.ndarray, depth_u8: np.ndarray, config: Encodin
     rgb: uint8 (H, W, 3) RGB; depth_u8: uint8 (H, W, C) from ``encode_depth`` with
     C = ``config.num_depth_channels``.
     """
-    if not (isinstance(rgb, np.ndarray) and rgb.dtype == np.uint8 and rgb.ndim == 3
-            and rgb.shape[2] == 3):
-        raise InputError(f"rgb: expected uint8 (H, W, 3), got {describe_array(rgb)}")
+    rgb_in = prepare_rgb_input(rgb, config)
     c = config.num_depth_channels
     if not (isinstance(depth_u8, np.ndarray) and depth_u8.dtype == np.uint8
             and depth_u8.ndim == 3 and depth_u8.shape[2] == c):
@@ -30,7 +41,5 @@ def prepare_network_input(rgb: np.ndarray, depth_u8: np.ndarray, config: Encodin
     if rgb.shape[:2] != depth_u8.shape[:2]:
         raise InputError(f"expected RGB and depth of the same size, got {rgb.shape[:2]} and "
                          f"{depth_u8.shape[:2]}")
-    rgb_in = rgb.astype(np.float32) - np.asarray(config.rgb_mean, np.float32)
     depth_in = depth_u8.astype(np.float32) - np.asarray(config.depth_mean[:c], np.float32)
-    return np.ascontiguousarray(rgb_in.transpose(2, 0, 1)), np.ascontiguousarray(
-        depth_in.transpose(2, 0, 1))
+    return rgb_in, np.ascontiguousarray(depth_in.transpose(2, 0, 1))

@@ -21,7 +21,7 @@ from edgeseg.geometry.camera import mask_invalid_points
 from edgeseg.geometry.plane import GroundPlane
 from edgeseg.preprocess.depth_encoding import EncodedDepth, encode_depth
 from edgeseg.preprocess.ground_plane import GroundPlaneTracker, PlaneFit, fit_ground_plane
-from edgeseg.preprocess.network_input import prepare_network_input
+from edgeseg.preprocess.network_input import prepare_network_input, prepare_rgb_input
 
 # per_frame: a frame without a recorded plane gets its own fit (training and evaluation:
 # frames of a dataset are independent). per_sequence: one static plane per sequence, fitted
@@ -127,6 +127,14 @@ class FramePreprocessor:
         return PreprocessedFrame(encoded, plane, fit,
                                  {"plane_ms": (t1 - t0) * 1e3, "encode_ms": (t2 - t1) * 1e3},
                                  invalid_points=invalid)
+
+    def rgb_input(self, frame: Frame) -> np.ndarray:
+        """The colour input of one frame alone, float32 (3, H, W) minus the 8-bit means: the
+        ``rgb`` of ``network_input``, bit for bit, without the plane and the depth encoding a
+        net without a depth input does not read (training's rgb stage)."""
+        if frame.rgb is None:
+            raise InputError(f"{frame.name}: expected a frame with an RGB image, got none")
+        return prepare_rgb_input(frame.rgb, self.encoding)
 
     def network_input(self, frame: Frame) -> NetworkInput:
         """The network input of one frame (points + RGB): the only frame → network path."""

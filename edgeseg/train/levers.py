@@ -247,17 +247,28 @@ def choose_num_workers(cfg: TrainConfig, run_steps: Callable[[int], float], *,
                        steps: int = 4) -> tuple[int, str, dict[str, float]]:
     """``num_workers``: the profile's count, or ``auto``: ``run_steps(workers)`` (the seconds of
     ``steps`` training steps read through a DataLoader with that many workers) for 0 and 1,
-    keeping 1 only where it measured faster."""
+    keeping 1 only where it measured faster.
+
+    Two interleaved rounds, the second one measured. The first round warms up what both share
+    (the frame cache, the allocator) while 0 workers runs: it favours the worker, which runs
+    second. A worker that is not faster even there cannot win, so the second round is skipped
+    (it costs 8 steps and a worker start, about 2 s of a stage's start on the edge profiles).
+    """
     if cfg.num_workers != "auto":
         return int(cfg.num_workers), f"profile: {cfg.num_workers}", {}
     timed: dict[int, float] = {}
+    rounds = 0
     with preserved_rng():
-        for workers in (0, 1, 0, 1):  # two interleaved rounds; the first one warms up
-            timed[workers] = run_steps(workers) / steps
+        for rounds in (1, 2):
+            for workers in (0, 1):
+                timed[workers] = run_steps(workers) / steps
+            if rounds == 1 and timed[1] >= timed[0]:
+                break
     keep = timed[1] < KEEP_FACTOR * timed[0]
     workers = 1 if keep else 0
+    note = "" if rounds == 2 else " (first round: a worker slower even there is not measured again)"
     return workers, (f"auto: {workers}, measured {timed[0]:.3f} s/step without a worker, "
-                     f"{timed[1]:.3f} with one"), {"workers=0": timed[0], "workers=1": timed[1]}
+                     f"{timed[1]:.3f} with one{note}"), {"workers=0": timed[0], "workers=1": timed[1]}
 
 
 # Seconds of one optimiser step (the gradients already in place).

@@ -17,7 +17,10 @@ def predict_labels(net: SegmentationNet, rgb: torch.Tensor, depth: torch.Tensor 
     """uint8 (N, H, W) argmax labels of ``net`` in eval mode on batched inputs."""
     with torch.no_grad():
         scores = net(rgb, depth if net.depth_channels else None)
-    return scores.argmax(1).to(torch.uint8).cpu().numpy()
+    # argmax along the class axis of an NCHW tensor takes torch's strided path, about 12 ms
+    # for one 6 x 180 x 320 frame against 1 ms along the innermost axis: the class axis is
+    # moved last (a copy for NCHW scores, none for channels-last). Same ties: the first class.
+    return scores.permute(0, 2, 3, 1).contiguous().argmax(-1).to(torch.uint8).cpu().numpy()
 
 
 def frames_validated(available: int, max_frames: int) -> int:
