@@ -14,7 +14,7 @@ import torch
 from edgeseg.config import load_profile
 from edgeseg.data.reader import DatasetReader
 from edgeseg.data.torch_dataset import SAMPLE_KEYS, SegmentationDataset
-from edgeseg.errors import InputError
+from edgeseg.errors import InputError, NoValidDepthError
 from edgeseg.runtime import FramePreprocessor, prepare_network_input
 from edgeseg.synth.dataset_writer import SynthJob, generate_dataset
 from edgeseg.synth.scene_config import load_scene
@@ -85,6 +85,19 @@ def test_the_rgb_stage_samples_skip_only_the_depth(data_dir: Path) -> None:
     with pytest.raises(InputError, match="expected uint8"):
         FramePreprocessor(profile.ground, profile.encoding).rgb_input(
             replace(reader[0], rgb=reader[0].rgb.astype(np.float32)))
+    # A frame (or crop window) without one valid depth point has no height to encode: the full
+    # path refuses it (training then takes the whole-frame path), the rgb stage does not need it.
+    frame = full.preprocessor.with_ground_plane(reader[0])
+    holes = replace(frame, points=np.full_like(frame.points, np.nan))
+    plain_full = SegmentationDataset(reader, profile)
+    plain_rgb = SegmentationDataset(reader, rgb_profile)
+    for dataset in (plain_full, plain_rgb):
+        dataset.share_cache({0: holes})
+    with pytest.raises(NoValidDepthError):
+        plain_full[0]
+    sample = plain_rgb[0]
+    assert np.array_equal(sample["rgb"].numpy(), prepare_network_input(
+        frame.rgb, np.zeros((*frame.rgb.shape[:2], 3), np.uint8), profile.encoding)[0])
 
 
 def test_class_list_must_match_the_profile(data_dir: Path) -> None:
