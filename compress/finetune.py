@@ -5,7 +5,12 @@ Compression changes a trained net (decimated fc6, pruned or hashed weights, remo
 fine-tuning with the training loop's own pieces — the profile's augmentation, random crops,
 loss and optimiser — recovers what it costs. The recipe is the profile's last stage (``crf``
 for a net with a CRF: unbalanced where the profile says so), at its learning rate unless
-given, with the poly/step schedule over the step budget. With a ``TeacherCache`` the loss is
+given, with the poly/step schedule over the step budget. The training loop's data and
+optimiser levers apply (``edgeseg.train.levers``): ``train.data_cache`` (decoded frames kept;
+an export's variants and rounds share one store, ``frame_cache``), ``train.augment_crop_only``
+(the augmentation lands straight in the crop) and ``train.fused_optimizer``. The compute
+levers (``channels_last``, ``bf16``) do not: quantisation-aware fine-tuning emulates INT8 in
+float32, and the variants' accuracy budgets are measured in FP32. With a ``TeacherCache`` the loss is
 label loss + per-pixel distillation from the FP32 parent (``profile.compress``:
 ``distill_weight``, ``distill_temperature``; ``edgeseg.compress.distill``).
 
@@ -47,7 +52,7 @@ from edgeseg.config.train import STAGE_ORDER
 from edgeseg.errors import InputError
 
 AfterStep = Callable[[int], None]
-STATE_FORMAT = 1
+STATE_FORMAT = 2  # 2: samples of ``augment_crop_only`` streams; 1 is not resumed
 STOP_BUDGET = "step budget reached"
 STOP_PLATEAU = "validation loss stopped falling"
 
@@ -74,6 +79,7 @@ class FinetuneResult:
     stop_reason: str = STOP_BUDGET
     resumed_from: int = 0
     distillation: dict[str, Any] | None = None
+    levers: dict[str, str] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """The manifest's ``finetune`` entry (the per-step losses are summarised by the curve)."""
@@ -82,7 +88,7 @@ class FinetuneResult:
                 "resumed_from": self.resumed_from, "curve": self.curve,
                 "first_loss": self.losses[0] if self.losses else None,
                 "last_loss": self.losses[-1] if self.losses else None,
-                "distillation": self.distillation}
+                "distillation": self.distillation, "levers": self.levers}
 
 
 def validation_loss(net: torch.nn.Module, frames: list[Any], ignore_index: int) -> float:
@@ -113,7 +119,7 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
              val_frames: list[Any] | None = None, stop_from_step: int = 0,
              first_step: int = 0, state_path: str | Path | None = None,
              resumable: Resumable | None = None, fingerprint: str = "",
-             desc: str = "fine-tune") -> FinetuneResult:
+             desc: str = "fine-tune", frame_cache: dict[int, Any] | None = None) -> FinetuneResult:
     """Train ``net`` (a ``SegmentationNet``, modified in place) for at most ``steps`` optimiser
     steps on the train split of ``data_dir``; leaves it in eval mode with the best validated
     weights (the last ones without ``val_frames``).
@@ -122,9 +128,13 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     validation split (None: no validation, run the whole budget). first_step: the stream step
     the run starts reading at (iterative rounds read on where the last round stopped, so
     the teacher's cached positions stay shared). after_step(step): after each step, 1-based.
+    frame_cache: where the decoded training frames are kept when ``train.data_cache`` is on,
+    shared by the calls that pass the same dict (an export's variants: each frame decoded
+    once per export); None: a store of this call's own.
     """
     from edgeseg.data.reader import DatasetReader
     from edgeseg.data.torch_dataset import SegmentationDataset
+    from edgeseg.train.levers import choose_fused_optimizer, data_cache_choice, frame_bytes
     from edgeseg.train.loss import segmentation_loss
     from edgeseg.train.optim import build_optimizer, build_scheduler
     from edgeseg.train.samples import PositionSampler, SampleStream, dropout_seed
@@ -145,11 +155,19 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     frames = SegmentationDataset(reader, profile, augment=cfg.augment,
                                  balance_labels=stage_cfg.balance, seed=seed)
     class_pixels = reader.class_pixels() if balance.method == "median_frequency" else None
+    size = frame_bytes(frames.load_frame(0)) if cfg.data_cache == "auto" else 0
+    cache, cache_reason = data_cache_choice(cfg, len(frames), size)
+    if cache:  # the frames are a function of the split and the profile's ground settings only
+        frames.share_cache(frame_cache if frame_cache is not None else {})
     # A stage index past the training stages: fine-tuning draws samples the training did not.
     stage_index = len(STAGE_ORDER) + 1
     stream = SampleStream(frames, seed=seed, stage_index=stage_index, crop_size=cfg.crop_size,
-                          ignore_index=profile.classes.ignore_index)
-    optimizer = build_optimizer(net, train=cfg, stage=stage_cfg)
+                          ignore_index=profile.classes.ignore_index,
+                          augment_crop_only=cfg.augment_crop_only)
+    fused, fused_reason, _ = choose_fused_optimizer(
+        cfg, net, lambda copied, fused: build_optimizer(copied, train=cfg, stage=stage_cfg,
+                                                        fused=fused))
+    optimizer = build_optimizer(net, train=cfg, stage=stage_cfg, fused=fused)
     scheduler = build_scheduler(optimizer, train=cfg, iterations=steps)
     # A saved state is resumed only by a run of the same options on a net of the same shapes.
     key = (f"v{STATE_FORMAT} {fingerprint} steps={steps} lr={stage_cfg.learning_rate} seed={seed} "
@@ -158,7 +176,9 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
            f"shapes={[tuple(p.shape) for p in net.parameters()]}")
     run = _RunState()
     result = FinetuneResult(distillation=None if teacher is None else {
-        "weight": kd.distill_weight, "temperature": kd.distill_temperature})
+        "weight": kd.distill_weight, "temperature": kd.distill_temperature},
+        levers={"data_cache": cache_reason, "fused_optimizer": fused_reason,
+                "augment_crop_only": f"profile: {str(cfg.augment_crop_only).lower()}"})
     state_file = None if state_path is None else Path(state_path)
     if state_file is not None and state_file.is_file():
         saved = torch.load(state_file, map_location="cpu", weights_only=True)
@@ -170,6 +190,9 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
             if resumable is not None:
                 resumable.load_state(saved["resumable"])
             result.resumed_from = run.step
+            # Torch restores each group's ``fused`` with the state: the saved kernel steps on.
+            if any(bool(group.get("fused")) for group in optimizer.param_groups) != fused:
+                result.levers["fused_optimizer"] = "resumed: the kernel of the saved optimiser state"
     result.losses, result.curve = run.losses, run.curve
 
     def save() -> None:

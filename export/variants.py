@@ -236,6 +236,10 @@ class _Run:
         self.nets: dict[str, tuple[Any, Profile]] = {"fp32": (net, profile)}
         self.val_frames: list[NetFrame] = []
         self.teacher = None
+        # Decoded training frames (train.data_cache), shared by every variant's fine-tuning:
+        # each frame is decoded once per export. A frame depends on the split and the ground
+        # settings only (the plane fit), which is the key.
+        self.frame_caches: dict[str, dict[int, Any]] = {}
         if options.finetune_steps > 0 and options.data_dir is not None:
             from edgeseg.compress.distill import TeacherCache
 
@@ -260,7 +264,9 @@ class _Run:
         result = finetune(net, profile, self.o.data_dir, steps=steps, learning_rate=self.o.finetune_lr,
                           progress=self.o.progress, teacher=self.teacher, val_frames=self.val_frames,
                           first_step=first_step, state_path=self.work_dir / f"{name}.pt",
-                          fingerprint=fingerprint, desc=f"fine-tune {name}", **keywords)
+                          fingerprint=fingerprint, desc=f"fine-tune {name}",
+                          frame_cache=self.frame_caches.setdefault(repr(profile.ground), {}),
+                          **keywords)
         if result.resumed_from:
             self.log(f"export: {name}: resumed fine-tuning at step {result.resumed_from}")
         best = "" if result.best_val_loss is None else (

@@ -201,3 +201,71 @@ def test_export_overrides_only_the_compress_section():
         with_compress_overrides(profile, ("model.width_multiplier=0.5",))
     with pytest.raises(ConfigError, match="compress.patience"):
         with_compress_overrides(profile, ("compress.patience=0",))
+
+
+# --- the training loop's levers ----------------------------------------------------------------
+def _weights(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [t.detach().clone() for t in net.state_dict().values()]
+
+
+def test_finetune_caches_each_frame_once_across_calls_and_the_weights_do_not_change(
+        tiny_data, monkeypatch):
+    from edgeseg.data.reader import DatasetReader
+
+    decoded: list[int] = []
+    read = DatasetReader.__getitem__
+
+    def counting(self, index):
+        decoded.append(index)
+        return read(self, index)
+    monkeypatch.setattr(DatasetReader, "__getitem__", counting)
+    plain = tiny_profile("train.data_cache=false")
+    reference = build_model_from_profile(plain, seed=0)
+    finetune(reference, plain, tiny_data, steps=3)
+    uncached = len(decoded)
+    assert uncached == 6  # 3 steps x 2 crops, each read from its PNGs
+
+    cached = tiny_profile("train.data_cache=true")
+    store: dict = {}
+    decoded.clear()
+    first = build_model_from_profile(cached, seed=0)
+    result = finetune(first, cached, tiny_data, steps=3, frame_cache=store)
+    assert result.levers["data_cache"] == "profile: true"
+    assert len(decoded) == len(set(decoded)) == len(store)  # each frame decoded once, kept
+    decoded.clear()
+    second = build_model_from_profile(cached, seed=0)
+    finetune(second, cached, tiny_data, steps=3, frame_cache=store)
+    assert decoded == []  # a second variant of the same export decodes nothing
+    for a, b, c in zip(_weights(reference), _weights(first), _weights(second)):
+        assert torch.equal(a, b) and torch.equal(a, c)
+
+
+def test_finetune_follows_the_profiles_optimiser_kernel_and_crop_only_keys(tiny_data, monkeypatch):
+    import edgeseg.train.optim as optim
+    import edgeseg.train.samples as samples
+
+    asked: list[bool] = []
+    kernels: list[bool] = []
+    stream_init, build = samples.SampleStream.__init__, optim.build_optimizer
+
+    def recording(self, *args, **kwargs):
+        asked.append(kwargs.get("augment_crop_only", False))
+        stream_init(self, *args, **kwargs)
+
+    def building(*args, **kwargs):
+        optimizer = build(*args, **kwargs)
+        kernels.append(bool(optimizer.param_groups[0].get("fused")))
+        return optimizer
+    monkeypatch.setattr(samples.SampleStream, "__init__", recording)
+    monkeypatch.setattr(optim, "build_optimizer", building)
+    loop_profile = tiny_profile("train.fused_optimizer=false")
+    fused_profile = tiny_profile("train.fused_optimizer=true", "train.augment_crop_only=true")
+    loop_net = build_model_from_profile(loop_profile, seed=0)
+    fused_net = build_model_from_profile(fused_profile, seed=0)
+    loop = finetune(loop_net, loop_profile, tiny_data, steps=3)
+    fused = finetune(fused_net, fused_profile, tiny_data, steps=3)
+    assert asked == [False, True] and kernels == [False, True]
+    assert loop.levers["fused_optimizer"] == "profile: false"
+    assert fused.levers["fused_optimizer"] == "profile: true"
+    assert fused.levers["augment_crop_only"] == "profile: true"
+    assert fused.as_dict()["levers"] == fused.levers
