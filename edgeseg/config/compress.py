@@ -47,8 +47,11 @@ class CompressConfig:
         (a negative value: always).
     """
 
-    distill_temperature: float = 2.0
-    distill_weight: float = 0.5
+    # From the sweep of docs/export.md ("The distillation sweep"): T 1/2/4 x α 0.3/0.5/0.8,
+    # structured pruning of the default model, 600 steps; the best on val (a checkpoint keeps
+    # the values it was trained with, so the bundled model's exports still use 2.0 / 0.5).
+    distill_temperature: float = 4.0
+    distill_weight: float = 0.3
     validate_every: int = 25
     val_frames: int = 20
     patience: int = 8
