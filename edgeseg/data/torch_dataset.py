@@ -51,8 +51,9 @@ class SegmentationDataset(torch.utils.data.Dataset):
                                               plane_policy="per_frame")
         self.balance_labels = balance_labels and profile.balance.method == "ignore_subsample"
         # A net without a depth input (the rgb stage) is given an empty depth: its samples skip
-        # the depth encoding and hole filling, about 3 ms of each 256x144 crop. The CRF cannot
-        # read height without a depth input (``check_combination``), so nothing else needs it.
+        # the depth encoding and hole filling (1.3 ms of a 256x144 sample in the stream alone,
+        # about 20 ms of a 4-crop step in the loop: docs/training.md). The CRF cannot read
+        # height without a depth input (``check_combination``), so nothing else needs it.
         self.needs_depth = profile.model.input != "rgb"
         # Decoded frames with their ground planes, kept after the first read when set (the
         # training loop's ``data_cache`` lever): later epochs skip PNG decoding and plane fits.
