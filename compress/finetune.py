@@ -136,7 +136,7 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     from edgeseg.data.torch_dataset import SegmentationDataset
     from edgeseg.train.levers import choose_fused_optimizer, data_cache_choice, frame_bytes
     from edgeseg.train.loss import segmentation_loss
-    from edgeseg.train.optim import build_optimizer, build_scheduler
+    from edgeseg.train.optim import build_optimizer, build_scheduler, uses_fused_kernel
     from edgeseg.train.samples import PositionSampler, SampleStream, dropout_seed
 
     if steps < 1:
@@ -190,8 +190,7 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
             if resumable is not None:
                 resumable.load_state(saved["resumable"])
             result.resumed_from = run.step
-            # Torch restores each group's ``fused`` with the state: the saved kernel steps on.
-            if any(bool(group.get("fused")) for group in optimizer.param_groups) != fused:
+            if uses_fused_kernel(optimizer) != fused:  # the saved kernel steps on
                 result.levers["fused_optimizer"] = "resumed: the kernel of the saved optimiser state"
     result.losses, result.curve = run.losses, run.curve
 

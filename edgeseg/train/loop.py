@@ -58,7 +58,7 @@ from edgeseg.train.levers import (
 )
 from edgeseg.train.logs import TrainLog, validation_row
 from edgeseg.train.loss import segmentation_loss
-from edgeseg.train.optim import build_optimizer, build_scheduler
+from edgeseg.train.optim import build_optimizer, build_scheduler, uses_fused_kernel
 from edgeseg.train.preflight import TrainingData, check_training_inputs
 from edgeseg.train.samples import PositionSampler, SampleStream, StreamSource, dropout_seed
 from edgeseg.train.stages import initialize_from, initialize_from_file, stage_profile
@@ -416,7 +416,7 @@ class StageRun:
         # Torch restores each group's ``fused`` with the saved state, so a resumed stage steps
         # with the kernel it was saved with; the record follows it (a checkpoint older than
         # the lever has none, and its probe may have chosen otherwise).
-        fused = any(bool(group.get("fused")) for group in self.optimizer.param_groups)
+        fused = uses_fused_kernel(self.optimizer)
         if fused != self.levers.fused_optimizer:
             self.levers = resolved(self.levers, fused_optimizer=fused, reasons={
                 "fused_optimizer": "resumed: the kernel of the checkpoint's optimiser state"})

@@ -67,6 +67,12 @@ def learning_rate_factor(step: int, *, train: TrainConfig, iterations: int) -> f
     return 1.0
 
 
+def uses_fused_kernel(optimizer: torch.optim.Optimizer) -> bool:
+    """Whether ``optimizer`` steps with torch's fused kernel. After ``load_state_dict`` this is
+    the saved state's kernel: torch restores each group's ``fused`` with the state."""
+    return any(bool(group.get("fused")) for group in optimizer.param_groups)
+
+
 def build_scheduler(optimizer: torch.optim.Optimizer, *, train: TrainConfig,
                     iterations: int) -> torch.optim.lr_scheduler.LambdaLR:
     """A ``LambdaLR`` stepping once per optimiser step with ``learning_rate_factor``."""
