@@ -86,6 +86,27 @@ def test_init_from_an_rgb_state_dict_is_transplanted(data_dir: Path, tmp_path: P
     assert torch.equal(done["model"][key], rgb.state_dict()[key])  # lr 0: weights as loaded
 
 
+def test_init_from_a_net_with_crf_starts_the_rgbh_stage_with_its_fcn(data_dir: Path,
+                                                                     tmp_path: Path) -> None:
+    # Fine-tuning a trained model (e.g. the bundled one): its FCN starts a longer rgbh stage.
+    trained = build_model_from_profile(tiny_rgbh_profile("crf.enabled=true"), seed=9)
+    assert any(k.startswith("crf.") for k in trained.state_dict())
+    path = tmp_path / "with_crf.pt"
+    torch.save(trained.state_dict(), path)
+    profile = tiny_rgbh_profile("train.stages=[rgbh]", "train.rgbh.iterations=1",
+                                "train.validate_every=0", "train.rgbh.learning_rate=0.0")
+    _run(profile, data_dir, tmp_path / "run", stages=("rgbh",), init=path)
+    from edgeseg.train.checkpoint import load_checkpoint
+
+    done = load_checkpoint(tmp_path / "run" / "rgbh" / "last.pt")
+    assert "CRF tensors not used" in done["extra"]["init"]
+    fcn = {k: v for k, v in trained.state_dict().items() if not k.startswith("crf.")}
+    assert set(done["model"]) == set(fcn)
+    for key, value in fcn.items():  # lr 0: every FCN tensor as loaded (BatchNorm stats aside)
+        if "running_" not in key and "num_batches" not in key:
+            assert torch.equal(done["model"][key], value), key
+
+
 def test_init_with_a_class_map_transfers_the_classifier_rows(data_dir: Path,
                                                              tmp_path: Path) -> None:
     # A source model of three other classes; ours: person ← human, void ← background.

@@ -76,8 +76,9 @@ def initialize_from(net: SegmentationNet, state: Mapping[str, torch.Tensor], *, 
     """Load ``state`` into stage ``stage``'s ``net`` the one way that fits; returns how.
 
     Tried in order: the same architecture (exact keys and shapes); an RGB net into the RGB-H
-    net (transplant, stage rgbh); the FCN without CRF into the net with CRF (stage crf).
-    None fits → ``InputError`` listing, for each way, what does not match.
+    net (transplant, stage rgbh); the FCN without CRF into the net with CRF (stage crf); the
+    FCN of a net with CRF into the net without (its CRF tensors unused). None fits →
+    ``InputError`` listing, for each way, what does not match.
     """
     attempts = []
     try:
@@ -99,6 +100,17 @@ def initialize_from(net: SegmentationNet, state: Mapping[str, torch.Tensor], *, 
             return "FCN weights, CRF at its initial values"
         except InputError as err:
             attempts.append(f"as the FCN without CRF: {err}")
+    crf_keys = sorted(k for k in state if k.startswith("crf."))
+    if net.crf is None and crf_keys:
+        # A trained net with CRF (e.g. the bundled model) starting a longer rgbh stage: its FCN
+        # is what this stage trains; the crf stage after it learns its CRF again from the
+        # profile's initial values, as it would after any rgbh stage.
+        fcn = {k: v for k, v in state.items() if not k.startswith("crf.")}
+        try:
+            load_weights(net, fcn, what=f"{what} (its FCN, without {len(crf_keys)} CRF tensors)")
+            return f"the FCN of a net with CRF ({len(crf_keys)} CRF tensors not used)"
+        except InputError as err:
+            attempts.append(f"as the FCN of a net with CRF: {err}")
     raise InputError(f"{what}: expected weights of the {stage} network or of the stage before it, "
                      "got another architecture:\n  " + "\n  ".join(attempts))
 
