@@ -51,8 +51,9 @@ def combined_loss(label_loss: torch.Tensor, student_fcn: torch.Tensor, teacher_f
 def student_scores(net: nn.Module, rgb: torch.Tensor, depth: torch.Tensor | None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
     """(FCN scores, final scores) of a ``SegmentationNet`` in one forward pass: the final ones
-    are the CRF's output where the net has a CRF (as ``net.forward``), else the FCN's."""
-    fcn = net.forward_fcn(rgb, depth)
+    are the CRF's output where the net has a CRF (as ``net.forward``), else the FCN's; the FCN
+    under the net's ``fcn_autocast`` (the bf16 lever), its scores float32."""
+    fcn = net.fcn_scores(rgb, depth)
     if net.crf is None:
         return fcn, fcn
     height = depth[:, :1] if net.crf_config.use_height and depth is not None else None

@@ -9,8 +9,12 @@ given, with the poly/step schedule over the step budget. The training loop's dat
 optimiser levers apply (``edgeseg.train.levers``): ``train.data_cache`` (decoded frames kept;
 an export's variants and rounds share one store, ``frame_cache``), ``train.augment_crop_only``
 (the augmentation lands straight in the crop) and ``train.fused_optimizer``. The compute
-levers (``channels_last``, ``bf16``) do not: quantisation-aware fine-tuning emulates INT8 in
-float32, and the variants' accuracy budgets are measured in FP32. With a ``TeacherCache`` the loss is
+levers are the ``compress`` section's ``channels_last`` and ``bf16`` (``auto``: timed
+on copies of the variant's net by the training loop's probe, ``choose_compute_levers``), not
+the checkpoint's ``train`` ones (the training machine's), and off in quantisation-aware
+fine-tuning (``compute_levers=False``): it emulates INT8 rounding in float32, which a bf16 FCN
+would round again. Validation runs in FP32 whatever the levers. ``torch.compile`` is not used:
+compression changes the net between calls. With a ``TeacherCache`` the loss is
 label loss + per-pixel distillation from the FP32 parent (``profile.compress``:
 ``distill_weight``, ``distill_temperature``; ``edgeseg.compress.distill``).
 
@@ -55,6 +59,9 @@ AfterStep = Callable[[int], None]
 STATE_FORMAT = 2  # 2: samples of ``augment_crop_only`` streams; 1 is not resumed
 STOP_BUDGET = "step budget reached"
 STOP_PLATEAU = "validation loss stopped falling"
+_OFF_REASON = ("off: quantisation-aware fine-tuning emulates INT8 rounding in float32 (a bf16 FCN "
+               "would round it again)")
+_OLD_STATE = "off: resumed from a state saved before the compute levers (it ran without them)"
 
 
 class Resumable(Protocol):
@@ -119,7 +126,8 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
              val_frames: list[Any] | None = None, stop_from_step: int = 0,
              first_step: int = 0, state_path: str | Path | None = None,
              resumable: Resumable | None = None, fingerprint: str = "",
-             desc: str = "fine-tune", frame_cache: dict[int, Any] | None = None) -> FinetuneResult:
+             desc: str = "fine-tune", frame_cache: dict[int, Any] | None = None,
+             compute_levers: bool = True) -> FinetuneResult:
     """Train ``net`` (a ``SegmentationNet``, modified in place) for at most ``steps`` optimiser
     steps on the train split of ``data_dir``; leaves it in eval mode with the best validated
     weights (the last ones without ``val_frames``).
@@ -130,11 +138,20 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     the teacher's cached positions stay shared). after_step(step): after each step, 1-based.
     frame_cache: where the decoded training frames are kept when ``train.data_cache`` is on,
     shared by the calls that pass the same dict (an export's variants: each frame decoded
-    once per export); None: a store of this call's own.
+    once per export); None: a store of this call's own. compute_levers: False keeps the FCN
+    in float32 and contiguous (quantisation-aware fine-tuning); True applies the profile's
+    ``compress.channels_last`` / ``compress.bf16`` (``auto`` measured). The net leaves in
+    float32, contiguous.
     """
     from edgeseg.data.reader import DatasetReader
     from edgeseg.data.torch_dataset import SegmentationDataset
-    from edgeseg.train.levers import choose_fused_optimizer, data_cache_choice, frame_bytes
+    from edgeseg.train.levers import (
+        autocast_fcn,
+        choose_fused_optimizer,
+        data_cache_choice,
+        frame_bytes,
+        to_device,
+    )
     from edgeseg.train.loss import segmentation_loss
     from edgeseg.train.optim import build_optimizer, build_scheduler, uses_fused_kernel
     from edgeseg.train.samples import PositionSampler, SampleStream, dropout_seed
@@ -194,6 +211,24 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
                 result.levers["fused_optimizer"] = "resumed: the kernel of the saved optimiser state"
     result.losses, result.curve = run.losses, run.curve
 
+    def label_loss(scores: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+        return segmentation_loss(scores, labels, balance=balance,
+                                 ignore_index=profile.classes.ignore_index,
+                                 dataset_class_pixels=class_pixels)
+
+    if run.compute is None:  # fresh, or a state saved before the compute levers (they were off)
+        compute_cfg = replace(cfg, channels_last=kd.channels_last, bf16=kd.bf16, compile=False)
+        run.compute = (_choose_compute(net, compute_cfg, stream,
+                                       first_step + run.step, label_loss, steps - run.step)
+                       if compute_levers and result.resumed_from == 0 else
+                       {"channels_last": False, "bf16": False, "reasons": {
+                           "channels_last": _OFF_REASON if not compute_levers else _OLD_STATE,
+                           "bf16": _OFF_REASON if not compute_levers else _OLD_STATE}})
+    channels_last, bf16 = bool(run.compute["channels_last"]), bool(run.compute["bf16"])
+    result.levers.update(run.compute["reasons"])
+    if channels_last:
+        net.to(memory_format=torch.channels_last)
+
     def save() -> None:
         if state_file is not None:
             buffer = io.BytesIO()
@@ -224,10 +259,11 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
                     batch = next(batches)
                     torch.manual_seed(dropout_seed(seed, stage_index, int(batch["position"][0])))
                     depth = batch["depth"] if net.depth_channels else None
-                    fcn_scores, scores = student_scores(net, batch["rgb"], depth)
-                    label = segmentation_loss(scores, batch["labels"], balance=balance,
-                                              ignore_index=profile.classes.ignore_index,
-                                              dataset_class_pixels=class_pixels)
+                    rgb_in, depth_in, _ = to_device(batch, torch.device("cpu"), channels_last)
+                    with autocast_fcn(net, bf16):
+                        fcn_scores, scores = student_scores(
+                            net, rgb_in, depth_in if net.depth_channels else None)
+                    label = label_loss(scores, batch["labels"])
                     soft = None if teacher is None else teacher.scores(batch["position"].tolist(),
                                                                        batch["rgb"], depth)
                     loss = combined_loss(label, fcn_scores, soft, weight=kd.distill_weight,
@@ -246,7 +282,8 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
                 run.losses.append(loss_value)
                 run.step = step
                 if val_frames and (step % kd.validate_every == 0 or step == steps):
-                    value = validation_loss(net, val_frames, profile.classes.ignore_index)
+                    with autocast_fcn(net, False):
+                        value = validation_loss(net, val_frames, profile.classes.ignore_index)
                     since = run.losses[-min(kd.validate_every, len(run.losses)):]
                     run.curve.append({"step": step, "train_loss": float(np.mean(since)), "val_loss": value})
                     if step >= stop_from_step:
@@ -267,6 +304,8 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
             bar.close()
     if run.best_state is not None:
         net.load_state_dict(run.best_state)
+    if channels_last:  # the exporters and the next variant get the net as it came
+        net.to(memory_format=torch.contiguous_format)
     if not run.done:
         run.done = True
         save()
@@ -276,6 +315,31 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     if teacher is not None and result.distillation is not None:
         result.distillation.update(teacher.summary())
     return result
+
+
+def _choose_compute(net: torch.nn.Module, cfg: Any, stream: Any, position: int,
+                    loss: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+                    remaining_steps: int) -> dict[str, Any]:
+    """``channels_last`` / ``bf16`` of a fresh run (``cfg``: the train section with the compress
+    section's values of both): the profile's values, ``auto`` timed by the
+    training loop's probe on copies of ``net`` with the batch at stream ``position`` (a
+    function of the position: reading it early changes no later sample)."""
+    from edgeseg.train.levers import choose_compute_levers, make_step_timer
+    from edgeseg.train.samples import PositionSampler
+
+    if "auto" not in (cfg.channels_last, cfg.bf16):  # nothing to time: no batch to read
+        return {"channels_last": bool(cfg.channels_last), "bf16": bool(cfg.bf16), "reasons": {
+            k: f"compress.{k}: {str(getattr(cfg, k)).lower()}" for k in ("channels_last", "bf16")}}
+    device = torch.device("cpu")
+    sampler = PositionSampler(start_step=position, end_step=position + 1,
+                              batch_size=cfg.batch_size, accumulate_steps=1)
+    batch = next(iter(torch.utils.data.DataLoader(stream, batch_size=cfg.batch_size,
+                                                  sampler=sampler, num_workers=0)))
+    choice = choose_compute_levers(cfg, net, make_step_timer(batch, loss, device), device,
+                                   remaining_steps=remaining_steps)
+    return {"channels_last": choice.channels_last, "bf16": choice.bf16,
+            "reasons": {k: choice.reasons[k].replace("profile: ", f"compress.{k}: ")
+                        for k in ("channels_last", "bf16")}}
 
 
 @contextlib.contextmanager
@@ -311,6 +375,8 @@ class _RunState:
     bad: int = 0
     stopped: bool = False
     done: bool = False
+    # {"channels_last", "bf16", "reasons"}: chosen once, so a resumed run takes the same path.
+    compute: dict[str, Any] | None = None
 
     def judge(self, value: float, step: int, net: torch.nn.Module, min_improvement: float,
               patience: int) -> None:
@@ -326,9 +392,11 @@ class _RunState:
     def dump(self) -> dict[str, Any]:
         return {"step": self.step, "losses": list(self.losses), "curve": list(self.curve),
                 "best_val": self.best_val, "best_step": self.best_step, "best_state": self.best_state,
-                "bad": self.bad, "stopped": self.stopped, "done": self.done}
+                "bad": self.bad, "stopped": self.stopped, "done": self.done,
+                "compute": self.compute}
 
     def load(self, saved: dict[str, Any]) -> None:
         for key in ("step", "losses", "curve", "best_val", "best_step", "best_state", "bad",
                     "stopped", "done"):
             setattr(self, key, saved[key])
+        self.compute = saved.get("compute")

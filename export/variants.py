@@ -579,7 +579,8 @@ class _Run:
         net, profile = self.nets[base]
         student = copy.deepcopy(net)
         attach_fake_quant(student, len(self.names))
-        result = self._finetune(f"{name}-qat", student, profile)
+        # compute_levers off: the fake quantisation models INT8 rounding of float32 values.
+        result = self._finetune(f"{name}-qat", student, profile, compute_levers=False)
         detach_fake_quant(student)
         with tempfile.TemporaryDirectory(prefix="edgeseg-qat-") as tmp:
             report = export_onnx(student, profile, Path(tmp) / "qat_fp32.onnx", opset=self.o.opset,

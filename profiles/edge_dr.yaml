@@ -55,3 +55,7 @@ compress:
   # pruning them removed 13 % of the MACs for 3 % of the INT8 time and cost accuracy
   # (docs/export.md, "Thin layers").
   min_filters: 32
+  # The fine-tuning's compute levers, measured on the machine that compresses (not the
+  # checkpoint's train levers, which are the training machine's); QAT keeps them off.
+  channels_last: auto
+  bf16: auto

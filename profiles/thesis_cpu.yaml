@@ -48,3 +48,8 @@ train:
   channels_last: auto
   bf16: auto
   fused_optimizer: auto
+compress:
+  # The fine-tuning's compute levers, measured on the machine that compresses (not the
+  # checkpoint's train levers, which are the training machine's); QAT keeps them off.
+  channels_last: auto
+  bf16: auto

@@ -269,3 +269,90 @@ def test_finetune_follows_the_profiles_optimiser_kernel_and_crop_only_keys(tiny_
     assert fused.levers["fused_optimizer"] == "profile: true"
     assert fused.levers["augment_crop_only"] == "profile: true"
     assert fused.as_dict()["levers"] == fused.levers
+
+
+# --- the compute levers (channels_last, bf16) --------------------------------------------------
+def _record_fcn_passes(net: torch.nn.Module) -> list[tuple[bool, bool, bool]]:
+    """(training, autocast on, input channels-last) of every pass through the first conv."""
+    seen: list[tuple[bool, bool, bool]] = []
+    conv = next(m for m in net.fcn.modules() if isinstance(m, torch.nn.Conv2d))
+
+    def hook(module, args):
+        x = args[0]
+        seen.append((module.training, torch.is_autocast_enabled("cpu"),
+                     x.dim() == 4 and x.shape[1] > 1
+                     and x.is_contiguous(memory_format=torch.channels_last)
+                     and not x.is_contiguous()))
+    conv.register_forward_pre_hook(hook)
+    return seen
+
+
+def test_finetune_trains_the_fcn_in_bf16_channels_last_and_validates_in_fp32(tiny_data):
+    # The train section's levers say otherwise: fine-tuning follows the compress section's.
+    profile = tiny_profile("compress.channels_last=true", "compress.bf16=true",
+                           "train.channels_last=false", "train.bf16=false")
+    val = load_net_frames(tiny_data, profile, split="val", max_frames=2)
+    net = build_model_from_profile(profile, seed=0)
+    seen = _record_fcn_passes(net)
+    result = finetune(net, profile, tiny_data, steps=2, val_frames=val)
+    train_passes = [s for s in seen if s[0]]
+    val_passes = [s for s in seen if not s[0]]
+    assert len(train_passes) == 2 and all(s[1] and s[2] for s in train_passes)
+    assert val_passes and not any(s[1] or s[2] for s in val_passes)  # FP32, as it came
+    assert result.levers["bf16"] == "compress.bf16: true"
+    assert result.levers["channels_last"] == "compress.channels_last: true"
+    # The net leaves as it came: float32 weights in the default layout, no autocast.
+    assert net.fcn_autocast is None
+    assert all(p.dtype == torch.float32 and p.is_contiguous() for p in net.parameters())
+    assert result.losses and all(np.isfinite(result.losses))
+
+
+def test_quantisation_aware_finetune_keeps_the_compute_levers_off(tiny_data):
+    on = tiny_profile("compress.channels_last=true", "compress.bf16=true")
+    off = tiny_profile()
+    a = build_model_from_profile(on, seed=0)
+    seen = _record_fcn_passes(a)
+    result = finetune(a, on, tiny_data, steps=2, compute_levers=False)
+    assert seen and not any(s[1] or s[2] for s in seen)
+    assert result.levers["bf16"].startswith("off: quantisation-aware")
+    # Off is the FP32 path itself: the same weights as a profile without the levers.
+    b = build_model_from_profile(off, seed=0)
+    finetune(b, off, tiny_data, steps=2)
+    for x, y in zip(_weights(a), _weights(b)):
+        assert torch.equal(x, y)
+
+
+def _fake_timer(favoured: bool):
+    """A StepTimer under which channels-last is twice as fast (favoured) or twice as slow."""
+    def make(batch, loss, device):
+        def timed(net, channels_last, bf16):
+            return 0.5 if channels_last == favoured else 1.0
+        return timed
+    return make
+
+
+def test_auto_compute_levers_follow_the_probe_and_a_resumed_run_keeps_its_choice(
+        tiny_data, tmp_path, monkeypatch):
+    import edgeseg.train.levers as levers
+
+    profile = tiny_profile("compress.channels_last=auto", "compress.bf16=false")
+    monkeypatch.setattr(levers, "make_step_timer", _fake_timer(True))
+    reference = build_model_from_profile(profile, seed=0)
+    expected = finetune(reference, profile, tiny_data, steps=4)
+    assert expected.levers["channels_last"].startswith("auto: on, measured")
+
+    net = build_model_from_profile(profile, seed=0)
+    state = tmp_path / "ft.pt"
+    with pytest.raises(KeyboardInterrupt):
+        finetune(net, profile, tiny_data, steps=4, state_path=state, after_step=_interrupt_at(2))
+    # The probe would now say off; the resumed run keeps the saved choice and its path.
+    monkeypatch.setattr(levers, "make_step_timer", _fake_timer(False))
+    resumed_net = build_model_from_profile(profile, seed=0)
+    seen = _record_fcn_passes(resumed_net)
+    resumed = finetune(resumed_net, profile, tiny_data, steps=4, state_path=state)
+    assert resumed.resumed_from == 2 and resumed.levers["channels_last"] == expected.levers["channels_last"]
+    assert len(seen) == 2 and all(s[2] for s in seen)
+    for a, b in zip(_weights(reference), _weights(resumed_net)):
+        assert torch.equal(a, b)
+    fresh = finetune(build_model_from_profile(profile, seed=0), profile, tiny_data, steps=1)
+    assert fresh.levers["channels_last"].startswith("auto: off")

@@ -16,8 +16,10 @@ step budget is the ``--finetune-steps`` argument) and the best weights are kept.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from edgeseg.config.checks import check_range
+from edgeseg.errors import ConfigError
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,12 @@ class CompressConfig:
     qat_above_points: INT8 is fine-tuned quantisation-aware (within the same step budget)
         when static calibration loses more than this many mIU points against its FP32 parent
         (a negative value: always).
+    channels_last / bf16: the fine-tuning's compute levers (as ``train.channels_last`` /
+        ``train.bf16``: true, false or ``auto``, timed on copies of the variant's net; bf16
+        ``auto`` only on CPUs with AVX512_BF16 or AMX; the edge and thesis_cpu profiles set
+        ``auto``, the default is off as for the training levers). Keys of their own, not the training
+        run's: a checkpoint's ``train`` levers say what was fastest on the machine it was
+        trained on, and quantisation-aware fine-tuning keeps both off whatever they say.
     """
 
     # From the sweep of docs/export.md ("The distillation sweep"): T 1/2/4 x α 0.3/0.5/0.8,
@@ -61,8 +69,13 @@ class CompressConfig:
     min_filters: int = 0
     prune_ramp_fraction: float = 0.5
     qat_above_points: float = 0.5
+    channels_last: bool | Literal["auto"] = False
+    bf16: bool | Literal["auto"] = False
 
     def __post_init__(self) -> None:
+        for name in ("channels_last", "bf16"):
+            if getattr(self, name) not in (True, False, "auto"):
+                raise ConfigError(f"{name}: expected true, false or auto, got {getattr(self, name)!r}")
         check_range("distill_temperature", self.distill_temperature, 1e-3, 100.0)
         check_range("distill_weight", self.distill_weight, 0.0, 1.0)
         check_range("validate_every", self.validate_every, 1, 1_000_000)

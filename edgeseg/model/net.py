@@ -72,13 +72,17 @@ class SegmentationNet(nn.Module):
             return self.fcn(rgb)
         return self.fcn(rgb, depth)
 
-    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+    def fcn_scores(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        """``forward_fcn`` under the training lever ``fcn_autocast`` (None: as it is; a dtype:
+        the FCN autocast to it), scores (N, C, H, W) always float32 for the CRF and the loss."""
         if self.fcn_autocast is None:
+            return self.forward_fcn(rgb, depth)
+        with torch.autocast(rgb.device.type, dtype=self.fcn_autocast):
             scores = self.forward_fcn(rgb, depth)
-        else:
-            with torch.autocast(rgb.device.type, dtype=self.fcn_autocast):
-                scores = self.forward_fcn(rgb, depth)
-            scores = scores.float()
+        return scores.float()
+
+    def forward(self, rgb: torch.Tensor, depth: torch.Tensor | None = None) -> torch.Tensor:
+        scores = self.fcn_scores(rgb, depth)
         if self.crf is None:
             return scores
         height = depth[:, :1] if self.crf_config.use_height and depth is not None else None
