@@ -19,7 +19,7 @@ from edgeseg.config import load_profile
 from edgeseg.config.train import TrainConfig
 from edgeseg.data.reader import DatasetReader
 from edgeseg.data.torch_dataset import SegmentationDataset
-from edgeseg.errors import ConfigError
+from edgeseg.errors import ConfigError, NoValidDepthError
 from edgeseg.model import build_model_from_profile
 from edgeseg.reports.report import cpu_flags
 from edgeseg.train.checkpoint import load_checkpoint, load_trained_net
@@ -35,7 +35,7 @@ from edgeseg.train.levers import (
 )
 from edgeseg.train.loop import RunSpec, TrainingInterrupted, read_run_spec, train_run
 from edgeseg.train.optim import build_optimizer, learning_rate_factor
-from edgeseg.train.samples import SampleStream
+from edgeseg.train.samples import SampleStream, sample_seed
 from edgeseg.train.stages import stage_profile
 from tests.train_data import make_dataset, tiny_rgbh_profile
 
@@ -381,6 +381,45 @@ def test_augment_crop_only_warps_straight_to_each_scheduled_crop(data_dir: Path)
             assert tuple(sample["labels"].shape) == (size[1], size[0])
     # The crop-first sample is not the whole-frame path's (another window of another draw).
     assert not torch.equal(crop_first[5]["rgb"], whole[5]["rgb"])
+
+
+def test_an_augmented_view_without_valid_depth_falls_back_to_the_frame_as_read(data_dir: Path) -> None:
+    # A zoom into a region beyond the sensor's range leaves no valid depth to encode (seen at
+    # step 9,806 of a randomised run, which it stopped): the sample is then the frame as read.
+    profile = tiny_rgbh_profile()
+    frames = SegmentationDataset(DatasetReader(data_dir, split="train"), profile, augment=True,
+                                 seed=0)
+    augmenter = frames.augmenter
+    asked: list[tuple[int, int] | None] = []
+
+    def beyond_range(frame, rng, out_size=None):
+        asked.append(out_size)
+        out = augmenter(frame, rng, out_size=out_size)
+        return replace(out, points=np.full_like(out.points, np.nan))
+
+    frames.augmenter = beyond_range
+    schedule = dict(crop_size=(64, 48), iterations=4, positions_per_step=2)
+    for crop_only, tries in ((True, [(64, 48), None]), (False, [None])):
+        stream = SampleStream(frames, seed=0, stage_index=1, augment_crop_only=crop_only, **schedule)
+        for position in (0, 3):
+            asked.clear()
+            sample = stream[position]
+            assert asked == tries  # every augmented view tried, then none
+            _, index = stream.frame_of(position)
+            as_read = frames.sample(index, augment=False)
+            rng = np.random.default_rng(sample_seed(0, 1, position, 1))  # the stream's window
+            h, w = as_read["labels"].shape
+            y0, x0 = int(rng.integers(0, h - 48 + 1)), int(rng.integers(0, w - 64 + 1))
+            for key in ("rgb", "depth"):
+                assert torch.equal(sample[key], as_read[key][:, y0:y0 + 48, x0:x0 + 64])
+            assert torch.equal(sample["labels"], as_read["labels"][y0:y0 + 48, x0:x0 + 64])
+    # A frame without valid depth as read is still an error.
+    frames.augmenter = augmenter
+    frame = frames.load_frame(0)
+    frames.share_cache({i: replace(frame, points=np.full_like(frame.points, np.nan))
+                        for i in range(len(frames))})
+    with pytest.raises(NoValidDepthError):
+        SampleStream(frames, seed=0, stage_index=1, augment_crop_only=True, **schedule)[0]
 
 
 # --- schedule and weight average ----------------------------------------------------------------

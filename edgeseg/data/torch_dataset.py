@@ -103,11 +103,12 @@ class SegmentationDataset(torch.utils.data.Dataset):
             self._cache[index] = frame
         return frame
 
-    def frame(self, index: int, out_size: tuple[int, int] | None = None) -> Frame:
+    def frame(self, index: int, out_size: tuple[int, int] | None = None, *,
+              augment: bool = True) -> Frame:
         """The (augmented) frame behind sample ``index``; ``out_size`` (w, h): the augmenter's
-        output window (ignored without augmentation)."""
+        output window (ignored without augmentation); augment False: the frame as read."""
         frame = self.load_frame(index)
-        if self.augmenter is not None:
+        if self.augmenter is not None and augment:
             frame = self.augmenter(frame, self._rng(index, 1), out_size=out_size)
         return frame
 
@@ -117,10 +118,10 @@ class SegmentationDataset(torch.utils.data.Dataset):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor | int]:
         return self.sample(index)
 
-    def sample(self, index: int, out_size: tuple[int, int] | None = None
-               ) -> dict[str, torch.Tensor | int]:
-        """Sample ``index`` (see the class); ``out_size``: as in ``frame``."""
-        frame = self.frame(index, out_size)
+    def sample(self, index: int, out_size: tuple[int, int] | None = None, *,
+               augment: bool = True) -> dict[str, torch.Tensor | int]:
+        """Sample ``index`` (see the class); ``out_size`` and ``augment``: as in ``frame``."""
+        frame = self.frame(index, out_size, augment=augment)
         assert frame.rgb is not None and frame.labels is not None and frame.ground_plane
         if self.needs_depth:
             net_input = self.preprocessor.network_input(frame)

@@ -129,6 +129,21 @@ class SampleStream(torch.utils.data.Dataset):
             self._orders[(source, epoch)] = rng.permutation(n)  # one epoch a source cached
         return epoch, int(self._orders[(source, epoch)][position % n])
 
+    @staticmethod
+    def _fallback(frames: SegmentationDataset, index: int, crop_first: bool
+                  ) -> dict[str, torch.Tensor | int]:
+        """A sample whose view holds no valid depth has nothing to encode. A crop-first window
+        (all beyond the frame, or a hole) takes the whole-frame path, as without the key; a
+        whole augmented frame that has none (a zoom into a region beyond the sensor's range:
+        first seen at step 9,806 of a 20,000-step randomised run) takes the frame as read.
+        Only a frame without valid depth as read is an error."""
+        if crop_first:
+            try:
+                return dict(frames.sample(index))
+            except NoValidDepthError:
+                pass
+        return dict(frames.sample(index, augment=False))
+
     def __getitem__(self, position: int) -> dict[str, torch.Tensor | int]:
         source = self.source_of(position)
         epoch, index = self.frame_of(position, source)
@@ -140,11 +155,7 @@ class SampleStream(torch.utils.data.Dataset):
             # Cropping first, the crop below is the whole sample (its corner draws stay, unused).
             sample = dict(frames.sample(index, crop if crop_first else None))
         except NoValidDepthError:
-            if not crop_first:
-                raise
-            # A window with no valid depth (all beyond the frame, or a hole) has nothing to
-            # encode: that sample takes the whole-frame path, as without the key.
-            sample = dict(frames.sample(index))
+            sample = self._fallback(frames, index, crop_first)
         sample["position"] = position
         sample["source"] = source
         if crop is None:
