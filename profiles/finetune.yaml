@@ -36,3 +36,6 @@ compress:
   # As edge.yaml: structured pruning leaves the thin 16- and 32-filter blocks whole
   # (docs/export.md, "Thin layers").
   min_filters: 32
+  # As edge.yaml: the fine-tuning's compute levers measured on the machine that compresses.
+  channels_last: auto
+  bf16: auto

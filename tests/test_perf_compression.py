@@ -55,10 +55,10 @@ def bench(tmp_path_factory) -> tuple[Path, dict]:
         # 10-30 % slower than a quiet re-timing and OpenVINO's time/MAC 0.77 against 0.80
         # (docs/export.md, "with the new exporter"); the rounds cost about 2 s.
         repeats=_env_int("EDGESEG_BENCH_REPEATS", 21), openvino=True, progress=True,
-        # The bundled checkpoint's profile predates the patience of 8 (it carries 3, which
-        # stopped the last structured round after 200 of 668 steps on a noisy 20-frame
-        # validation loss: docs/export.md, "Stopping") and edge_fast's min_filters of 32
-        # (docs/export.md, "Thin layers").
+        # The bench's recipe whatever checkpoint is bundled: the 2026-12-20 one predated the
+        # patience of 8 (it carried 3, which stopped the last structured round after 200 of
+        # 668 steps on a noisy 20-frame validation loss: docs/export.md, "Stopping") and
+        # edge_fast's min_filters of 32 ("Thin layers"); the 2026-12-25 one carries both.
         compress_overrides=("compress.patience=8", "compress.min_filters=32"),
         extra_export_options={"crf": "stage"},
         command=f"make bench (tests/test_perf_compression.py, EDGESEG_BENCH_STEPS={steps})")

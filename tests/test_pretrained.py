@@ -16,17 +16,17 @@ from edgeseg.pretrained import default_model_path, model_card_path
 DATA = Path(__file__).parent / "data" / "warehouse"
 
 # The default model's scores on the fixed subset: all six bundled frames (tests/data/warehouse,
-# seed 777, in no training set), measured with `edgeseg eval` (2026-12-20, the issue-19 model
-# trained on randomised scenes: lower here than the 2026-12-16 model, trained on this scene
-# alone, which scored PA 0.9303 / mIU 0.6916 / trimap 0.6583; higher off it). Re-pin these
-# when the default model is replaced; the tests allow ± PIN_TOLERANCE.
+# seed 777, in no training set), measured with `edgeseg eval` (2026-12-25, the issue-19 model
+# of cycle 5 on randomised scenes; the 2026-12-20 model scored PA 0.8887 / mIU 0.6266 / trimap
+# 0.5978, the 2026-12-16 model, trained on this scene alone, 0.9303 / 0.6916 / 0.6583). Re-pin
+# these when the default model is replaced; the tests allow ± PIN_TOLERANCE.
 #   "model": the shipped model (ONNX = checkpoint, FCN + CRF); "fcn_only": its FCN without CRF.
 PRETRAINED_PINNED_SCORES = {
-    "model": {"PA": 0.8887, "mIU": 0.6266, "trimap_mIU": 0.5978},
-    "fcn_only": {"PA": 0.8611, "mIU": 0.5935, "trimap_mIU": 0.5573},
+    "model": {"PA": 0.9262, "mIU": 0.7482, "trimap_mIU": 0.7150},
+    "fcn_only": {"PA": 0.8915, "mIU": 0.6822, "trimap_mIU": 0.6372},
 }
 PIN_TOLERANCE = 0.01
-# The CRF must beat the FCN alone by at least this much (measured: +0.033 mIU, +0.028 PA).
+# The CRF must beat the FCN alone by at least this much (measured: +0.066 mIU, +0.035 PA).
 MIN_CRF_GAIN = 0.02
 
 

@@ -57,7 +57,7 @@ class CompressConfig:
 
     # From the sweep of docs/export.md ("The distillation sweep"): T 1/2/4 x α 0.3/0.5/0.8,
     # structured pruning of the default model, 600 steps; the best on val (a checkpoint keeps
-    # the values it was trained with, so the bundled model's exports still use 2.0 / 0.5).
+    # the values it was trained with: the bundled model of 2026-12-25 carries these).
     distill_temperature: float = 4.0
     distill_weight: float = 0.3
     validate_every: int = 25
