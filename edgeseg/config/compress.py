@@ -56,9 +56,10 @@ class CompressConfig:
     """
 
     # From the sweep of docs/export.md ("The distillation sweep"): T 1/2/4 x α 0.3/0.5/0.8,
-    # structured pruning of the default model, 600 steps; the best on val (a checkpoint keeps
-    # the values it was trained with: the bundled model of 2026-12-25 carries these).
-    distill_temperature: float = 4.0
+    # then T 4/8 x α 0.15/0.3, structured pruning of the default model, 600 steps; the best
+    # on val (α 0.3 interior, T rising by ever smaller steps to 8). A checkpoint keeps the
+    # values it was trained with: the bundled model of 2026-12-25 carries T 4 / α 0.3.
+    distill_temperature: float = 8.0
     distill_weight: float = 0.3
     validate_every: int = 25
     val_frames: int = 20
