@@ -221,9 +221,7 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
         run.compute = (_choose_compute(net, compute_cfg, stream,
                                        first_step + run.step, label_loss, steps - run.step)
                        if compute_levers and result.resumed_from == 0 else
-                       {"channels_last": False, "bf16": False, "reasons": {
-                           "channels_last": _OFF_REASON if not compute_levers else _OLD_STATE,
-                           "bf16": _OFF_REASON if not compute_levers else _OLD_STATE}})
+                       _levers_off(_OFF_REASON if not compute_levers else _OLD_STATE))
     channels_last, bf16 = bool(run.compute["channels_last"]), bool(run.compute["bf16"])
     result.levers.update(run.compute["reasons"])
     if channels_last:
@@ -315,6 +313,12 @@ def finetune(net: torch.nn.Module, profile: Profile, data_dir: str | Path, *, st
     if teacher is not None and result.distillation is not None:
         result.distillation.update(teacher.summary())
     return result
+
+
+def _levers_off(reason: str) -> dict[str, Any]:
+    """Both compute levers off, for ``reason``."""
+    return {"channels_last": False, "bf16": False,
+            "reasons": {"channels_last": reason, "bf16": reason}}
 
 
 def _choose_compute(net: torch.nn.Module, cfg: Any, stream: Any, position: int,

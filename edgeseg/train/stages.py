@@ -100,7 +100,7 @@ def initialize_from(net: SegmentationNet, state: Mapping[str, torch.Tensor], *, 
             return "FCN weights, CRF at its initial values"
         except InputError as err:
             attempts.append(f"as the FCN without CRF: {err}")
-    crf_keys = sorted(k for k in state if k.startswith("crf."))
+    crf_keys = [k for k in state if k.startswith("crf.")]
     if net.crf is None and crf_keys:
         # A trained net with CRF (e.g. the bundled model) starting a longer rgbh stage: its FCN
         # is what this stage trains; the crf stage after it learns its CRF again from the
