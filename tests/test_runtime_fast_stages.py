@@ -223,6 +223,27 @@ def test_guided_upsampling_matches_the_oracle_on_many_boundary_cells() -> None:
     assert np.mean(got == expected) > 0.9999  # float32 against float64: ties may differ
 
 
+
+def test_guided_upsampling_matches_the_oracle_where_cells_hold_two_labels() -> None:
+    """A camera-like case: blobs of two labels with a third in one corner (most boundary
+    cells see two labels, a few three), colours following the labels with noise; factor 3."""
+    rng = np.random.default_rng(5)
+    labels = (cv2.GaussianBlur(rng.normal(size=(60, 90)), (0, 0), 3) > 0).astype(np.uint8) * 2
+    labels[:12, :20] = np.where(labels[:12, :20] == 2, 2, 5)
+    kernel = np.ones((3, 3), np.uint8)
+    boundary = cv2.dilate(labels, kernel) != cv2.erode(labels, kernel)
+    seen = sum((cv2.dilate((labels == c).astype(np.uint8), kernel) > 0).astype(int) for c in (0, 2, 5))
+    assert boundary.sum() > 500 and np.mean(seen[boundary] == 2) > 0.9 and np.any(seen[boundary] == 3)
+    palette = np.array([[60, 90, 40], [0, 0, 0], [150, 120, 200], [0, 0, 0], [0, 0, 0], [220, 60, 50]])
+    truth = cv2.resize(labels, (270, 180), interpolation=cv2.INTER_LINEAR)
+    rgb = np.clip(palette[truth] + rng.normal(0, 20, (180, 270, 3)), 0, 255).astype(np.uint8)
+    rgb_small = cv2.resize(rgb, (90, 60), interpolation=cv2.INTER_AREA)
+    got = upsample_labels(labels, (180, 270), rgb=rgb, rgb_small=rgb_small, sigma_color=13.0)
+    expected = _vote_oracle_vectorised(labels, rgb, rgb_small, 13.0)
+    nearest = cv2.resize(labels, (270, 180), interpolation=cv2.INTER_NEAREST_EXACT)
+    assert np.mean(expected != nearest) > 0.01
+    assert np.mean(got == expected) > 0.9999  # float32 against float64: ties may differ
+
 def _objects_oracle(labels: np.ndarray, points: np.ndarray, plane, min_pixels: int) -> list[dict]:
     """scipy.ndimage's 8-connected components and numpy statistics over each whole region."""
     from scipy import ndimage

@@ -12,10 +12,11 @@ How it is fast: with an integer factor per axis (320x180 → 960x540: 3) the pix
 boundary cell form an fy x fx block that shares the cell's 3x3 neighbourhood, so the vote is
 organised by cell ("group"): neighbour labels, colours and indices are looked up once per
 cell, not per pixel, and every array is laid out (neighbour, sub-pixel row, sub-pixel column,
-cell) so that each operation runs over long contiguous lines of cells. Within a cell the
-neighbours are sorted by label, which makes each label's weights one run: a cumulative sum
-over the neighbours and one difference per run give every label's vote, and a running compare
-the winner. Any other factor takes the same path with one pixel per group.
+cell) so that each operation runs over long contiguous lines of cells. A cell's labels are
+visited in ascending order: a running total adds each label's weights and the label's vote
+is the total's increase (the prefix sums of a sort by label, without the sort), a running
+compare keeps the winner. Most boundary cells hold two labels, so after two labels only the
+few cells with a third go on. Any other factor takes the same path with one pixel per group.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from edgeseg.runtime.workspace import Workspace
 SIGMA_CELLS = 1.0  # spatial σ in cells (measured: 1.0 beat 0.6 and 0.4 on mIU)
 _NEAREST_BONUS = np.float32(1e-30)  # all colours far off: the nearest label wins
 _LOG_WEIGHT_FLOOR = np.float32(-80.0)  # exp() stays a normal float32
+_NO_LABEL = 256  # above every uint8 label
 _WORKSPACE = Workspace()
 
 
@@ -92,35 +94,32 @@ def _vote(labels: np.ndarray, rgb_small: np.ndarray, rgb: np.ndarray, at: np.nda
     h, w = labels.shape
     big_h, big_w = rgb.shape[:2]
     fy, fx, g = at.shape
-    ws = _WORKSPACE
     # continuous cell coordinates (pixel-centre convention) and the vote centre
     cy = ((ys + 0.5) * (h / big_h) - 0.5).astype(np.float32).T  # (fy, G)
     cx = ((xs + 0.5) * (w / big_w) - 0.5).astype(np.float32).T  # (fx, G)
     iy, ix = np.rint(cy[0]).astype(np.intp), np.rint(cx[0]).astype(np.intp)
-    # (3, G) neighbour rows / columns, clamped at the border
+    # (3, G) neighbour rows / columns, clamped at the border; neighbour n = 3·row + column
     rows_q = np.stack([np.maximum(iy - 1, 0), iy, np.minimum(iy + 1, h - 1)])
     cols_q = np.stack([np.maximum(ix - 1, 0), ix, np.minimum(ix + 1, w - 1)])
-    # The 9 neighbours sorted by label within each group (one integer sort of label·16 +
-    # neighbour): each label's weights become one run. Arrays have the groups last (numpy is
-    # slow on short inner axes); (G, 9) only for the sort.
     neighbours = (rows_q[:, None, :] * w + cols_q[None]).reshape(9, g)
-    key = labels.ravel()[neighbours].astype(np.int16) * 16
-    key += np.arange(9, dtype=np.int16)[:, None]
-    key = np.sort(key.T, axis=1).T  # (9, G), ascending per group
-    slot = (key & 15).astype(np.intp)  # row-major index in the 3x3 neighbourhood
-    neighbour_labels = key >> 4
-    neighbours = neighbours[slot, np.arange(g)]
+    neighbour_labels = labels.ravel()[neighbours]  # (9, G)
+    weights = _weights(rgb, rgb_small, at, neighbours, rows_q, cols_q, cy, cx, sigma_color)
+    winners = _vote_runs(weights.reshape(9, fy * fx, g), neighbour_labels, nearest_labels)
+    return winners.reshape(fy, fx, g)
+
+
+def _weights(rgb: np.ndarray, rgb_small: np.ndarray, at: np.ndarray, neighbours: np.ndarray,
+             rows_q: np.ndarray, cols_q: np.ndarray, cy: np.ndarray, cx: np.ndarray,
+             sigma_color: float) -> np.ndarray:
+    """(9, fy, fx, G) float32 joint-bilateral weights exp(max(−d_s²/2σ_s² − d_c²/2σ_c², −80))
+    of the 9 neighbours (n = 3·row + column) for every pixel of every group."""
+    fy, fx, g = at.shape
+    ws = _WORKSPACE
     inv_space = -0.5 / SIGMA_CELLS**2
     space_y = (inv_space * (rows_q[:, None, :] - cy[None]) ** 2).astype(np.float32)  # (3, fy, G)
-    space_x = (inv_space * (cols_q[:, None, :] - cx[None]) ** 2).astype(np.float32)
+    space_x = (inv_space * (cols_q[:, None, :] - cx[None]) ** 2).astype(np.float32)  # (3, fx, G)
     log_w = ws.array("log_weight", (9, fy, fx, g))
-    plane_y = np.arange(fy)[:, None] * g + np.arange(g)  # (fy, G) positions in a (fy, G) plane
-    plane_x = np.arange(fx)[:, None] * g + np.arange(g)
-    # the spatial term of each (sorted) neighbour: its row and column terms gathered for all
-    # nine at once, then one broadcast sum (a loop over the neighbours was 1.07x slower)
-    along_y = space_y.reshape(-1).take((slot // 3)[:, None] * (fy * g) + plane_y)  # (9, fy, G)
-    along_x = space_x.reshape(-1).take((slot % 3)[:, None] * (fx * g) + plane_x)  # (9, fx, G)
-    np.add(along_y[:, :, None], along_x[:, None], out=log_w)
+    np.add(space_y[:, None, :, None], space_x[None, :, None], out=log_w.reshape(3, 3, fy, fx, g))
     distance = ws.array("distance", (9, fy, fx, g))
     diff = ws.array("difference", (9, fy, fx, g))
     colour = ws.array("colour", (fy, fx, g))
@@ -141,42 +140,79 @@ def _vote(labels: np.ndarray, rgb_small: np.ndarray, rgb: np.ndarray, at: np.nda
     flat = log_w.reshape(9, -1)
     np.maximum(flat, _LOG_WEIGHT_FLOOR, out=flat)
     cv2.exp(flat, flat)
-    for n in range(1, 9):  # prefix sums over the neighbours (np.cumsum on axis 0 is 20x slower)
-        flat[n] += flat[n - 1]
-    # the runs: their last neighbour, per group, padded with the last neighbour (empty runs)
-    run_end = np.ones((9, g), bool)
-    run_end[:-1] = neighbour_labels[1:] != neighbour_labels[:-1]
-    rank = np.zeros((9, g), np.intp)
-    for n in range(1, 9):
-        np.add(rank[n - 1], run_end[n - 1], out=rank[n])
-    runs = int(rank[-1].max()) + 1
-    ends = np.full((runs, g), 8, np.intp)
-    row, group = np.nonzero(run_end)
-    ends[rank[row, group], group] = row
-    # vote of run k = prefix at its end − prefix at the previous run's end
-    stride = fy * fx * g
-    index = ws.array("vote_index", (fy * fx, g), np.intp)
-    columns = ws.array("columns", (fy * fx, g), np.intp)
-    columns.reshape(-1)[:] = np.arange(stride)
-    groups = np.arange(g)
-    previous = ws.array("previous", (fy * fx, g))
-    upto = ws.array("upto", (fy * fx, g))
-    best = ws.array("best", (fy * fx, g))
-    vote = ws.array("vote", (fy * fx, g))
-    winners = ws.array("winners", (fy * fx, g), np.uint8)
-    for k in range(runs):
-        np.add(ends[k] * stride, columns, out=index)
-        np.take(flat.reshape(-1), index, out=upto)
-        run_label = neighbour_labels[ends[k], groups]
-        bonus = _NEAREST_BONUS * (run_label == nearest_labels)  # (G,)
-        if k == 0:
-            np.add(upto, bonus, out=best)
-            winners[:] = run_label.astype(np.uint8)
-        else:
-            np.subtract(upto, previous, out=vote)
-            vote += bonus
-            better = vote > best  # strict: ties go to the lower label, as argmax's do
+    return log_w
+
+
+def _vote_runs(weights: np.ndarray, neighbour_labels: np.ndarray,
+               nearest_labels: np.ndarray) -> np.ndarray:
+    """The winners of the vote: weights (9, P, G) float32 of the 9 neighbours for the P pixels
+    of each of G groups, neighbour_labels (9, G) uint8, nearest_labels (G,) → uint8 (P, G), a
+    workspace view.
+
+    The labels of a group are taken in ascending order ("runs"). A running total adds each
+    run's weights in neighbour order and the run's vote is the total's increase: the prefix
+    sums over the neighbours sorted by (label, neighbour), bit for bit, without the sort (the
+    other neighbours add an exact 0). Most boundary cells hold two labels, so after two runs
+    only the few groups with a third label go on, as copies of their columns."""
+    ws = _WORKSPACE
+    _, pixels, g = weights.shape
+    labels = neighbour_labels.astype(np.int16)
+    run_label = labels.min(axis=0)  # (G,) the first run
+    term = ws.array("term", weights.shape)
+    upto = _run_total(weights, labels == run_label, None, term, ws.array("upto", (pixels, g)))
+    best = ws.array("best", (pixels, g))
+    np.add(upto, _NEAREST_BONUS * (run_label == nearest_labels), out=best)
+    winners = ws.array("winners", (pixels, g), np.uint8)
+    np.copyto(winners, run_label.astype(np.uint8))
+    full = True  # the arrays below still hold every group (else the columns ``live``)
+    live = np.arange(g)
+    out_winners = winners
+    vote = ws.array("vote", (pixels, g))
+    spare = ws.array("previous", (pixels, g))
+    above = _next_label(labels, run_label)
+    while True:
+        keep = np.flatnonzero(above < _NO_LABEL)
+        if keep.size == 0:
+            break
+        if keep.size < above.size:  # groups without a further label are decided
+            if not full:
+                out_winners[:, live] = winners
+            full = False
+            live = live[keep]
+            weights, labels, nearest_labels = weights[:, :, keep], labels[:, keep], nearest_labels[keep]
+            upto, best, winners, above = upto[:, keep], best[:, keep], winners[:, keep], above[keep]
+            term, vote, spare = np.empty_like(weights), np.empty_like(upto), np.empty_like(upto)
+        run_label = above
+        previous = upto
+        upto = _run_total(weights, labels == run_label, previous, term, spare)
+        spare = previous
+        np.subtract(upto, previous, out=vote)
+        vote += _NEAREST_BONUS * (run_label == nearest_labels)
+        better = vote > best  # strict: ties go to the lower label, as argmax's do
+        above = _next_label(labels, run_label)
+        if (above < _NO_LABEL).any():  # the best vote is read again only by a further run
             np.copyto(best, vote, where=better)
-            np.copyto(winners, run_label.astype(np.uint8), where=better)
-        previous, upto = upto, previous
-    return winners.reshape(fy, fx, g)
+        np.copyto(winners, run_label.astype(np.uint8), where=better)
+    if not full:
+        out_winners[:, live] = winners
+    return out_winners
+
+
+def _next_label(labels: np.ndarray, run_label: np.ndarray) -> np.ndarray:
+    """(G,) int16: the smallest of a group's labels (9, G) above run_label, else _NO_LABEL."""
+    return np.where(labels > run_label, labels, _NO_LABEL).min(axis=0)
+
+
+def _run_total(weights: np.ndarray, in_run: np.ndarray, start: np.ndarray | None,
+               term: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out (P, G) = start + the weights (9, P, G) of the neighbours with in_run (9, G), added
+    one neighbour after the other (start None: from the first); term: (9, P, G) scratch."""
+    # a float32 mask: numpy's float32 x bool multiply casts through a buffer (measured slower)
+    np.multiply(weights, in_run.astype(np.float32)[:, None], out=term)
+    if start is None:
+        np.copyto(out, term[0])
+    else:
+        np.add(start, term[0], out=out)
+    for n in range(1, 9):
+        out += term[n]
+    return out
