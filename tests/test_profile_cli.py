@@ -7,11 +7,14 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from edgeseg.benchmarks.runtime_accuracy import pareto_flags
+from edgeseg.benchmarks.runtime_profile import synthetic_frames
 from edgeseg.cli.main import main
 from edgeseg.pretrained import default_model_path
+from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime.model_file import METADATA_KEY
 
 onnx = pytest.importorskip("onnx")
@@ -51,6 +54,18 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
     text = (out / "profile.md").read_text()
     assert "input 640x360, net at 320x180" in text and "p50" in text
     assert (out / "stages.png").stat().st_size > 1000
+    # objects() and overlay() per result, outside the total; the objects counted again on the
+    # same frames (5 distinct synthetic frames, warm-up 0, timed 1..4) by a segmenter of our own
+    demand = report["on_demand_ms"]
+    assert set(demand) == {"objects", "overlay"}
+    assert all(0 < demand[c]["p50"] <= demand[c]["p90"] <= demand[c]["p99"] for c in demand)
+    seg = Segmenter.from_onnx(default_model_path("runtime"),
+                              RuntimeConfig(engine="onnxruntime", threads=1, crf_iterations=3))
+    pool = synthetic_frames(5, 640, 360)
+    results = [seg(frame) for frame in pool]  # in the profile's order: its plane cache too
+    counts = [len(result.objects()) for result in results[1:]]
+    assert max(counts) > 0 and report["objects_per_frame"] == pytest.approx(np.mean(counts))
+    assert "On demand, per result" in text and "`objects()`" in text
 
 
 def test_profile_runs_the_crf_iterations_the_runtime_runs_by_default(tmp_path, capsys):

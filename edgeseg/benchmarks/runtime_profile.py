@@ -6,7 +6,9 @@ drawn aisle image, not zeros; or the frames of a dataset folder), all without a 
 plane so the plane cache works as on a robot. After ``warmup`` untimed frames, every frame's
 stage times are recorded: p50/p90/p99 per stage and in total, frames/s, RSS at the start and
 end and its peak, CPU model and flags, threads, library versions, and the speed-up against
-the thesis (§ 4.5: 1170 ms per 960x540 frame, of which the CRF was 690 ms). Baselines in
+the thesis (§ 4.5: 1170 ms per 960x540 frame, of which the CRF was 690 ms). What a robot
+asks of a result now and then, ``objects()`` and ``overlay()``, is timed after each frame
+(p50/p90/p99, outside the pipeline's total) with the number of objects found. Baselines in
 the same run: the FCN on ONNX Runtime FP32 at the input size (no scale stage), each engine
 and precision at the model's size, pydensecrf as the CRF and the network in torch eager
 (with a checkpoint), so every claim is a ratio measured side by side.
@@ -203,6 +205,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
             else synthetic_frames(distinct, width, height))
     rss_start = rss_mb()
     timings: list[dict[str, float]] = []
+    on_demand: list[dict[str, float]] = []
     rss_trace = []
     cpu_start = wall_start = 0.0
     for i in range(warmup + frames):
@@ -211,6 +214,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         result = seg(pool[i % len(pool)])
         if i >= warmup:
             timings.append(result.timings_ms)
+            on_demand.append(_on_demand_ms(result))
             if (i - warmup) % max(1, frames // 10) == 0:
                 rss_trace.append([i - warmup, round(rss_mb(), 1)])
         if progress is not None:
@@ -218,6 +222,8 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     cpu_ms = (time.process_time() - cpu_start) * 1e3 / frames
     wall_ms = (time.perf_counter() - wall_start) * 1e3 / frames
     stats = summarize_timings(timings)
+    on_demand_stats = summarize_timings([{k: v for k, v in t.items() if k != "objects_found"}
+                                         for t in on_demand])
     total = stats["total"]["p50"]
     crf_ms = stats["crf"]["p50"]
     rest = total - crf_ms
@@ -234,6 +240,9 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         "model_size": [result.model_size[1], result.model_size[0]],
         "frames": frames, "warmup": warmup, "source": str(data) if data else "synthetic",
         "stages_ms": stats, "frames_per_s": 1000.0 / stats["total"]["mean"],
+        # what a robot asks of a result now and then, timed after each frame, outside "total"
+        "on_demand_ms": on_demand_stats,
+        "objects_per_frame": float(np.mean([t["objects_found"] for t in on_demand])),
         # Process CPU time (all threads) per frame against wall time: on cores shared with
         # other work, wall time inflates and CPU time much less (cpu/threads bounds the wall
         # time the same work needs on idle cores from below).
@@ -254,6 +263,17 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
                                         crf_iterations=seg.crf_iterations or 10,
                                         checkpoint=Path(checkpoint) if checkpoint else None)
     return report
+
+
+def _on_demand_ms(result: Any) -> dict[str, float]:
+    """Wall ms of a result's ``objects()`` and ``overlay()`` (each computed once: the result
+    caches objects), and how many objects it found."""
+    t0 = time.perf_counter()
+    found = result.objects()
+    t1 = time.perf_counter()
+    result.overlay()
+    t2 = time.perf_counter()
+    return {"objects": (t1 - t0) * 1e3, "overlay": (t2 - t1) * 1e3, "objects_found": len(found)}
 
 
 def profile_markdown(report: dict[str, Any]) -> str:
@@ -281,6 +301,14 @@ def profile_markdown(report: dict[str, Any]) -> str:
             f"CPU: {env['cpu']} ({env['cpu_count']} cores; flags {', '.join(env['cpu_flags'])}); "
             f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}, numpy "
             f"{env['numpy']}, opencv {env['opencv']}.\n")
+    demand = report.get("on_demand_ms")
+    if demand:
+        text += ("\n## On demand, per result (outside the total)\n\n" + markdown_table(
+            ["call", "p50 ms", "p90 ms", "p99 ms"],
+            [[f"`{name}()`", demand[name]["p50"], demand[name]["p90"], demand[name]["p99"]]
+             for name in ("objects", "overlay")])
+            + f"\n{report['objects_per_frame']:.1f} objects per frame; `objects()` is "
+            "computed once per result (cached), `overlay()` at the input size.\n")
     if report.get("baselines"):
         text += "\n## Baselines (same run, median ms)\n\n" + markdown_table(
             ["what", "size", "p50 ms", "note"],
