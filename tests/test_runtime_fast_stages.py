@@ -244,6 +244,7 @@ def test_guided_upsampling_matches_the_oracle_where_cells_hold_two_labels() -> N
     assert np.mean(expected != nearest) > 0.01
     assert np.mean(got == expected) > 0.9999  # float32 against float64: ties may differ
 
+
 def _objects_oracle(labels: np.ndarray, points: np.ndarray, plane, min_pixels: int) -> list[dict]:
     """scipy.ndimage's 8-connected components and numpy statistics over each whole region."""
     from scipy import ndimage

@@ -75,11 +75,26 @@ def _triple(values: np.ndarray) -> tuple[float, float, float]:
     return float(values[0]), float(values[1]), float(values[2])
 
 
-def _percentiles_2_98(values: np.ndarray) -> np.ndarray:
-    """(2, 3): the 2nd and 98th percentiles of each column of ``values`` (n, 3), as
-    ``np.percentile(values, [2, 98], axis=0)`` but on contiguous columns (partitioning along
-    a strided axis was half of objects(); order statistics do not depend on the layout)."""
-    return np.percentile(np.ascontiguousarray(values.T), [2, 98], axis=1)
+def _percentiles_2_98(planar: np.ndarray) -> np.ndarray:
+    """(2, 3) float64: the 2nd and 98th percentiles of each row of ``planar`` (3, n), as
+    ``np.percentile(planar.astype(np.float64), [2, 98], axis=1)`` (method "linear") to within
+    an ulp. The rows are sorted in their own dtype (numpy's vectorised sort of 3 x 44,000
+    float32 took 0.3 ms where np.percentile's partition at four positions took 1.9) and the
+    two order statistics either side of each percentile interpolated in float64, with numpy's
+    virtual index and interpolation formula."""
+    ordered = np.sort(planar, axis=1)
+    n = ordered.shape[1]
+    out = np.empty((2, 3))
+    for row, q in enumerate((0.02, 0.98)):
+        virtual = n * q + (1.0 - q) - 1.0  # numpy's _compute_virtual_index, alpha = beta = 1
+        below = min(max(int(np.floor(virtual)), 0), n - 1)
+        above = min(below + 1, n - 1)
+        gamma = virtual - below if 0 <= virtual < n - 1 else 0.0
+        a = ordered[:, below].astype(np.float64)
+        b = ordered[:, above].astype(np.float64)
+        # numpy's _lerp: from the nearer end, so that gamma 0 and 1 give the end points exactly
+        out[row] = a + (b - a) * gamma if gamma < 0.5 else b - (b - a) * (1.0 - gamma)
+    return out
 
 
 def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[str], *,
@@ -97,6 +112,8 @@ def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[s
         raise InputError(f"points: expected {labels.shape + (3,)} to match the labels, got "
                          f"{describe_array(points)}")
     rotation, origin = ground_frame(plane) if plane is not None else (None, None)
+    width = labels.shape[1]
+    flat_points = np.ascontiguousarray(points, np.float32).reshape(-1)
     found = []
     for name in classes:
         if name not in class_names:
@@ -114,26 +131,40 @@ def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[s
             x, y, w, h, area = (int(v) for v in stats[component])
             if area < min_pixels:
                 continue
-            region = components[y:y + h, x:x + w] == component
+            rows, cols = np.nonzero(components[y:y + h, x:x + w] == component)
             x, y = x + x0, y + y0
-            pts = points[y:y + h, x:x + w][region]
+            # The region's points as planar (3, n) float32, one gather per coordinate:
+            # numpy gathers, reduces and sorts along contiguous rows several times faster than
+            # along the short axis of (n, 3), and a boolean gather of (n, 3) rows is slow.
+            at = (rows + y) * width + (cols + x)
+            at *= 3
+            planar32 = np.empty((3, at.size), np.float32)
+            for axis in range(3):
+                np.take(flat_points, at + axis if axis else at, out=planar32[axis])
             # x + y + z is finite iff all three are (|coordinates| far below 1e38 m).
-            pts = pts[np.isfinite(pts @ np.ones(3, np.float32))].astype(np.float64)
-            if len(pts) < min_points:
+            finite = np.isfinite(planar32[0] + planar32[1] + planar32[2])
+            if not finite.all():
+                planar32 = planar32[:, finite]
+            if planar32.shape[1] < min_points:
                 continue
-            lo, hi = _percentiles_2_98(pts)
-            distances = np.linalg.norm(pts, axis=1)
-            nearest = pts[int(np.argmin(distances))]
+            # the order statistics from the float32 values themselves, the rest in float64
+            planar = planar32.astype(np.float64)
+            lo, hi = _percentiles_2_98(planar32)
+            squared = planar[0] * planar[0]
+            squared += planar[1] * planar[1]
+            squared += planar[2] * planar[2]
+            k = int(np.argmin(squared))
+            nearest, distance = planar[:, k], float(np.sqrt(squared[k]))
             ground = (None, None, None, None)
             if rotation is not None:
-                g = (pts - origin) @ rotation.T
+                g = rotation @ (planar - origin[:, None])  # (3, n): forward, left, up
                 glo, ghi = _percentiles_2_98(g)
-                horizontal = np.hypot(g[:, 0], g[:, 1])
+                horizontal = np.hypot(g[0], g[1])
                 k = int(np.argmin(horizontal))
-                ground = (_triple(g.mean(axis=0)), _triple(ghi - glo), _triple(g[k]),
+                ground = (_triple(g.mean(axis=1)), _triple(ghi - glo), _triple(g[:, k]),
                           float(horizontal[k]))
-            found.append(DetectedObject(name, index, area, (x, y, w, h), len(pts),
-                                        _triple(pts.mean(axis=0)), _triple(hi - lo),
-                                        _triple(nearest), float(distances.min()), *ground))
+            found.append(DetectedObject(name, index, area, (x, y, w, h), planar.shape[1],
+                                        _triple(planar.mean(axis=1)), _triple(hi - lo),
+                                        _triple(nearest), distance, *ground))
     found.sort(key=lambda o: o.distance_m)
     return found
