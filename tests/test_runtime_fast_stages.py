@@ -318,6 +318,20 @@ def test_objects_equal_independent_connected_components_on_real_frames() -> None
     assert total >= 6  # people, pallets and forklifts were found
 
 
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_object_percentiles_equal_numpys_at_every_small_size(dtype) -> None:
+    """The 2nd/98th percentiles behind the extents against np.percentile (method "linear")
+    on float64: every size from 1 to 80 points (the virtual index below 0, at the ends and
+    in between) and a large one, with ties."""
+    from edgeseg.runtime.objects import _percentiles_2_98
+
+    rng = np.random.default_rng(3)
+    for n in list(range(1, 81)) + [5000]:
+        planar = np.round(rng.normal(0, 3, (3, n)), 1).astype(dtype)  # rounded: many ties
+        expected = np.percentile(planar.astype(np.float64), [2, 98], axis=1)
+        np.testing.assert_allclose(_percentiles_2_98(planar), expected, rtol=1e-13, atol=1e-15)
+
 def test_overlay_is_the_alpha_blend_rounded_and_colours_are_exact() -> None:
     rng = np.random.default_rng(0)
     labels = rng.integers(0, 7, (30, 40), dtype=np.uint8)  # 6 = unknown index: white

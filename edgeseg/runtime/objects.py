@@ -77,11 +77,11 @@ def _triple(values: np.ndarray) -> tuple[float, float, float]:
 
 def _percentiles_2_98(planar: np.ndarray) -> np.ndarray:
     """(2, 3) float64: the 2nd and 98th percentiles of each row of ``planar`` (3, n), as
-    ``np.percentile(planar.astype(np.float64), [2, 98], axis=1)`` (method "linear") to within
-    an ulp. The rows are sorted in their own dtype (numpy's vectorised sort of 3 x 44,000
-    float32 took 0.3 ms where np.percentile's partition at four positions took 1.9) and the
-    two order statistics either side of each percentile interpolated in float64, with numpy's
-    virtual index and interpolation formula."""
+    ``np.percentile(planar.astype(np.float64), [2, 98], axis=1)`` (method "linear") to
+    rounding (1e-13 relative, tested). The rows are sorted in their own dtype (numpy's
+    vectorised sort of 3 x 44,000 float32 took 0.3 ms where np.percentile's partition at four
+    positions took 1.9) and the two order statistics either side of each percentile
+    interpolated linearly in float64, at numpy's virtual index."""
     ordered = np.sort(planar, axis=1)
     n = ordered.shape[1]
     out = np.empty((2, 3))
@@ -92,8 +92,7 @@ def _percentiles_2_98(planar: np.ndarray) -> np.ndarray:
         gamma = virtual - below if 0 <= virtual < n - 1 else 0.0
         a = ordered[:, below].astype(np.float64)
         b = ordered[:, above].astype(np.float64)
-        # numpy's _lerp: from the nearer end, so that gamma 0 and 1 give the end points exactly
-        out[row] = a + (b - a) * gamma if gamma < 0.5 else b - (b - a) * (1.0 - gamma)
+        out[row] = a + (b - a) * gamma
     return out
 
 
