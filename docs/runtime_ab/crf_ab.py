@@ -9,13 +9,12 @@ synthetic 960x540 profile frames (the CRF runs at the model's 320x180); prints t
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
-import time
 from dataclasses import replace
 
 import numpy as np
+from ab_common import interleaved, load_module
 
 from edgeseg.benchmarks.runtime_profile import synthetic_frames
 from edgeseg.pretrained import default_model_path
@@ -24,9 +23,7 @@ from edgeseg.runtime import crf as new
 
 
 def main() -> int:
-    spec = importlib.util.spec_from_file_location("crf_old", sys.argv[1])
-    old = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(old)
+    old = load_module(sys.argv[1], "crf_old")
     rounds = int(sys.argv[2])
     seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
     inputs = []
@@ -40,16 +37,9 @@ def main() -> int:
         a, b = old.SeparableCRF(config, params), new.SeparableCRF(config, params)
         labels = sum(int((a.refine_labels(*x) != b.refine_labels(*x)).sum()) for x in inputs)
         logits = max(float(np.abs(a.refine_logits(*x) - b.refine_logits(*x)).max()) for x in inputs)
-        times_a, times_b = [], []
-        for _ in range(rounds):
-            for x in inputs:
-                t = time.perf_counter()
-                a.refine_labels(*x)
-                times_a.append(time.perf_counter() - t)
-                t = time.perf_counter()
-                b.refine_labels(*x)
-                times_b.append(time.perf_counter() - t)
-        ma, mb = np.median(times_a) * 1e3, np.median(times_b) * 1e3
+        times_a, times_b = interleaved(lambda x, f=a.refine_labels: f(*x),
+                                       lambda x, f=b.refine_labels: f(*x), inputs, rounds)
+        ma, mb = np.median(times_a), np.median(times_b)
         print(f"{iterations} iterations: old {ma:.3f} ms, new {mb:.3f} ms, old/new {ma / mb:.3f}; "
               f"labels differing {labels}, largest logit difference {logits:.2e}")
     print(f"load average {os.getloadavg()}")

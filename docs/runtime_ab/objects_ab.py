@@ -11,12 +11,11 @@ largest difference between any two statistics of the same object.
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
-import time
 
 import numpy as np
+from ab_common import interleaved, load_module
 
 from edgeseg.benchmarks.runtime_profile import synthetic_frames
 from edgeseg.pretrained import default_model_path
@@ -25,10 +24,7 @@ from edgeseg.runtime import objects as new
 
 
 def main() -> int:
-    spec = importlib.util.spec_from_file_location("objects_old", sys.argv[1])
-    old = importlib.util.module_from_spec(spec)
-    sys.modules["objects_old"] = old  # its dataclass looks its module up
-    spec.loader.exec_module(old)
+    old = load_module(sys.argv[1], "objects_old")
     rounds = int(sys.argv[2])
     seg = Segmenter.from_onnx(default_model_path("runtime"),
                               RuntimeConfig(threads=2, engine="onnxruntime", crf_iterations=10))
@@ -49,18 +45,7 @@ def main() -> int:
             for key, value in x.to_dict().items():
                 if isinstance(value, (list, float)):
                     largest = max(largest, float(np.max(np.abs(np.subtract(value, y.to_dict()[key])))))
-    times_old = [[] for _ in results]
-    times_new = [[] for _ in results]
-    for _ in range(rounds):
-        for i, result in enumerate(results):
-            t = time.perf_counter()
-            run(old, result)
-            times_old[i].append(time.perf_counter() - t)
-            t = time.perf_counter()
-            run(new, result)
-            times_new[i].append(time.perf_counter() - t)
-    mo = np.array([np.median(t) for t in times_old]) * 1e3
-    mn = np.array([np.median(t) for t in times_new]) * 1e3
+    mo, mn = interleaved(lambda r: run(old, r), lambda r: run(new, r), results, rounds)
     print("per frame, old ms:", " ".join(f"{v:.2f}" for v in mo))
     print("per frame, new ms:", " ".join(f"{v:.2f}" for v in mn))
     print(f"mean over the frames: old {mo.mean():.2f} ms, new {mn.mean():.2f} ms, old/new "

@@ -9,12 +9,12 @@ time of ``upsample_labels`` to 960x540 for both, their ratio, and how many label
 """
 from __future__ import annotations
 
-import importlib.util
 import os
 import sys
 import time
 
 import numpy as np
+from ab_common import interleaved, load_module
 
 from edgeseg.benchmarks.runtime_profile import synthetic_frames
 from edgeseg.pretrained import default_model_path
@@ -23,9 +23,7 @@ from edgeseg.runtime import upsample as new
 
 
 def main() -> int:
-    spec = importlib.util.spec_from_file_location("upsample_old", sys.argv[1])
-    old = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(old)
+    old = load_module(sys.argv[1], "upsample_old")
     rounds = int(sys.argv[2])
     seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
     crf = seg.crf_stage(10)
@@ -41,16 +39,9 @@ def main() -> int:
                                       sigma_color=sigma)
 
     differing = sum(int((run(old, *x) != run(new, *x)).sum()) for x in inputs)
-    times_old, times_new = [], []
-    for _ in range(rounds):
-        for x in inputs:
-            t = time.thread_time()
-            run(old, *x)
-            times_old.append(time.thread_time() - t)
-            t = time.thread_time()
-            run(new, *x)
-            times_new.append(time.thread_time() - t)
-    mo, mn = np.median(times_old) * 1e3, np.median(times_new) * 1e3
+    times_old, times_new = interleaved(lambda x: run(old, *x), lambda x: run(new, *x), inputs,
+                                       rounds, time.thread_time)
+    mo, mn = np.median(times_old), np.median(times_new)
     print(f"upsample to 960x540: old {mo:.3f} ms, new {mn:.3f} ms CPU, old/new {mo / mn:.3f}; "
           f"labels differing {differing} of {sum(x[1].shape[0] * x[1].shape[1] for x in inputs)}")
     print(f"load average {os.getloadavg()}")
