@@ -206,6 +206,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     rss_start = rss_mb()
     timings: list[dict[str, float]] = []
     on_demand: list[dict[str, float]] = []
+    objects_found: list[int] = []
     rss_trace = []
     cpu_start = wall_start = 0.0
     for i in range(warmup + frames):
@@ -214,7 +215,9 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         result = seg(pool[i % len(pool)])
         if i >= warmup:
             timings.append(result.timings_ms)
-            on_demand.append(_on_demand_ms(result))
+            demand_ms, found = _on_demand_ms(result)
+            on_demand.append(demand_ms)
+            objects_found.append(found)
             if (i - warmup) % max(1, frames // 10) == 0:
                 rss_trace.append([i - warmup, round(rss_mb(), 1)])
         if progress is not None:
@@ -222,8 +225,6 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     cpu_ms = (time.process_time() - cpu_start) * 1e3 / frames
     wall_ms = (time.perf_counter() - wall_start) * 1e3 / frames
     stats = summarize_timings(timings)
-    on_demand_stats = summarize_timings([{k: v for k, v in t.items() if k != "objects_found"}
-                                         for t in on_demand])
     total = stats["total"]["p50"]
     crf_ms = stats["crf"]["p50"]
     rest = total - crf_ms
@@ -241,8 +242,8 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
         "frames": frames, "warmup": warmup, "source": str(data) if data else "synthetic",
         "stages_ms": stats, "frames_per_s": 1000.0 / stats["total"]["mean"],
         # what a robot asks of a result now and then, timed after each frame, outside "total"
-        "on_demand_ms": on_demand_stats,
-        "objects_per_frame": float(np.mean([t["objects_found"] for t in on_demand])),
+        "on_demand_ms": summarize_timings(on_demand),
+        "objects_per_frame": float(np.mean(objects_found)),
         # Process CPU time (all threads) per frame against wall time: on cores shared with
         # other work, wall time inflates and CPU time much less (cpu/threads bounds the wall
         # time the same work needs on idle cores from below).
@@ -265,7 +266,7 @@ def profile_runtime(model: str | Path, *, resolution: tuple[int, int] = (960, 54
     return report
 
 
-def _on_demand_ms(result: Any) -> dict[str, float]:
+def _on_demand_ms(result: Any) -> tuple[dict[str, float], int]:
     """Wall ms of a result's ``objects()`` and ``overlay()`` (each computed once: the result
     caches objects), and how many objects it found."""
     t0 = time.perf_counter()
@@ -273,7 +274,7 @@ def _on_demand_ms(result: Any) -> dict[str, float]:
     t1 = time.perf_counter()
     result.overlay()
     t2 = time.perf_counter()
-    return {"objects": (t1 - t0) * 1e3, "overlay": (t2 - t1) * 1e3, "objects_found": len(found)}
+    return {"objects": (t1 - t0) * 1e3, "overlay": (t2 - t1) * 1e3}, len(found)
 
 
 def profile_markdown(report: dict[str, Any]) -> str:

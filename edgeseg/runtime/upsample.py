@@ -164,9 +164,8 @@ def _vote_runs(weights: np.ndarray, neighbour_labels: np.ndarray,
     np.add(upto, _NEAREST_BONUS * (run_label == nearest_labels), out=best)
     winners = ws.array("winners", (pixels, g), np.uint8)
     np.copyto(winners, run_label.astype(np.uint8))
-    full = True  # the arrays below still hold every group (else the columns ``live``)
+    out_winners = winners  # every group; ``winners`` becomes a copy of the columns ``live``
     live = np.arange(g)
-    out_winners = winners
     vote = ws.array("vote", (pixels, g))
     spare = ws.array("previous", (pixels, g))
     above = _next_label(labels, run_label)
@@ -175,9 +174,8 @@ def _vote_runs(weights: np.ndarray, neighbour_labels: np.ndarray,
         if keep.size == 0:
             break
         if keep.size < above.size:  # groups without a further label are decided
-            if not full:
+            if winners is not out_winners:
                 out_winners[:, live] = winners
-            full = False
             live = live[keep]
             weights, labels, nearest_labels = weights[:, :, keep], labels[:, keep], nearest_labels[keep]
             upto, best, winners, above = upto[:, keep], best[:, keep], winners[:, keep], above[keep]
@@ -193,7 +191,7 @@ def _vote_runs(weights: np.ndarray, neighbour_labels: np.ndarray,
         if (above < _NO_LABEL).any():  # the best vote is read again only by a further run
             np.copyto(best, vote, where=better)
         np.copyto(winners, run_label.astype(np.uint8), where=better)
-    if not full:
+    if winners is not out_winners:
         out_winners[:, live] = winners
     return out_winners
 
