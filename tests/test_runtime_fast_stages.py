@@ -319,6 +319,27 @@ def test_objects_equal_independent_connected_components_on_real_frames() -> None
 
 
 
+@pytest.mark.parametrize("blocks_h, blocks_w", [(2, 32767), (255, 257), (300, 450)])
+def test_objects_label_the_most_components_a_mask_holds(blocks_h: int, blocks_w: int) -> None:
+    """One pallet component in every 2x2 block (the most an 8-connected mask can hold):
+    65,534 (the limit of OpenCV's 16-bit labels), 65,535 and 135,000 components. One of them
+    has a second pixel (the corner block's diagonal): the one object of at least 2 pixels."""
+    from scipy import ndimage
+
+    h, w = 2 * blocks_h, 2 * blocks_w
+    labels = np.full((h, w), 5, np.uint8)
+    labels[::2, ::2] = 1
+    y, x = h - 2, w - 2  # the last block: the frame's corner has no speckles beyond it
+    labels[y + 1, x + 1] = 1  # touches only (y, x), its block's speckle
+    _, count = ndimage.label(labels == 1, structure=np.ones((3, 3)))
+    assert count == blocks_h * blocks_w
+    points = np.random.default_rng(2).uniform(1.0, 9.0, (h, w, 3)).astype(np.float32)
+    got = find_objects(labels, points, CLASSES, min_pixels=2, min_points=2)
+    assert [(o.class_name, o.pixels, o.bbox_px) for o in got] == [("pallet", 2, (x, y, 2, 2))]
+    pair = np.stack([points[y, x], points[y + 1, x + 1]]).astype(np.float64)
+    np.testing.assert_allclose(got[0].centroid_m, pair.mean(axis=0), rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_object_percentiles_equal_numpys_at_every_small_size(dtype) -> None:
     """The 2nd/98th percentiles behind the extents against np.percentile (method "linear")

@@ -96,6 +96,17 @@ def _percentiles_2_98(planar: np.ndarray) -> np.ndarray:
     return out
 
 
+def _label_type(height: int, width: int) -> int:
+    """cv2.CV_16U where a (height, width) mask cannot need more than 65,534 labels besides
+    the background (OpenCV's limit for 16-bit labels), else cv2.CV_32S. Any two pixels of a
+    2x2 block touch, so each block meets at most one component, and OpenCV's block-based
+    labelling opens at most one provisional label per block: ceil(h/2)·ceil(w/2) bounds both.
+    16-bit labels halve the memory the labelling and its statistics pass through (about 2x
+    faster measured, the same labels)."""
+    blocks = ((height + 1) // 2) * ((width + 1) // 2)
+    return cv2.CV_16U if blocks < np.iinfo(np.uint16).max else cv2.CV_32S
+
+
 def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[str], *,
                  plane: GroundPlane | None = None, classes: Sequence[str] = OBJECT_CLASSES,
                  min_pixels: int = 50, min_points: int = 10) -> list[DetectedObject]:
@@ -125,7 +136,7 @@ def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[s
         if box_w == 0:
             continue
         count, components, stats, _ = cv2.connectedComponentsWithStats(
-            mask[y0:y0 + box_h, x0:x0 + box_w], connectivity=8)
+            mask[y0:y0 + box_h, x0:x0 + box_w], connectivity=8, ltype=_label_type(box_h, box_w))
         for component in range(1, count):
             x, y, w, h, area = (int(v) for v in stats[component])
             if area < min_pixels:
@@ -153,17 +164,20 @@ def find_objects(labels: np.ndarray, points: np.ndarray, class_names: Sequence[s
             squared += planar[1] * planar[1]
             squared += planar[2] * planar[2]
             k = int(np.argmin(squared))
+            centroid = planar.mean(axis=1)
             nearest, distance = planar[:, k], float(np.sqrt(squared[k]))
             ground = (None, None, None, None)
             if rotation is not None:
                 g = rotation @ (planar - origin[:, None])  # (3, n): forward, left, up
                 glo, ghi = _percentiles_2_98(g)
-                horizontal = np.hypot(g[0], g[1])
+                horizontal = g[0] * g[0]  # squared: the order of np.hypot without n roots
+                horizontal += g[1] * g[1]
                 k = int(np.argmin(horizontal))
-                ground = (_triple(g.mean(axis=1)), _triple(ghi - glo), _triple(g[:, k]),
-                          float(horizontal[k]))
+                # the ground frame is affine in the camera's: its centroid is the image of theirs
+                ground = (_triple(rotation @ (centroid - origin)), _triple(ghi - glo),
+                          _triple(g[:, k]), float(np.hypot(g[0, k], g[1, k])))
             found.append(DetectedObject(name, index, area, (x, y, w, h), planar.shape[1],
-                                        _triple(planar.mean(axis=1)), _triple(hi - lo),
+                                        _triple(centroid), _triple(hi - lo),
                                         _triple(nearest), distance, *ground))
     found.sort(key=lambda o: o.distance_m)
     return found
