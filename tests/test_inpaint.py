@@ -146,3 +146,16 @@ def test_empty_images_and_bad_band_counts():
     assert inpaint_holes(np.zeros((0, 5), np.float32)).shape == (0, 5)
     with pytest.raises(InputError, match="bands: expected None or an integer >= 1, got 0"):
         inpaint_holes(_holey((16, 16)), bands=0)
+
+
+def test_small_frames_run_in_one_band_large_ones_in_one_per_core():
+    """Below row_bands.MIN_BAND_PIXELS the hand-offs cost more than a second band saves."""
+    from edgeseg.preprocess.inpaint import HoleFiller
+    from edgeseg.preprocess.row_bands import MIN_BAND_PIXELS, default_band_count
+
+    assert HoleFiller((180, 320)).bands == [(0, 180)]
+    assert HoleFiller((540, 960)).bands == [(0, 540)]
+    large = HoleFiller((1080, 1920)).bands
+    assert len(large) == default_band_count() and large[0][0] == 0 and large[-1][1] == 1080
+    assert default_band_count(MIN_BAND_PIXELS - 1) == 1
+    assert default_band_count(MIN_BAND_PIXELS) == default_band_count()

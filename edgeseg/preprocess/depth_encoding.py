@@ -79,9 +79,10 @@ def encode_depth(points: np.ndarray, plane: GroundPlane, config: EncodingConfig,
     points: float32 (H, W, 3), camera frame, metres, NaN = no return.
     plane: the ground plane in the same camera frame.
     parallel: use a second core (numpy and OpenCV release the GIL). H: the full-frame passes
-        run in two row bands; HHA: the angle channel runs on a second thread while H and
-        disparity are encoded (about 1.6x faster on 2 cores). False: everything on the
-        calling thread. The result is the same either way.
+        run in two row bands on frames of ``row_bands.MIN_BAND_PIXELS`` pixels or more (on
+        smaller ones the hand-offs cost more than the second band saves); HHA: the angle
+        channel runs on a second thread while H and disparity are encoded (about 1.6x faster
+        on 2 cores). False: everything on the calling thread. The result is the same either way.
     """
     check_points(points)
     if not isinstance(plane, GroundPlane):

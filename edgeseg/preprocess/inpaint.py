@@ -35,8 +35,8 @@ def inpaint_holes(image: np.ndarray, scale: float = 0.25, radius_px: float = 3.0
 
     holes: NaN pixels are always holes; an optional bool mask (the image's shape, or (H, W)
         shared by all channels) marks more pixels whose values are then replaced.
-    bands: row bands run in parallel (default: one per core, at most 2); the result does not
-        depend on it.
+    bands: row bands run in parallel (default: one per core, at most 2, from
+        ``row_bands.MIN_BAND_PIXELS`` pixels on); the result does not depend on it.
     Each channel is inpainted on its own (thesis: "processes each color channel
     separately"); resampling runs on all channels at once. Returns a new array without NaN.
     Values must be finite or NaN (an infinity is no measurement: it is kept, but a +inf
@@ -108,7 +108,7 @@ class HoleFiller:
         self.radius_px = float(radius_px)
         self.size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
         self.factor = _tiling_factor((h, w), self.size)
-        self.bands = (split_rows(h, bands or default_band_count(), self.factor) if self.factor
+        self.bands = (split_rows(h, bands or default_band_count(h * w), self.factor) if self.factor
                       else [(0, h)])
         self.values = np.empty(shape, np.float32)
         self.holes = np.empty(shape, np.uint8)

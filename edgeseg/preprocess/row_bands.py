@@ -24,12 +24,22 @@ _POOL_LOCK = threading.Lock()
 _WORKER = threading.local()  # marks the pool's own threads
 
 
-def default_band_count() -> int:
-    """Bands to use by default: one per core this process may run on, at most 2.
+# Below this many pixels a frame's passes are too short to hand half of them to a thread:
+# the H encoding in two bands against one, interleaved (2026-12-25, quiet, 2 cores): 320x180
+# 1.68-1.76x slower, 640x360 1.25x, 960x540 0.97-1.08x, 1280x720 0.88-0.91x, 1920x1080 0.83x.
+# At the wash of 960x540 one band leaves the other core to the stages of the next frame.
+MIN_BAND_PIXELS = 600_000
+
+
+def default_band_count(pixels: int | None = None) -> int:
+    """Bands to use by default for a frame of ``pixels`` pixels (None: any size): one per
+    core this process may run on, at most 2, and 1 below ``MIN_BAND_PIXELS``.
 
     More than 2 gains nothing on the frame sizes we encode (the per-band work is then below
     the cost of waking a thread).
     """
+    if pixels is not None and pixels < MIN_BAND_PIXELS:
+        return 1
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not Linux
