@@ -1,0 +1,39 @@
+#!/bin/bash
+# `edgeseg profile`, an earlier commit against the working tree, alternated, same command and
+# model (issue 20): prints each run's p50 stage times, the share outside `infer`, the on-demand
+# calls, and the median over the runs.
+#
+#   docs/runtime_ab/profile_ab.sh REV OUT [CRF_ITERS=10] [PAIRS=2]
+#
+# REV's edgeseg/ is unpacked under OUT/old_code and put first on PYTHONPATH for the old runs;
+# run it from outside the repository (an editable install maps edgeseg to the work tree).
+set -e
+REV=$1; OUT=$2; IT=${3:-10}; N=${4:-2}
+REPO=$(cd "$(dirname "$0")/../.." && pwd)
+mkdir -p "$OUT/old_code"
+git -C "$REPO" archive "$REV" edgeseg | tar -x -C "$OUT/old_code"
+cd "$OUT"
+for r in $(seq 1 "$N"); do
+  for m in old new; do
+    if [ $m = old ]; then P=$OUT/old_code; else P=; fi
+    PYTHONPATH=$P edgeseg profile --resolution 960x540 --frames 150 --no-baselines \
+      --engine onnxruntime --crf-iters "$IT" --out "${m}_$r" > "${m}_$r.log" 2>&1
+    echo "$m $r load $(cut -d' ' -f1 /proc/loadavg)"
+  done
+done
+python - "$N" <<'PY'
+import json, statistics, sys
+n = int(sys.argv[1])
+for m in ("old", "new"):
+    reps = [json.load(open(f"{m}_{r}/profile.json")) for r in range(1, n + 1)]
+    for r, rep in enumerate(reps, 1):
+        st = rep["stages_ms"]
+        out = sum(st[k]["p50"] for k in ("scale", "preprocess", "crf", "upsample"))
+        tot = sum(st[k]["p50"] for k in ("scale", "preprocess", "infer", "crf", "upsample"))
+        od = rep.get("on_demand_ms", {})
+        print(m, r, " ".join(f"{k} {v['p50']:.2f}" for k, v in st.items()),
+              f"outside {100 * out / tot:.0f} %",
+              " ".join(f"{k} {v['p50']:.2f} / {v['p99']:.2f}" for k, v in od.items()))
+    for k in ("preprocess", "crf", "upsample", "total"):
+        print(m, "median", k, round(statistics.median(rep["stages_ms"][k]["p50"] for rep in reps), 2))
+PY
