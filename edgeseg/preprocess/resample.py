@@ -44,6 +44,24 @@ def scaled_size(size: tuple[int, int], intrinsics: Intrinsics, target_fx_px: flo
     return out
 
 
+def area_shrink(image: np.ndarray, dsize: tuple[int, int]) -> np.ndarray:
+    """``cv2.resize(image, dsize, interpolation=cv2.INTER_AREA)`` for a uint8 image made
+    smaller, dsize = (width, height): the means of the pixel blocks, rounded.
+
+    Where both sides shrink by the same odd integer f (960x540 → 320x180: 3), the f x f box
+    mean starting at each block's first pixel, read at the block corners: the same values
+    (a mean of f² integers is never half-way between two, so rounding cannot differ; tested
+    against INTER_AREA), 2-2.5x faster, as OpenCV's area path for such factors is not
+    vectorised. Any other factor goes to INTER_AREA itself."""
+    h, w = image.shape[:2]
+    f = h // dsize[1] if dsize[1] else 0
+    if (image.dtype == np.uint8 and f >= 3 and f % 2 == 1 and h == f * dsize[1]
+            and w == f * dsize[0]):
+        box = cv2.blur(image, (f, f), anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
+        return cv2.resize(box, dsize, interpolation=cv2.INTER_NEAREST)
+    return cv2.resize(image, dsize, interpolation=cv2.INTER_AREA)
+
+
 def resize_frame(frame: Frame, size: tuple[int, int], intrinsics: Intrinsics) -> Frame:
     """``frame`` resampled to (height, width) = ``size``: points and labels nearest at pixel
     centres (for an integer factor exactly the rays a camera of the smaller size would have
@@ -55,8 +73,9 @@ def resize_frame(frame: Frame, size: tuple[int, int], intrinsics: Intrinsics) ->
     dsize = (w, h)
     points = cv2.resize(frame.points, dsize, interpolation=cv2.INTER_NEAREST_EXACT)
     shrink = h < frame.size[0]
-    rgb = None if frame.rgb is None else cv2.resize(
-        frame.rgb, dsize, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+    rgb = None if frame.rgb is None else (
+        area_shrink(frame.rgb, dsize) if shrink
+        else cv2.resize(frame.rgb, dsize, interpolation=cv2.INTER_LINEAR))
     labels = None if frame.labels is None else np.ascontiguousarray(
         cv2.resize(frame.labels, dsize, interpolation=cv2.INTER_NEAREST_EXACT))
     return Frame(points=points, rgb=rgb, labels=labels, intrinsics=intrinsics.scaled(w, h),
