@@ -130,12 +130,20 @@ def test_frame_checks_rgb_and_cloud_sizes(scene):
 
 def test_network_input(scene):
     encoded = encode_depth(scene.points, scene.plane, HHA)
-    rgb = np.full((540, 960, 3), 200, np.uint8)
+    rgb = np.random.default_rng(4).integers(0, 256, (540, 960, 3), dtype=np.uint8)
     rgb_in, depth_in = prepare_network_input(rgb, encoded.image_u8, HHA)
     assert rgb_in.shape == (3, 540, 960) and depth_in.shape == (3, 540, 960)
-    assert rgb_in.dtype == np.float32 and rgb_in.flags.c_contiguous
-    np.testing.assert_allclose(rgb_in[:, 0, 0], 200 - np.array(HHA.rgb_mean, np.float32))
-    np.testing.assert_array_equal(depth_in[0], encoded.image_u8[..., 0] - np.float32(127.5))
+    assert rgb_in.dtype == np.float32 and rgb_in.flags.c_contiguous and depth_in.flags.c_contiguous
+    cases = ((rgb_in, rgb, HHA.rgb_mean), (depth_in, encoded.image_u8, HHA.depth_mean))
+    for got, image, mean in cases:
+        expected = np.moveaxis(image, 2, 0).astype(np.float64) - np.array(mean)[:, None, None]
+        # float32: half an ulp of 256 plus the mean's own rounding
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-5)
+    h_only = encode_depth(scene.points, scene.plane, THESIS.encoding).image_u8
+    _, depth_h = prepare_network_input(rgb, h_only, THESIS.encoding)
+    assert depth_h.shape == (1, 540, 960)
+    np.testing.assert_allclose(depth_h[0], h_only[..., 0] - THESIS.encoding.depth_mean[0], rtol=0,
+                               atol=1e-5)
     with pytest.raises(InputError, match=r"expected uint8 \(H, W, 1\) for channels='h'"):
         prepare_network_input(rgb, encoded.image_u8, THESIS.encoding)
     with pytest.raises(InputError, match="same size"):
