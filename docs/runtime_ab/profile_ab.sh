@@ -6,7 +6,8 @@
 #   docs/runtime_ab/profile_ab.sh REV OUT [CRF_ITERS=10] [PAIRS=2]
 #
 # REV's edgeseg/ is unpacked under OUT/old_code and put first on PYTHONPATH for the old runs;
-# run it from outside the repository (an editable install maps edgeseg to the work tree).
+# run it with the venv active, from outside the repository (an editable install maps edgeseg
+# to the work tree).
 set -e
 REV=$1; OUT=$2; IT=${3:-10}; N=${4:-2}
 REPO=$(cd "$(dirname "$0")/../.." && pwd)
