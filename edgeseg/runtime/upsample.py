@@ -123,12 +123,17 @@ def _weights(rgb: np.ndarray, rgb_small: np.ndarray, at: np.ndarray, neighbours:
     distance = ws.array("distance", (9, fy, fx, g))
     diff = ws.array("difference", (9, fy, fx, g))
     colour = ws.array("colour", (fy, fx, g))
-    channel = ws.array("channel", (fy, fx, g), np.uint8)
-    flat_rgb = rgb.reshape(-1)
+    # The pixels' colours in one gather of 32-bit RGBA words (a third of the time of three
+    # byte gathers, measured); the cells' from contiguous planes.
+    words = ws.array("rgba", rgb.shape[:2] + (4,), np.uint8)
+    cv2.cvtColor(rgb, cv2.COLOR_RGB2RGBA, dst=words)
+    pixels = ws.array("pixels", (fy, fx, g), np.uint32)
+    np.take(words.view(np.uint32).reshape(-1), at, out=pixels)
+    pixel_bytes = pixels.view(np.uint8).reshape(fy, fx, g, 4)
+    planes = cv2.split(rgb_small)
     for k in range(3):
-        np.take(flat_rgb, at * 3 + k, out=channel)
-        np.copyto(colour, channel)
-        cell_colour = rgb_small[..., k].ravel().astype(np.float32)[neighbours]  # (9, G)
+        np.copyto(colour, pixel_bytes[..., k])
+        cell_colour = planes[k].ravel()[neighbours].astype(np.float32)  # (9, G)
         np.subtract(colour[None], cell_colour[:, None, None], out=diff if k else distance)
         if k:
             np.multiply(diff, diff, out=diff)
@@ -138,7 +143,7 @@ def _weights(rgb: np.ndarray, rgb_small: np.ndarray, at: np.ndarray, neighbours:
     distance *= np.float32(-0.5 / sigma_color**2)
     log_w += distance
     flat = log_w.reshape(9, -1)
-    np.maximum(flat, _LOG_WEIGHT_FLOOR, out=flat)
+    cv2.max(flat, float(_LOG_WEIGHT_FLOOR), dst=flat)  # np.maximum: 8x the time (measured)
     cv2.exp(flat, flat)
     return log_w
 
@@ -188,9 +193,13 @@ def _vote_runs(weights: np.ndarray, neighbour_labels: np.ndarray,
         vote += _NEAREST_BONUS * (run_label == nearest_labels)
         better = vote > best  # strict: ties go to the lower label, as argmax's do
         above = _next_label(labels, run_label)
+        # Masked copies (np.copyto where=) took 30x the time of these two equivalents: best
+        # becomes vote where vote > best, i.e. their maximum; and since runs ascend, every
+        # winner so far is below run_label, so max(winners, better·run_label) sets it exactly
+        # where better.
         if (above < _NO_LABEL).any():  # the best vote is read again only by a further run
-            np.copyto(best, vote, where=better)
-        np.copyto(winners, run_label.astype(np.uint8), where=better)
+            np.maximum(best, vote, out=best)
+        np.maximum(winners, better * run_label.astype(np.uint8), out=winners)
     if winners is not out_winners:
         out_winners[:, live] = winners
     return out_winners
