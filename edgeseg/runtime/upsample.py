@@ -131,15 +131,18 @@ def _weights(rgb: np.ndarray, rgb_small: np.ndarray, at: np.ndarray, neighbours:
     np.take(words.view(np.uint32).reshape(-1), at, out=pixels)
     pixel_bytes = pixels.view(np.uint8).reshape(fy, fx, g, 4)
     planes = cv2.split(rgb_small)
+    # squares and sums by OpenCV on (9·fy·fx, G) views: the same float32 products and sums as
+    # numpy's, about 4 % of the stage faster (measured)
+    distance_2d, diff_2d = distance.reshape(-1, g), diff.reshape(-1, g)
     for k in range(3):
         np.copyto(colour, pixel_bytes[..., k])
         cell_colour = planes[k].ravel()[neighbours].astype(np.float32)  # (9, G)
         np.subtract(colour[None], cell_colour[:, None, None], out=diff if k else distance)
         if k:
-            np.multiply(diff, diff, out=diff)
-            distance += diff
+            cv2.multiply(diff_2d, diff_2d, dst=diff_2d)
+            cv2.add(distance_2d, diff_2d, dst=distance_2d)
         else:
-            np.multiply(distance, distance, out=distance)
+            cv2.multiply(distance_2d, distance_2d, dst=distance_2d)
     distance *= np.float32(-0.5 / sigma_color**2)
     log_w += distance
     flat = log_w.reshape(9, -1)
