@@ -461,8 +461,8 @@ def test_guided_upsampling_follows_colour_edges_inside_cells():
 
 
 def test_upsampling_refuses_bad_labels_and_images_of_other_sizes():
-    """Labels must be uint8 (h, w); the two images must be exactly (H, W, 3) and (h, w, 3):
-    each wrong in either direction, alone, is refused with both shapes named. The same size
+    """Labels must be uint8 (h, w); the two images must be exactly uint8 (H, W, 3) and
+    (h, w, 3): each wrong in either direction or type, alone, is refused with both named. The same size
     returns the labels as they are (no copy, no vote)."""
     labels = np.zeros((4, 5), np.uint8)
     labels[:, 2:] = 1
@@ -471,13 +471,20 @@ def test_upsampling_refuses_bad_labels_and_images_of_other_sizes():
                 [[0, 1]]):
         with pytest.raises(InputError, match=r"^labels: expected uint8 \(h, w\), got"):
             upsample_labels(bad, (8, 10))
-    message = r"^rgb: expected \(8, 10, 3\) and \(4, 5, 3\) images, got"
+    message = r"^rgb: expected uint8 \(8, 10, 3\) and \(4, 5, 3\) images, got"
     for big in ((9, 10, 3), (7, 10, 3), (8, 11, 3), (8, 9, 3), (8, 10, 4), (8, 10)):
         with pytest.raises(InputError, match=message):
             upsample_labels(labels, (8, 10), rgb=np.zeros(big, np.uint8), rgb_small=rgb_small)
     for small in ((5, 5, 3), (3, 5, 3), (4, 6, 3), (4, 4, 3), (4, 5, 1), (4, 5)):
         with pytest.raises(InputError, match=message):
             upsample_labels(labels, (8, 10), rgb=rgb, rgb_small=np.zeros(small, np.uint8))
+    # colour in another type (float images in 8-bit units included) is refused, not misread
+    for dtype in (np.float32, np.uint16, np.int32):
+        got = rf" array of shape \(8, 10, 3\) and dtype {np.dtype(dtype).name}"
+        with pytest.raises(InputError, match=message + got):
+            upsample_labels(labels, (8, 10), rgb=rgb.astype(dtype), rgb_small=rgb_small)
+        with pytest.raises(InputError, match=message):
+            upsample_labels(labels, (8, 10), rgb=rgb, rgb_small=rgb_small.astype(dtype))
     assert upsample_labels(labels, (4, 5), rgb=rgb, rgb_small=rgb_small) is labels
     # one colour everywhere: space alone votes, and here that gives nearest
     np.testing.assert_array_equal(upsample_labels(labels, (8, 10), rgb=rgb, rgb_small=rgb_small),

@@ -51,8 +51,9 @@ def upsample_labels(labels: np.ndarray, size: tuple[int, int], *, rgb: np.ndarra
     nearest = cv2.resize(labels, (big_w, big_h), interpolation=cv2.INTER_NEAREST_EXACT)
     if rgb is None or rgb_small is None:
         return nearest
-    if rgb.shape != (big_h, big_w, 3) or rgb_small.shape != (h, w, 3):
-        raise InputError(f"rgb: expected ({big_h}, {big_w}, 3) and ({h}, {w}, 3) images, got "
+    if (rgb.shape != (big_h, big_w, 3) or rgb_small.shape != (h, w, 3)
+            or rgb.dtype != np.uint8 or rgb_small.dtype != np.uint8):
+        raise InputError(f"rgb: expected uint8 ({big_h}, {big_w}, 3) and ({h}, {w}, 3) images, got "
                          f"{describe_array(rgb)} and {describe_array(rgb_small)}")
     kernel = np.ones((3, 3), np.uint8)
     edge_small = cv2.dilate(labels, kernel) != cv2.erode(labels, kernel)
