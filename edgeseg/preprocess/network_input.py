@@ -32,6 +32,7 @@ def _planar_minus_mean(image: np.ndarray, mean: tuple[float, ...]) -> np.ndarray
     float copy, a subtraction and a transposing copy (6x faster at 320x180, measured)."""
     m = np.asarray(mean, np.float32)
     out = np.empty((image.shape[2],) + image.shape[:2], np.float32)
+    # one channel (the H of RGB-H): its plane is a view already, no split copy needed
     planes = cv2.split(image) if image.shape[2] > 1 else [image[..., 0]]
     for c, plane in enumerate(planes):
         np.subtract(plane, m[c], out=out[c])
