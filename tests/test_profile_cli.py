@@ -12,8 +12,10 @@ import pytest
 
 from edgeseg.benchmarks.runtime_accuracy import pareto_flags
 from edgeseg.benchmarks.runtime_profile import synthetic_frames
+from edgeseg.blas import blas_hint, blas_summary
 from edgeseg.cli.main import main
 from edgeseg.pretrained import default_model_path
+from edgeseg.reports.report import cpu_flags
 from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime.model_file import METADATA_KEY
 
@@ -53,6 +55,11 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
     assert any("SeparableCRF" in n for n in sizes)
     text = (out / "profile.md").read_text()
     assert "input 640x360, net at 320x180" in text and "p50" in text
+    # numpy's BLAS kernels beside the CPU flags, and the forced-kernel note where it applies
+    blas = report["environment"]["blas"]
+    assert f"with {blas_summary(blas)}, opencv" in text
+    assert (report["environment"]["blas_hint"] == blas_hint(blas, cpu_flags()))
+    assert ("**BLAS:** OPENBLAS_CORETYPE=" in text) == (blas_hint(blas, cpu_flags()) is not None)
     assert (out / "stages.png").stat().st_size > 1000
     # objects() and overlay() per result, outside the total; the objects counted again on the
     # same frames (5 distinct synthetic frames, warm-up 0, timed 1..4) by a segmenter of our own

@@ -31,6 +31,7 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write, atomic_write_text
 from edgeseg.benchmarks.timing import median_seconds
+from edgeseg.blas import blas_hint, blas_summary
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
@@ -301,7 +302,8 @@ def profile_markdown(report: dict[str, Any]) -> str:
             f"{report['rss_mb']['end']:.0f} MB (peak {report['rss_mb']['peak']:.0f} MB).\n\n"
             f"CPU: {env['cpu']} ({env['cpu_count']} cores; flags {', '.join(env['cpu_flags'])}); "
             f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}, numpy "
-            f"{env['numpy']}, opencv {env['opencv']}.\n")
+            f"{env['numpy']} with {blas_summary(env.get('blas'))}, opencv {env['opencv']}.\n"
+            + _blas_note(env))
     demand = report.get("on_demand_ms")
     if demand:
         text += ("\n## On demand, per result (outside the total)\n\n" + markdown_table(
@@ -382,7 +384,14 @@ def runtime_environment() -> dict[str, Any]:
     env["openvino"] = _package_version("openvino")
     env["onnxruntime"] = _package_version("onnxruntime")
     env["cpu_flags"] = [f for f in FLAGS_OF_INTEREST if f in flags]
+    env["blas_hint"] = blas_hint(env["blas"], flags)
     return env
+
+
+def _blas_note(env: dict[str, Any]) -> str:
+    """The report's paragraph on forced BLAS kernels (``edgeseg.blas.blas_hint``), or ""."""
+    hint = env.get("blas_hint")
+    return f"\n**BLAS:** {hint}\n" if hint else ""
 
 
 def _package_version(name: str) -> str | None:
@@ -510,7 +519,8 @@ def stream_markdown(report: dict[str, Any]) -> str:
             f"{report['frames_checked']} frames); RSS {rss['start']:.0f} → {rss['end']:.0f} MB "
             f"(peak {rss['peak']:.0f} MB); load average {_load(report)}.\n\n"
             f"CPU: {env['cpu']} ({env['cpu_count']} cores; flags {', '.join(env['cpu_flags'])}); "
-            f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}.\n")
+            f"onnxruntime {env.get('onnxruntime')}, openvino {env.get('openvino')}, numpy with "
+            f"{blas_summary(env.get('blas'))}.\n" + _blas_note(env))
 
 
 def plot_stream(report: dict[str, Any], path: Path) -> Path:

@@ -12,6 +12,7 @@ from typing import Any
 
 from edgeseg import __version__
 from edgeseg.atomic import atomic_write_text
+from edgeseg.blas import blas_info
 
 
 def cpu_model() -> str:
@@ -39,7 +40,8 @@ def cpu_flags(path: str | Path = "/proc/cpuinfo") -> frozenset[str]:
 
 
 def environment_info() -> dict[str, Any]:
-    """Versions of the libraries already imported, CPU and thread settings, for a report."""
+    """Versions of the libraries already imported, CPU and thread settings, numpy's BLAS and its
+    kernels (``edgeseg.blas.blas_info``), for a report."""
     import cv2
     import numpy as np
 
@@ -52,6 +54,8 @@ def environment_info() -> dict[str, Any]:
         "cpu_count": os.cpu_count(),
         "opencv_threads": cv2.getNumThreads(),
         "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        # numpy's BLAS kernels set the runtime CRF's speed (edgeseg/blas.py)
+        "blas": blas_info(),
     }
     for name in ("open3d", "torch", "onnxruntime"):
         module = sys.modules.get(name)

@@ -174,16 +174,22 @@ def _line_kernels(features: np.ndarray, sigma_px: float) -> np.ndarray:
     # The exponent is bilinear in augmented features: with p = position/σ and
     # s = (|f|² + p²)/2, arg(a, b) = f_a·f_b + p_a·p_b − s_a − s_b = [f_a, p_a, −s_a, 1] ·
     # [f_b, p_b, 1, −s_b]: one matmul gives the whole argument, no (M, L, L) temporaries.
+    # The right factor is built transposed, (M, K+3, L): a transposed view as the operand made
+    # the product 2x slower (numpy copies it per call).
+    minus_s = np.einsum("mlk,mlk->ml", features, features)
+    minus_s += pos * pos
+    minus_s *= -0.5
     left = np.empty((m, length, k + 3), np.float32)
     left[..., :k] = features
     left[..., k] = pos
-    half_sq = 0.5 * (np.einsum("mlk,mlk->ml", features, features) + pos * pos)
-    right = left.copy()
-    left[..., k + 1] = -half_sq
+    left[..., k + 1] = minus_s
     left[..., k + 2] = 1.0
-    right[..., k + 1] = 1.0
-    right[..., k + 2] = -half_sq
-    arg = np.matmul(left, right.transpose(0, 2, 1))
+    right = np.empty((m, k + 3, length), np.float32)
+    right[:, :k] = features.transpose(0, 2, 1)
+    right[:, k] = pos
+    right[:, k + 1] = 1.0
+    right[:, k + 2] = minus_s
+    arg = np.matmul(left, right)
     flat = arg.reshape(-1, length)
     # Subnormal float32 values (exp of very negative arguments, and their products with small
     # Q) are 10-100x slower on x86: clamping first made exp() 80x faster and the matmuls 5x.

@@ -1,0 +1,78 @@
+"""The runtime CRF with the OpenBLAS kernels this shell forces against the ones OpenBLAS picks
+itself, in alternating child processes (a process's kernels are fixed when numpy loads).
+
+    python docs/runtime_ab/blas_crf_ab.py PAIRS ROUNDS [ITERATIONS=10]
+
+Each child times ``refine_labels`` on the bundled stage model's scores of 4 synthetic 960x540
+profile frames (the CRF runs at the model's 320x180), ROUNDS rounds after one untimed, and
+prints its median ms, its kernels and a checksum of its labels; the parent runs PAIRS pairs,
+forced then own, and prints the medians, their ratio and whether the labels agree.
+Some machines here set OPENBLAS_CORETYPE (and OPENBLAS_L2_SIZE) because older OpenBLAS builds
+compute wrong results on their CPUs; "own" unsets both in its child alone.
+"""
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+
+CHILD = r"""
+import hashlib, json, sys, time
+import numpy as np
+from edgeseg.benchmarks.runtime_profile import synthetic_frames
+from edgeseg.blas import blas_info
+from edgeseg.pretrained import default_model_path
+from edgeseg.runtime import RuntimeConfig, Segmenter
+rounds, iterations = int(sys.argv[1]), int(sys.argv[2])
+seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
+crf = seg.crf_stage(iterations)
+inputs = []
+for frame in synthetic_frames(4, 960, 540, seed=0):
+    work = seg._infer(seg._prepare(frame))
+    inputs.append((work.scores, work.small.rgb, work.net_input.preprocessed.encoded.image_u8[..., 0]))
+digest = hashlib.sha1(b"".join(crf.refine_labels(*x).tobytes() for x in inputs)).hexdigest()
+times = []
+for _ in range(rounds):
+    for x in inputs:
+        t = time.perf_counter()
+        crf.refine_labels(*x)
+        times.append(time.perf_counter() - t)
+print(json.dumps({"ms": 1e3 * float(np.median(times)), "kernels": blas_info()["kernels"],
+                  "labels": digest}))
+"""
+
+
+def child(own: bool, rounds: int, iterations: int) -> dict:
+    env = dict(os.environ)
+    if own:
+        env.pop("OPENBLAS_CORETYPE", None)
+        env.pop("OPENBLAS_L2_SIZE", None)
+    out = subprocess.run([sys.executable, "-c", CHILD, str(rounds), str(iterations)], env=env,
+                         check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def main() -> int:
+    pairs, rounds = int(sys.argv[1]), int(sys.argv[2])
+    iterations = int(sys.argv[3]) if len(sys.argv) > 3 else 10
+    print(f"load average {os.getloadavg()}; OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE')}")
+    runs = {"forced": [], "own": []}
+    for _ in range(pairs):
+        for name in runs:
+            runs[name].append(child(name == "own", rounds, iterations))
+    for name, rs in runs.items():
+        print(f"{name}: kernels {rs[0]['kernels']}, CRF ms per run "
+              + " ".join(f"{r['ms']:.3f}" for r in rs))
+    forced = statistics.median(r["ms"] for r in runs["forced"])
+    own = statistics.median(r["ms"] for r in runs["own"])
+    same = len({r["labels"] for rs in runs.values() for r in rs}) == 1
+    print(f"{iterations} iterations: forced {forced:.3f} ms, own {own:.3f} ms, forced/own "
+          f"{forced / own:.2f}x; labels identical across all runs: {same}")
+    print(f"load average {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
