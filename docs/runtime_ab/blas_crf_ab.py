@@ -6,7 +6,8 @@ itself, in alternating child processes (a process's kernels are fixed when numpy
 Each child times ``refine_labels`` on the bundled stage model's scores of 4 synthetic 960x540
 profile frames (the CRF runs at the model's 320x180), ROUNDS rounds after one untimed, and
 prints its median ms, its kernels and a checksum of its labels; the parent runs PAIRS pairs,
-forced then own, and prints the medians, their ratio and whether the labels agree.
+forced then own, and prints the medians, each pair's ratio and their median, and whether the
+labels agree.
 Some machines here set OPENBLAS_CORETYPE (and OPENBLAS_L2_SIZE) because older OpenBLAS builds
 compute wrong results on their CPUs; "own" unsets both in its child alone.
 """
@@ -68,8 +69,11 @@ def main() -> int:
     forced = statistics.median(r["ms"] for r in runs["forced"])
     own = statistics.median(r["ms"] for r in runs["own"])
     same = len({r["labels"] for rs in runs.values() for r in rs}) == 1
-    print(f"{iterations} iterations: forced {forced:.3f} ms, own {own:.3f} ms, forced/own "
-          f"{forced / own:.2f}x; labels identical across all runs: {same}")
+    # the host's speed drifts within a minute: each pair's own ratio, then their median
+    ratios = [f["ms"] / o["ms"] for f, o in zip(runs["forced"], runs["own"])]
+    print(f"{iterations} iterations: forced {forced:.3f} ms, own {own:.3f} ms (medians), "
+          f"forced/own per pair {' '.join(f'{r:.2f}' for r in ratios)}, median "
+          f"{statistics.median(ratios):.2f}x; labels identical across all runs: {same}")
     print(f"load average {os.getloadavg()}")
     return 0
 
