@@ -4,10 +4,10 @@ The CRF's mean field is batched small matrix products in numpy, so its speed is 
 kernels' (issue 20). OpenBLAS picks its kernels for the CPU when it loads, unless
 ``OPENBLAS_CORETYPE`` names them; some machines set that variable because older OpenBLAS
 builds computed wrong results on their CPUs. Forcing AVX2 kernels (``Haswell``) on a CPU with
-AVX-512 made the CRF's batched products about 3x slower and the whole CRF stage about 1.2x
+AVX-512 made the CRF's batched products about 3x slower and the whole CRF stage 1.2-1.4x
 slower on one of ours (docs/runtime.md, "The BLAS kernels"), so a report that does not say
-which kernels ran does not say what was measured. The kernels cannot be changed once numpy has loaded OpenBLAS:
-``blas_hint`` says what to change before the process starts.
+which kernels ran does not say what was measured. The kernels cannot be changed once numpy
+has loaded OpenBLAS: ``blas_hint`` says what to change before the process starts.
 
 threadpoolctl (a dependency) finds the loaded libraries; nothing here imports torch.
 """

@@ -9,6 +9,7 @@
 # Run it with the venv active. Some machines here set OPENBLAS_CORETYPE because older OpenBLAS
 # builds compute wrong results on their CPUs; numpy's bundled OpenBLAS is current.
 set -e
+HERE=$(cd "$(dirname "$0")" && pwd)
 OUT=$1; IT=${2:-10}; N=${3:-2}
 mkdir -p "$OUT"
 cd "$OUT"
@@ -20,20 +21,4 @@ for r in $(seq 1 "$N"); do
     echo "$m $r load $(cut -d' ' -f1 /proc/loadavg)"
   done
 done
-python - "$N" <<'PY'
-import json, statistics, sys
-n = int(sys.argv[1])
-for m in ("forced", "own"):
-    reps = [json.load(open(f"{m}_{r}/profile.json")) for r in range(1, n + 1)]
-    for r, rep in enumerate(reps, 1):
-        st = rep["stages_ms"]
-        out = sum(st[k]["p50"] for k in ("scale", "preprocess", "crf", "upsample"))
-        tot = sum(st[k]["p50"] for k in ("scale", "preprocess", "infer", "crf", "upsample"))
-        od = rep.get("on_demand_ms", {})
-        blas = rep["environment"].get("blas", "?")
-        print(m, r, blas, " ".join(f"{k} {v['p50']:.2f}" for k, v in st.items()),
-              f"outside {100 * out / tot:.0f} %",
-              " ".join(f"{k} {v['p50']:.2f} / {v['p99']:.2f}" for k, v in od.items()))
-    for k in ("preprocess", "infer", "crf", "upsample", "total"):
-        print(m, "median", k, round(statistics.median(rep["stages_ms"][k]["p50"] for rep in reps), 2))
-PY
+python "$HERE/profile_summary.py" "$N" forced own

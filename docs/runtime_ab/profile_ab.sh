@@ -9,6 +9,7 @@
 # run it with the venv active, from outside the repository (an editable install maps edgeseg
 # to the work tree).
 set -e
+HERE=$(cd "$(dirname "$0")" && pwd)
 REV=$1; OUT=$2; IT=${3:-10}; N=${4:-2}
 REPO=$(cd "$(dirname "$0")/../.." && pwd)
 mkdir -p "$OUT/old_code"
@@ -22,19 +23,4 @@ for r in $(seq 1 "$N"); do
     echo "$m $r load $(cut -d' ' -f1 /proc/loadavg)"
   done
 done
-python - "$N" <<'PY'
-import json, statistics, sys
-n = int(sys.argv[1])
-for m in ("old", "new"):
-    reps = [json.load(open(f"{m}_{r}/profile.json")) for r in range(1, n + 1)]
-    for r, rep in enumerate(reps, 1):
-        st = rep["stages_ms"]
-        out = sum(st[k]["p50"] for k in ("scale", "preprocess", "crf", "upsample"))
-        tot = sum(st[k]["p50"] for k in ("scale", "preprocess", "infer", "crf", "upsample"))
-        od = rep.get("on_demand_ms", {})
-        print(m, r, " ".join(f"{k} {v['p50']:.2f}" for k, v in st.items()),
-              f"outside {100 * out / tot:.0f} %",
-              " ".join(f"{k} {v['p50']:.2f} / {v['p99']:.2f}" for k, v in od.items()))
-    for k in ("preprocess", "crf", "upsample", "total"):
-        print(m, "median", k, round(statistics.median(rep["stages_ms"][k]["p50"] for rep in reps), 2))
-PY
+python "$HERE/profile_summary.py" "$N" old new
