@@ -9,7 +9,8 @@ slower on one of ours (docs/runtime.md, "The BLAS kernels"), so a report that do
 which kernels ran does not say what was measured. The kernels cannot be changed once numpy
 has loaded OpenBLAS: ``blas_hint`` says what to change before the process starts.
 
-threadpoolctl (a dependency) finds the loaded libraries; nothing here imports torch.
+threadpoolctl (a dependency; 3.5 or later reads numpy 2's ``scipy_``-prefixed OpenBLAS) finds
+the loaded libraries; nothing here imports torch.
 """
 
 from __future__ import annotations
@@ -18,51 +19,61 @@ import os
 from typing import Any
 
 # OpenBLAS's names for its kernel sets that use AVX-512 (its ``openblas_get_corename``).
-_AVX512_KERNELS = frozenset({"skylakex", "cooperlake", "sapphirerapids"})
+AVX512_KERNELS = frozenset({"skylakex", "cooperlake", "sapphirerapids"})
 
 
 def blas_info() -> dict[str, Any] | None:
-    """numpy's BLAS as threadpoolctl reads it: ``{"library": "openblas", "version": "0.3.31…",
-    "kernels": "SkylakeX", "threads": 2, "coretype_env": "Haswell" | None}`` (``kernels``
-    None where the library does not say), or None where no BLAS is loaded in this process.
+    """numpy's BLAS as threadpoolctl reads it, or None where it finds no BLAS in this process:
+    ``{"library": "openblas", "version": "0.3.31.188.0", "kernels": "SkylakeX", "threads": 2,
+    "numpy_bundled": True, "coretype_env": "Haswell" | None}``.
 
-    ``coretype_env`` is ``OPENBLAS_CORETYPE`` as this process sees it; OpenBLAS read it when it
-    loaded, so it forced ``kernels`` when set."""
+    kernels: None where the library does not say. numpy_bundled: the library is the copy in
+    numpy's wheel (False: another BLAS of the process, the first threadpoolctl lists).
+    coretype_env: ``OPENBLAS_CORETYPE`` as this process sees it now; OpenBLAS read it when it
+    loaded."""
     import numpy  # loads numpy's BLAS, so that threadpoolctl can see it
     from threadpoolctl import threadpool_info
 
     entries = [e for e in threadpool_info() if e.get("user_api") == "blas"]
     if not entries:
         return None
-    # numpy's own copy first (its wheel bundles one in site-packages/numpy.libs, a prefix
-    # match of the package's folder); another BLAS in the process (torch's, say) is not the
-    # one the CRF's products use
-    numpy_dir = os.path.dirname(numpy.__file__)
-    entries.sort(key=lambda e: not str(e.get("filepath", "")).startswith(numpy_dir))
-    entry = entries[0]
+    # numpy's own copy first: its wheel bundles one in site-packages/numpy.libs, a prefix match
+    # of the package's folder (threadpoolctl gives real paths, so this one is resolved too);
+    # another BLAS in the process (scipy's, torch's) is not the one the CRF's products use
+    numpy_dir = os.path.realpath(os.path.dirname(numpy.__file__))
+    bundled = [e for e in entries if str(e.get("filepath", "")).startswith(numpy_dir)]
+    entry = (bundled or entries)[0]
     return {"library": entry.get("internal_api"), "version": entry.get("version"),
             "kernels": entry.get("architecture"), "threads": entry.get("num_threads"),
-            "coretype_env": os.environ.get("OPENBLAS_CORETYPE")}
+            "numpy_bundled": bool(bundled), "coretype_env": os.environ.get("OPENBLAS_CORETYPE")}
 
 
 def blas_hint(info: dict[str, Any] | None, cpu_flags: frozenset[str]) -> str | None:
     """A sentence for a report when ``OPENBLAS_CORETYPE`` forced OpenBLAS onto kernels without
-    AVX-512 on a CPU that has it (``cpu_flags``: /proc/cpuinfo's), else None."""
-    if not info or info.get("library") != "openblas" or not info.get("coretype_env"):
+    AVX-512 on a CPU that has it (``cpu_flags``: /proc/cpuinfo's), else None. "Forced" means
+    the kernels running are the ones the variable names (an OpenBLAS built for one CPU
+    ignores it); unknown kernels give no hint."""
+    if not info or info.get("library") != "openblas":
         return None
-    kernels = str(info.get("kernels") or "")
-    if "avx512f" not in cpu_flags or kernels.lower() in _AVX512_KERNELS:
+    kernels, forced = str(info.get("kernels") or ""), str(info.get("coretype_env") or "")
+    if not kernels or kernels.lower() != forced.lower():
         return None
-    return (f"OPENBLAS_CORETYPE={info['coretype_env']} makes numpy's OpenBLAS "
-            f"{info.get('version')} run its {kernels} kernels on a CPU with AVX-512, so the "
-            "CRF's products run slower than this CPU allows (docs/runtime.md, \"The BLAS "
-            "kernels\"). Where that OpenBLAS is current (numpy's bundled one is), unset "
-            "OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE before the process starts.")
+    if "avx512f" not in cpu_flags or kernels.lower() in AVX512_KERNELS:
+        return None
+    which = "numpy's bundled OpenBLAS" if info.get("numpy_bundled") else "the OpenBLAS numpy loaded"
+    return (f"OPENBLAS_CORETYPE={forced} makes {which} {info.get('version')} run its {kernels} "
+            "kernels on a CPU with AVX-512, so the CRF's products run slower than this CPU "
+            "allows (docs/runtime.md, \"The BLAS kernels\"). Where that OpenBLAS is current "
+            "(numpy's bundled one is), unset OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE before the "
+            "process starts.")
 
 
 def blas_summary(info: dict[str, Any] | None) -> str:
-    """One phrase for a report's environment line: "OpenBLAS 0.3.31 (SkylakeX kernels)"."""
+    """One phrase for a report's environment line, e.g. "openblas 0.3.31.188.0 (SkylakeX
+    kernels)"; "BLAS not identified" where ``blas_info`` found none (or an older report has
+    no entry)."""
     if not info:
-        return "no BLAS found"
+        return "BLAS not identified"
+    kernels = f"{info['kernels']} kernels" if info.get("kernels") else "kernels unknown"
     forced = f", OPENBLAS_CORETYPE={info['coretype_env']}" if info.get("coretype_env") else ""
-    return f"{info.get('library')} {info.get('version')} ({info.get('kernels')} kernels{forced})"
+    return f"{info.get('library')} {info.get('version')} ({kernels}{forced})"

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 import subprocess
 import sys
 
 import pytest
 
-from edgeseg.blas import blas_hint, blas_info, blas_summary
+from edgeseg.blas import AVX512_KERNELS, blas_hint, blas_info, blas_summary
+from edgeseg.reports.report import cpu_flags
 
 _PROBE = "import json; from edgeseg.blas import blas_info; print(json.dumps(blas_info()))"
 
@@ -24,41 +26,56 @@ def _child_info(coretype: str | None) -> dict:
     return json.loads(out)
 
 
-def _openblas() -> bool:
+def _numpy_openblas_on_x86() -> bool:
     info = blas_info()
-    return bool(info) and info["library"] == "openblas"
+    return (platform.machine().lower() in ("x86_64", "amd64") and bool(info)
+            and info["library"] == "openblas" and info["numpy_bundled"])
 
 
-@pytest.mark.skipif(not _openblas(), reason="numpy here does not use OpenBLAS")
+@pytest.mark.skipif(not _numpy_openblas_on_x86(),
+                    reason="threadpoolctl finds no OpenBLAS of numpy's wheel, or not on x86-64")
 def test_blas_info_names_the_kernels_openblas_was_told_to_run():
     # Sandybridge (AVX) runs on every x86-64 CPU we use; Haswell needs AVX2, which they all have
     for coretype in ("Sandybridge", "Haswell"):
         info = _child_info(coretype)
         assert info["library"] == "openblas" and info["kernels"] == coretype
         assert info["coretype_env"] == coretype and info["threads"] >= 1
+        assert info["numpy_bundled"]
     own = _child_info(None)
-    assert own["coretype_env"] is None and own["kernels"]
-    assert own["version"] == blas_info()["version"]
+    assert own["coretype_env"] is None and own["version"] == blas_info()["version"]
+    # OpenBLAS's own choice on a CPU with AVX-512 is one of the names the hint counts as
+    # AVX-512 kernels: else the hint would misread every such machine
+    if "avx512f" in cpu_flags():
+        assert own["kernels"].lower() in AVX512_KERNELS
+    else:
+        assert own["kernels"].lower() not in AVX512_KERNELS
 
 
 AVX512 = frozenset({"avx2", "avx512f", "fma"})
 AVX2 = frozenset({"avx2", "fma"})
 
 
-def _info(kernels: str, env: str | None, library: str = "openblas") -> dict:
+def _info(kernels: str | None, env: str | None, library: str = "openblas",
+          bundled: bool = True) -> dict:
     return {"library": library, "version": "0.3.31", "kernels": kernels, "threads": 2,
-            "coretype_env": env}
+            "numpy_bundled": bundled, "coretype_env": env}
 
 
 def test_blas_hint_only_for_forced_kernels_below_the_cpu():
     hint = blas_hint(_info("Haswell", "Haswell"), AVX512)
-    assert hint is not None and "OPENBLAS_CORETYPE=Haswell" in hint and "Haswell kernels" in hint
+    assert hint is not None and hint.startswith("OPENBLAS_CORETYPE=Haswell makes numpy's "
+                                                "bundled OpenBLAS 0.3.31 run its Haswell kernels")
     assert "unset OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE" in hint
-    assert blas_hint(_info("Zen", "Zen"), AVX512) is not None  # Zen's kernels are AVX2 ones
+    assert "the OpenBLAS numpy loaded" in blas_hint(_info("Haswell", "Haswell", bundled=False),
+                                                    AVX512)
+    assert blas_hint(_info("Zen", "ZEN"), AVX512) is not None  # Zen's kernels are AVX2 ones
     assert blas_hint(_info("SkylakeX", "SkylakeX"), AVX512) is None  # AVX-512 kernels
     assert blas_hint(_info("Cooperlake", "Cooperlake"), AVX512) is None
     assert blas_hint(_info("Haswell", "Haswell"), AVX2) is None  # all this CPU has
     assert blas_hint(_info("Haswell", None), AVX512) is None  # OpenBLAS's own choice
+    # the variable did not decide them (a build for one CPU ignores it), or nobody knows them
+    assert blas_hint(_info("Haswell", "Sandybridge"), AVX512) is None
+    assert blas_hint(_info(None, "Haswell"), AVX512) is None
     assert blas_hint(_info("Haswell", "Haswell", library="mkl"), AVX512) is None
     assert blas_hint(None, AVX512) is None
 
@@ -67,4 +84,5 @@ def test_blas_summary_reads_as_one_phrase():
     assert blas_summary(_info("SkylakeX", None)) == "openblas 0.3.31 (SkylakeX kernels)"
     assert (blas_summary(_info("Haswell", "Haswell"))
             == "openblas 0.3.31 (Haswell kernels, OPENBLAS_CORETYPE=Haswell)")
-    assert blas_summary(None) == "no BLAS found"
+    assert blas_summary(_info(None, None)) == "openblas 0.3.31 (kernels unknown)"
+    assert blas_summary(None) == "BLAS not identified"

@@ -4,6 +4,7 @@ export folder (a table with one row per variant × CRF setting and a Pareto fron
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import pytest
 
 from edgeseg.benchmarks.runtime_accuracy import pareto_flags
 from edgeseg.benchmarks.runtime_profile import synthetic_frames
-from edgeseg.blas import blas_hint, blas_summary
+from edgeseg.blas import blas_summary
 from edgeseg.cli.main import main
 from edgeseg.pretrained import default_model_path
 from edgeseg.reports.report import cpu_flags
@@ -55,11 +56,15 @@ def test_profile_reports_stages_against_the_thesis(tmp_path, capsys):
     assert any("SeparableCRF" in n for n in sizes)
     text = (out / "profile.md").read_text()
     assert "input 640x360, net at 320x180" in text and "p50" in text
-    # numpy's BLAS kernels beside the CPU flags, and the forced-kernel note where it applies
+    # numpy's BLAS kernels beside the CPU flags, and the forced-kernel note exactly where this
+    # machine forces AVX2 kernels on an AVX-512 CPU (the shells of some of ours do)
     blas = report["environment"]["blas"]
     assert f"with {blas_summary(blas)}, opencv" in text
-    assert (report["environment"]["blas_hint"] == blas_hint(blas, cpu_flags()))
-    assert ("**BLAS:** OPENBLAS_CORETYPE=" in text) == (blas_hint(blas, cpu_flags()) is not None)
+    forced = os.environ.get("OPENBLAS_CORETYPE")
+    if forced and blas and blas["library"] == "openblas":
+        assert blas["kernels"].lower() == forced.lower()
+    note = forced in ("Haswell", "Zen", "Sandybridge") and "avx512f" in cpu_flags()
+    assert ("**BLAS:** OPENBLAS_CORETYPE=" in text) == (note and bool(blas) and blas["library"] == "openblas")
     assert (out / "stages.png").stat().st_size > 1000
     # objects() and overlay() per result, outside the total; the objects counted again on the
     # same frames (5 distinct synthetic frames, warm-up 0, timed 1..4) by a segmenter of our own

@@ -16,6 +16,7 @@ import pytest
 
 pytest.importorskip("rosbags")
 
+from edgeseg.blas import blas_info  # noqa: E402
 from edgeseg.cli.main import main  # noqa: E402
 from edgeseg.config import load_profile  # noqa: E402
 from edgeseg.frame import Frame  # noqa: E402
@@ -98,6 +99,11 @@ def test_replay_matches_the_runtime_array_for_array(tmp_path, name, storage, exp
     assert any(expected[i].objects() for i in range(4))  # the markers are not trivially empty
     report = json.loads(summary_paths(out)[0].read_text())
     assert report["frames_processed"] == 4 and report["stages"]["segment"]["count"] == 4
+    # the kernels the segmenter's CRF ran on, as the OPENBLAS_CORETYPE of this process forces
+    blas = report["environment"]["blas"]
+    if os.environ.get("OPENBLAS_CORETYPE") and blas and blas["library"] == "openblas":
+        assert blas["kernels"].lower() == os.environ["OPENBLAS_CORETYPE"].lower()
+    assert blas == blas_info()
 
 
 def test_frames_without_a_partner_are_counted_not_fatal(tmp_path):

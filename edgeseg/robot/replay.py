@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from edgeseg.blas import blas_info
 from edgeseg.errors import EdgesegError, InputError
 from edgeseg.frame import Frame
 from edgeseg.robot.bag import BagReader, BagWriter
@@ -156,7 +157,8 @@ class ReplaySummary:
                 "interrupted": self.interrupted, "error": self.error, "indexed": self.indexed,
                 "first_frame": self.first_frame, "segment_dropped": self.segment_dropped,
                 "environment": {"python": platform.python_version(),
-                                "machine": platform.machine(), "processor": platform.processor()}}
+                                "machine": platform.machine(), "processor": platform.processor(),
+                                "blas": blas_info()}}
 
     def markdown(self) -> str:
         """A Markdown report: counts and the per-stage latency table."""

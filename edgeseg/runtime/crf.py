@@ -174,8 +174,8 @@ def _line_kernels(features: np.ndarray, sigma_px: float) -> np.ndarray:
     # The exponent is bilinear in augmented features: with p = position/σ and
     # s = (|f|² + p²)/2, arg(a, b) = f_a·f_b + p_a·p_b − s_a − s_b = [f_a, p_a, −s_a, 1] ·
     # [f_b, p_b, 1, −s_b]: one matmul gives the whole argument, no (M, L, L) temporaries.
-    # The right factor is built transposed, (M, K+3, L): a transposed view as the operand made
-    # the product 2x slower (numpy copies it per call).
+    # The right factor is built transposed, (M, K+3, L): with a transposed view as the
+    # operand the product took twice as long (measured).
     minus_s = np.einsum("mlk,mlk->ml", features, features)
     minus_s += pos * pos
     minus_s *= -0.5
