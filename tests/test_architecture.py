@@ -21,7 +21,7 @@ SOURCES = {"edgeseg": ROOT / "edgeseg", "edgeseg.export": ROOT / "export",
 HEAVY = ("torch", "open3d")
 STAGES_AFTER_PREPROCESS = ("edgeseg.model", "edgeseg.train", "edgeseg.export", "edgeseg.compress",
                            "edgeseg.runtime", "edgeseg.evaluation", "edgeseg.benchmarks")
-BASICS = ("edgeseg.geometry", "edgeseg.reports", "edgeseg.config", "edgeseg.io")
+BASICS = ("edgeseg.geometry", "edgeseg.reports", "edgeseg.config", "edgeseg.io", "edgeseg.blas")
 
 # package → module prefixes it must never import (prefix match on dotted names).
 FORBIDDEN: dict[str, tuple[str, ...]] = {

@@ -9,11 +9,13 @@ import sys
 
 from tests.test_architecture import SOURCES, _imports, _matches, _modules
 
-# What robot code may import from edgeseg: the runtime and what the runtime stands on, and
-# the dataset folder format and the split assignment (numpy/YAML only) for `edgeseg extract`.
+# What robot code may import from edgeseg: the runtime and what the runtime stands on (the
+# BLAS probe of the reports among it), and the dataset folder format and the split assignment
+# (numpy/YAML only) for `edgeseg extract`.
 ALLOWED = ("edgeseg.runtime", "edgeseg.io", "edgeseg.preprocess", "edgeseg.geometry",
            "edgeseg.frame", "edgeseg.errors", "edgeseg.atomic", "edgeseg.config",
-           "edgeseg.reports", "edgeseg.data.format", "edgeseg.data.splits", "edgeseg.robot")
+           "edgeseg.reports", "edgeseg.blas", "edgeseg.data.format", "edgeseg.data.splits",
+           "edgeseg.robot")
 
 
 def test_robot_modules_import_only_the_runtime_side() -> None:

@@ -5,7 +5,8 @@ itself, in alternating child processes (a process's kernels are fixed when numpy
 
 Each child times ``refine_labels`` on the bundled stage model's scores of 4 synthetic 960x540
 profile frames (the CRF runs at the model's 320x180), ROUNDS rounds after one untimed, and
-prints its median ms, its kernels and a checksum of its labels; the parent runs PAIRS pairs,
+one iteration's batched products alone (45 (5x80)@(80x80) and 80 (5x45)@(45x45)), and prints
+its median ms, the products' µs, its kernels and a checksum of its labels; the parent runs PAIRS pairs,
 forced then own, and prints the medians, each pair's ratio and their median, and whether the
 labels agree.
 Some machines here set OPENBLAS_CORETYPE (and OPENBLAS_L2_SIZE) because older OpenBLAS builds
@@ -40,8 +41,22 @@ for _ in range(rounds):
         t = time.perf_counter()
         crf.refine_labels(*x)
         times.append(time.perf_counter() - t)
+# the mean field's batched products alone, at the bundled model's grid (45 x 80, 5 classes)
+rng = np.random.default_rng(0)
+q_rows = rng.random((5, 45, 80), np.float32).transpose(1, 0, 2)
+rows, cols = rng.random((45, 80, 80), np.float32), rng.random((80, 45, 45), np.float32)
+across, across_t = np.empty((45, 5, 80), np.float32), rng.random((80, 5, 45), np.float32)
+down = np.empty((80, 5, 45), np.float32)
+products = {}
+for name, call in (("rows_us", lambda: np.matmul(q_rows, rows, out=across)),
+                   ("cols_us", lambda: np.matmul(across_t, cols, out=down))):
+    call()
+    t = time.perf_counter()
+    for _ in range(500):
+        call()
+    products[name] = (time.perf_counter() - t) / 500 * 1e6
 print(json.dumps({"ms": 1e3 * float(np.median(times)), "kernels": blas_info()["kernels"],
-                  "labels": digest}))
+                  "labels": digest, **products}))
 """
 
 
@@ -65,7 +80,8 @@ def main() -> int:
             runs[name].append(child(name == "own", rounds, iterations))
     for name, rs in runs.items():
         print(f"{name}: kernels {rs[0]['kernels']}, CRF ms per run "
-              + " ".join(f"{r['ms']:.3f}" for r in rs))
+              + " ".join(f"{r['ms']:.3f}" for r in rs) + "; µs of the 45 row / 80 column "
+              "products per run " + " ".join(f"{r['rows_us']:.0f}/{r['cols_us']:.0f}" for r in rs))
     forced = statistics.median(r["ms"] for r in runs["forced"])
     own = statistics.median(r["ms"] for r in runs["own"])
     same = len({r["labels"] for rs in runs.values() for r in rs}) == 1
