@@ -25,7 +25,8 @@ AVX512_KERNELS = frozenset({"skylakex", "cooperlake", "sapphirerapids"})
 def blas_info() -> dict[str, Any] | None:
     """numpy's BLAS as threadpoolctl reads it, or None where it finds no BLAS in this process:
     ``{"library": "openblas", "version": "0.3.31.188.0", "kernels": "SkylakeX", "threads": 2,
-    "numpy_bundled": True, "coretype_env": "Haswell" | None}``.
+    "filepath": ".../numpy.libs/libscipy_openblas64_-….so", "numpy_bundled": True,
+    "coretype_env": "Haswell" | None}``.
 
     kernels: None where the library does not say. numpy_bundled: the library is the copy in
     numpy's wheel (False: another BLAS of the process, the first threadpoolctl lists).
@@ -45,7 +46,8 @@ def blas_info() -> dict[str, Any] | None:
     entry = (bundled or entries)[0]
     return {"library": entry.get("internal_api"), "version": entry.get("version"),
             "kernels": entry.get("architecture"), "threads": entry.get("num_threads"),
-            "numpy_bundled": bool(bundled), "coretype_env": os.environ.get("OPENBLAS_CORETYPE")}
+            "filepath": entry.get("filepath"), "numpy_bundled": bool(bundled),
+            "coretype_env": os.environ.get("OPENBLAS_CORETYPE")}
 
 
 def blas_hint(info: dict[str, Any] | None, cpu_flags: frozenset[str]) -> str | None:

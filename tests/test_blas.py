@@ -3,6 +3,8 @@ loads, so a child process that sets it is the independent source) and when repor
 
 from __future__ import annotations
 
+import glob
+import importlib.util
 import json
 import os
 import platform
@@ -17,12 +19,14 @@ from edgeseg.reports.report import cpu_flags
 _PROBE = "import json; from edgeseg.blas import blas_info; print(json.dumps(blas_info()))"
 
 
-def _child_info(coretype: str | None) -> dict:
+def _child_info(coretype: str | None, first: str = "") -> dict:
+    """blas_info() in a fresh process with OPENBLAS_CORETYPE = coretype (None: unset, and
+    OPENBLAS_L2_SIZE with it), after running ``first``."""
     env = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")}
     if coretype is not None:
         env["OPENBLAS_CORETYPE"] = coretype
-    out = subprocess.run([sys.executable, "-c", _PROBE], env=env, check=True, capture_output=True,
-                         text=True).stdout
+    out = subprocess.run([sys.executable, "-c", first + "\n" + _PROBE], env=env, check=True,
+                         capture_output=True, text=True).stdout
     return json.loads(out)
 
 
@@ -49,6 +53,46 @@ def test_blas_info_names_the_kernels_openblas_was_told_to_run():
         assert own["kernels"].lower() in AVX512_KERNELS
     else:
         assert own["kernels"].lower() not in AVX512_KERNELS
+
+
+@pytest.mark.skipif(not _numpy_openblas_on_x86(),
+                    reason="threadpoolctl finds no OpenBLAS of numpy's wheel, or not on x86-64")
+def test_blas_info_reports_numpys_copy_when_another_blas_loaded_first():
+    """scipy's wheel bundles an OpenBLAS of its own. Loaded before numpy (ctypes, so that
+    numpy's copy comes second in the process's library list, which threadpoolctl follows), it
+    is the first BLAS threadpoolctl lists, and still not the one numpy's products run on."""
+    import numpy
+
+    spec = importlib.util.find_spec("scipy")  # finds the package without importing numpy
+    libs = sorted(glob.glob(os.path.join(os.path.dirname(os.path.dirname(spec.origin)),
+                                         "scipy.libs", "libscipy_openblas*.so"))) if spec else []
+    if not libs:
+        pytest.skip("no scipy wheel with its own OpenBLAS here")
+    first = f"import ctypes; ctypes.CDLL({libs[0]!r})"
+    numpy_dir = os.path.realpath(os.path.dirname(numpy.__file__))
+    plain = _child_info("Haswell")
+    other_first = _child_info("Haswell", first=first + "\nimport threadpoolctl\n"
+                              "assert 'scipy.libs' in threadpoolctl.threadpool_info()[0]['filepath']")
+    assert plain["filepath"].startswith(numpy_dir) and plain["numpy_bundled"]
+    assert other_first["filepath"] == plain["filepath"] and other_first["numpy_bundled"]
+
+
+def test_blas_info_without_numpys_copy_reports_the_first_blas(monkeypatch):
+    import threadpoolctl
+
+    other = {"user_api": "blas", "internal_api": "mkl", "filepath": "/opt/vendor/libmkl_rt.so.2",
+             "version": "2024.2", "num_threads": 4, "threading_layer": "intel"}
+    openmp = {"user_api": "openmp", "internal_api": "openmp", "filepath": "/usr/lib/libgomp.so.1",
+              "version": None, "num_threads": 2}
+    monkeypatch.setattr(threadpoolctl, "threadpool_info", lambda: [openmp, other])
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Haswell")
+    info = blas_info()
+    assert info == {"library": "mkl", "version": "2024.2", "kernels": None, "threads": 4,
+                    "filepath": "/opt/vendor/libmkl_rt.so.2", "numpy_bundled": False,
+                    "coretype_env": "Haswell"}
+    assert blas_hint(info, frozenset({"avx512f"})) is None  # not OpenBLAS: the variable is moot
+    monkeypatch.setattr(threadpoolctl, "threadpool_info", lambda: [openmp])
+    assert blas_info() is None
 
 
 AVX512 = frozenset({"avx2", "avx512f", "fma"})
