@@ -1,5 +1,6 @@
 """What the side-by-side scripts of this folder share: an earlier copy of a runtime module
-loaded from a file, and the interleaved timing of old against new."""
+loaded from a file, the CRF's inputs on the profile frames, and the interleaved timing of old
+against new."""
 from __future__ import annotations
 
 import importlib.util
@@ -35,3 +36,16 @@ def interleaved(old: Callable[[Any], Any], new: Callable[[Any], Any], inputs: Se
                 times[k, r, i] = clock() - t
     medians = np.median(times, axis=1) * 1e3
     return medians[0], medians[1]
+
+
+def crf_inputs(seg: Any) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The CRF stage's inputs (scores (C, h, w), rgb (h, w, 3), encoded height (h, w)) for 4
+    synthetic 960x540 profile frames through ``seg``'s scale, preprocess and infer stages."""
+    from edgeseg.benchmarks.runtime_profile import synthetic_frames
+
+    inputs = []
+    for frame in synthetic_frames(4, 960, 540, seed=0):
+        work = seg._infer(seg._prepare(frame))
+        inputs.append((work.scores, work.small.rgb,
+                       work.net_input.preprocessed.encoded.image_u8[..., 0]))
+    return inputs

@@ -20,53 +20,56 @@ import statistics
 import subprocess
 import sys
 
-CHILD = r"""
-import hashlib, json, sys, time
-import numpy as np
-from edgeseg.benchmarks.runtime_profile import synthetic_frames
-from edgeseg.blas import blas_info
-from edgeseg.pretrained import default_model_path
-from edgeseg.runtime import RuntimeConfig, Segmenter
-rounds, iterations = int(sys.argv[1]), int(sys.argv[2])
-seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
-crf = seg.crf_stage(iterations)
-inputs = []
-for frame in synthetic_frames(4, 960, 540, seed=0):
-    work = seg._infer(seg._prepare(frame))
-    inputs.append((work.scores, work.small.rgb, work.net_input.preprocessed.encoded.image_u8[..., 0]))
-digest = hashlib.sha1(b"".join(crf.refine_labels(*x).tobytes() for x in inputs)).hexdigest()
-times = []
-for _ in range(rounds):
-    for x in inputs:
-        t = time.perf_counter()
-        crf.refine_labels(*x)
-        times.append(time.perf_counter() - t)
-# the mean field's batched products alone, at the bundled model's grid (45 x 80, 5 classes)
-rng = np.random.default_rng(0)
-q_rows = rng.random((5, 45, 80), np.float32).transpose(1, 0, 2)
-rows, cols = rng.random((45, 80, 80), np.float32), rng.random((80, 45, 45), np.float32)
-across, across_t = np.empty((45, 5, 80), np.float32), rng.random((80, 5, 45), np.float32)
-down = np.empty((80, 5, 45), np.float32)
-products = {}
-for name, call in (("rows_us", lambda: np.matmul(q_rows, rows, out=across)),
-                   ("cols_us", lambda: np.matmul(across_t, cols, out=down))):
-    call()
-    t = time.perf_counter()
-    for _ in range(500):
+
+def child(rounds: int, iterations: int) -> dict:
+    """One side, in this process: refine_labels' median ms over ``rounds`` rounds of the 4
+    frames, one iteration's batched products alone, the kernels and a checksum of the labels."""
+    import hashlib
+    import time
+
+    import numpy as np
+    from ab_common import crf_inputs
+
+    from edgeseg.blas import blas_info
+    from edgeseg.pretrained import default_model_path
+    from edgeseg.runtime import RuntimeConfig, Segmenter
+
+    seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
+    crf = seg.crf_stage(iterations)
+    inputs = crf_inputs(seg)
+    digest = hashlib.sha1(b"".join(crf.refine_labels(*x).tobytes() for x in inputs)).hexdigest()
+    times = []
+    for _ in range(rounds):
+        for x in inputs:
+            t = time.perf_counter()
+            crf.refine_labels(*x)
+            times.append(time.perf_counter() - t)
+    # the mean field's batched products alone, at the bundled model's grid (45 x 80, 5 classes)
+    rng = np.random.default_rng(0)
+    q_rows = rng.random((5, 45, 80), np.float32).transpose(1, 0, 2)
+    rows, cols = rng.random((45, 80, 80), np.float32), rng.random((80, 45, 45), np.float32)
+    across, across_t = np.empty((45, 5, 80), np.float32), rng.random((80, 5, 45), np.float32)
+    down = np.empty((80, 5, 45), np.float32)
+    products = {}
+    for name, call in (("rows_us", lambda: np.matmul(q_rows, rows, out=across)),
+                       ("cols_us", lambda: np.matmul(across_t, cols, out=down))):
         call()
-    products[name] = (time.perf_counter() - t) / 500 * 1e6
-print(json.dumps({"ms": 1e3 * float(np.median(times)), "kernels": blas_info()["kernels"],
-                  "labels": digest, **products}))
-"""
+        t = time.perf_counter()
+        for _ in range(500):
+            call()
+        products[name] = (time.perf_counter() - t) / 500 * 1e6
+    return {"ms": 1e3 * float(np.median(times)), "kernels": blas_info()["kernels"],
+            "labels": digest, **products}
 
 
-def child(own: bool, rounds: int, iterations: int) -> dict:
+def run_side(own: bool, rounds: int, iterations: int) -> dict:
+    """``child`` in a fresh process: this shell's variables ("forced"), or both unset ("own")."""
     env = dict(os.environ)
     if own:
         env.pop("OPENBLAS_CORETYPE", None)
         env.pop("OPENBLAS_L2_SIZE", None)
-    out = subprocess.run([sys.executable, "-c", CHILD, str(rounds), str(iterations)], env=env,
-                         check=True, capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, __file__, "--child", str(rounds), str(iterations)],
+                         env=env, check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -77,7 +80,7 @@ def main() -> int:
     runs = {"forced": [], "own": []}
     for _ in range(pairs):
         for name in runs:
-            runs[name].append(child(name == "own", rounds, iterations))
+            runs[name].append(run_side(name == "own", rounds, iterations))
     for name, rs in runs.items():
         print(f"{name}: kernels {rs[0]['kernels']}, CRF ms per run "
               + " ".join(f"{r['ms']:.3f}" for r in rs) + "; µs of the 45 row / 80 column "
@@ -95,4 +98,7 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    if sys.argv[1:2] == ["--child"]:
+        print(json.dumps(child(int(sys.argv[2]), int(sys.argv[3]))))
+        sys.exit(0)
     sys.exit(main())

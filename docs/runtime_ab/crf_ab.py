@@ -14,9 +14,8 @@ import sys
 from dataclasses import replace
 
 import numpy as np
-from ab_common import interleaved, load_module
+from ab_common import crf_inputs, interleaved, load_module
 
-from edgeseg.benchmarks.runtime_profile import synthetic_frames
 from edgeseg.pretrained import default_model_path
 from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime import crf as new
@@ -26,10 +25,7 @@ def main() -> int:
     old = load_module(sys.argv[1], "crf_old")
     rounds = int(sys.argv[2])
     seg = Segmenter.from_onnx(default_model_path("runtime"), RuntimeConfig(threads=2, engine="onnxruntime"))
-    inputs = []
-    for frame in synthetic_frames(4, 960, 540, seed=0):
-        work = seg._infer(seg._prepare(frame))
-        inputs.append((work.scores, work.small.rgb, work.net_input.preprocessed.encoded.image_u8[..., 0]))
+    inputs = crf_inputs(seg)
     params = seg.crf_stage(5).params
     print(f"load average {os.getloadavg()}")
     for iterations in (10, 5):
