@@ -12,6 +12,7 @@ import pytest
 
 from edgeseg.errors import InputError, ModelError
 from edgeseg.pretrained import default_model_path
+from edgeseg.reports.report import cpu_flags
 from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime import engine_choice as ec
 from edgeseg.runtime.engines import openvino_available
@@ -182,9 +183,12 @@ def test_segmenter_auto_measures_once_then_uses_the_cache(monkeypatch, tmp_path)
     model = default_model_path("runtime")
     first = Segmenter.from_onnx(model, RuntimeConfig(threads=2))
     choice = first.engine_choice
-    assert len(calls) == 1 and len(choice.timings) == 3
+    # bf16 is measured only where the CPU has bf16 instructions (the kernel's flag list, an
+    # independent reading of CPUID: OpenVINO runs f32 under a bf16 hint elsewhere).
+    native_bf16 = bool({"avx512_bf16", "amx_bf16"} & cpu_flags())
+    assert len(calls) == 1
     assert {(t.engine, t.precision) for t in choice.timings} == {
-        ec.REFERENCE, ("openvino", "fp32"), ("openvino", "bf16")}
+        ec.REFERENCE, ("openvino", "fp32")} | ({("openvino", "bf16")} if native_bf16 else set())
     kept = next(t for t in choice.timings if (t.engine, t.precision) == (choice.engine,
                                                                          choice.precision))
     reference = next(t for t in choice.timings if (t.engine, t.precision) == ec.REFERENCE)

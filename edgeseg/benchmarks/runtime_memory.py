@@ -159,7 +159,7 @@ def run_memory_benchmark(model: str | Path, out_dir: str | Path, *, count: int =
     import onnxruntime as ort
 
     from edgeseg.benchmarks.runtime_profile import FLAGS_OF_INTEREST
-    from edgeseg.runtime.engines import cpu_flags
+    from edgeseg.reports.report import cpu_flags
 
     out_dir = Path(out_dir)
     context = multiprocessing.get_context("spawn")

@@ -35,9 +35,15 @@ from edgeseg.blas import blas_hint, blas_summary
 from edgeseg.errors import InputError
 from edgeseg.frame import Frame
 from edgeseg.geometry.camera import Intrinsics
-from edgeseg.reports.report import environment_info, markdown_table, write_json
+from edgeseg.reports.report import cpu_flags, environment_info, markdown_table, write_json
 from edgeseg.runtime.config import RuntimeConfig
-from edgeseg.runtime.engines import OnnxRuntimeEngine, OpenVinoEngine, cpu_flags, openvino_available
+from edgeseg.runtime.engines import (
+    OnnxRuntimeEngine,
+    OpenVinoEngine,
+    openvino_available,
+    openvino_capabilities,
+    openvino_has_bf16,
+)
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB
 from edgeseg.runtime.result import STAGES, summarize_timings
 from edgeseg.runtime.segmenter import Segmenter
@@ -133,12 +139,13 @@ def baselines(model: Path, frame: Frame, *, threads: int | None, crf_iterations:
     add("FCN, ONNX Runtime FP32, model scale", small["size"],
         _time(lambda: ort.run(small["feed"]), repeats))
     if openvino_available():
-        for precision in ("fp32", "bf16"):
+        bf16 = openvino_has_bf16()
+        for precision in ("fp32", "bf16") if bf16 else ("fp32",):
             ov = OpenVinoEngine(model, threads, precision)
             add(f"FCN, OpenVINO {precision}, model scale", small["size"],
                 _time(lambda ov=ov: ov.run(small["feed"]), repeats),
-                "bf16 is emulated without AMX/AVX512-BF16" if precision == "bf16" and not (
-                    {"amx_bf16", "avx512_bf16"} & cpu_flags()) else "")
+                "" if bf16 else "no bf16 row: OpenVINO has no bf16 kernels on this CPU "
+                f"(capabilities {', '.join(sorted(openvino_capabilities()))})")
     if seg.metadata.crf.placement == "stage" and crf_iterations > 0:
         crf = seg.crf_stage(crf_iterations)
         scores = ort.run(small["feed"])[0]

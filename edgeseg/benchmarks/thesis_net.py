@@ -88,7 +88,12 @@ def quantize_int8(fp32: Path, out: Path, width: int, height: int) -> Path:
 def run_benchmark(out: Path, *, width: int = 960, height: int = 540, repeats: int = 3,
                   threads: int = 2) -> dict[str, Any]:
     """Export, quantize and time every row; returns the report."""
-    from edgeseg.runtime.engines import OnnxRuntimeEngine, OpenVinoEngine, openvino_available
+    from edgeseg.runtime.engines import (
+        OnnxRuntimeEngine,
+        OpenVinoEngine,
+        openvino_available,
+        openvino_has_bf16,
+    )
 
     out.mkdir(parents=True, exist_ok=True)
     nets = export_thesis_nets(out)
@@ -106,8 +111,9 @@ def run_benchmark(out: Path, *, width: int = 960, height: int = 540, repeats: in
     add("reduced fc6, ONNX Runtime FP32", nets["reduced"], OnnxRuntimeEngine(nets["reduced"], threads))
     add("reduced fc6, ONNX Runtime INT8 QDQ", int8, OnnxRuntimeEngine(int8, threads))
     if openvino_available():
-        add("reduced fc6, OpenVINO bf16", nets["reduced"],
-            OpenVinoEngine(nets["reduced"], threads, "bf16"))
+        if openvino_has_bf16():  # elsewhere OpenVINO would run f32 under the bf16 hint
+            add("reduced fc6, OpenVINO bf16", nets["reduced"],
+                OpenVinoEngine(nets["reduced"], threads, "bf16"))
         add("reduced fc6, OpenVINO INT8 QDQ", int8, OpenVinoEngine(int8, threads, "fp32"))
     add("original fc6, ONNX Runtime FP32", nets["original"],
         OnnxRuntimeEngine(nets["original"], threads))

@@ -2,11 +2,12 @@
 fastest whose labels agree with the file as stored on ONNX Runtime.
 
 CPU flags only guess which engine is fastest (OpenVINO bf16 is 3x faster than ONNX Runtime
-on a CPU with native bf16 and slower where bf16 is emulated), so ``RuntimeConfig(engine=
-"auto")`` measures instead: each candidate (ONNX Runtime as stored; OpenVINO fp32 and bf16
-when the ``[openvino]`` extra is installed) runs the same network inputs, interleaved round by
-round so a busy machine slows all of them alike; the labels (argmax of the scores) of each
-are compared with ONNX Runtime's, and the fastest candidate with agreement >= 0.99 wins.
+on a CPU with native bf16), so ``RuntimeConfig(engine="auto")`` measures instead: each
+candidate (ONNX Runtime as stored; OpenVINO fp32, and bf16 where OpenVINO has bf16 kernels
+for the CPU, when the ``[openvino]`` extra is installed) runs the same network inputs,
+interleaved round by round so a busy machine slows all of them alike; the labels (argmax of
+the scores) of each are compared with ONNX Runtime's, and the fastest candidate with
+agreement >= 0.99 wins.
 ONNX Runtime is always a candidate and agrees with itself, so ``auto`` never keeps an engine
 that measured slower than it.
 
@@ -31,7 +32,8 @@ import numpy as np
 
 from edgeseg.atomic import atomic_write_text
 from edgeseg.errors import InputError
-from edgeseg.runtime.engines import Engine, cpu_flags
+from edgeseg.reports.report import cpu_flags
+from edgeseg.runtime.engines import Engine, openvino_capabilities, openvino_has_bf16
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, PipelineMetadata
 
 MIN_AGREEMENT = 0.99
@@ -157,7 +159,10 @@ def cache_key(path: str | Path, threads: int | None, candidates: Sequence[tuple[
             versions.append(f"{package}={version(package)}")
         except PackageNotFoundError:
             versions.append(f"{package}=none")
-    cpu = hashlib.sha256((platform.processor() + _cpu_model() + " ".join(sorted(cpu_flags())))
+    # The kernel's flag list and what OpenVINO reads from CPUID (they differ where CPUID is
+    # masked, as docs/runtime_ab/avx2_only.c does).
+    cpu = hashlib.sha256((platform.processor() + _cpu_model() + " ".join(sorted(cpu_flags()))
+                          + " ".join(sorted(openvino_capabilities())))
                          .encode()).hexdigest()[:16]
     parts = [digest, cpu, *versions, f"threads={threads}", "|".join("/".join(c) for c in candidates)]
     if not spin_wait:  # (spinning keys stay as they were: earlier caches remain valid)
@@ -251,7 +256,10 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
         choice = EngineChoice("onnxruntime", REFERENCE[1], "onnxruntime (auto: openvino is not "
                               "installed, nothing to measure against)", ())
         return reference, choice
-    precisions = ("fp32", "bf16") if precision == "auto" else (precision,)
+    # bf16 only where OpenVINO has bf16 kernels: elsewhere it runs f32 under the bf16 hint,
+    # a second fp32 candidate under another name.
+    precisions = (("fp32", "bf16") if openvino_has_bf16() else ("fp32",)) if precision == "auto" \
+        else (precision,)
     if precision == "auto" and metadata.crf.placement == "graph":
         # The in-graph CRF's mean-field softmaxes overflow in bf16: the bundled model gave NaN
         # scores on real frames (OpenVINO 2026.5, AVX512-BF16) while finite on the probe's.

@@ -8,6 +8,7 @@ keeps one infer request per thread and input shape.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import threading
 from collections import OrderedDict
@@ -17,7 +18,6 @@ from typing import Protocol
 import numpy as np
 
 from edgeseg.errors import InputError, ModelError
-from edgeseg.reports.report import cpu_flags
 from edgeseg.runtime.model_file import OUTPUT_SCORES, open_session
 
 
@@ -32,11 +32,25 @@ class Engine(Protocol):
         ...
 
 
-def has_fast_low_precision(flags: frozenset[str] | None = None) -> bool:
-    """Whether the CPU has AMX or VNNI (where OpenVINO's bf16/INT8 kernels beat ONNX Runtime)."""
-    flags = cpu_flags() if flags is None else flags
-    return any(f.startswith("amx") for f in flags) or bool(
-        {"avx512_vnni", "avx_vnni", "avx512_bf16"} & flags)
+@functools.lru_cache(maxsize=1)
+def openvino_capabilities() -> frozenset[str]:
+    """OpenVINO's CPU plugin's ``OPTIMIZATION_CAPABILITIES`` (e.g. FP32, INT8, BF16), empty
+    where the ``openvino`` package is not installed.
+
+    The plugin reads them from the CPUID instruction, as its kernels do: "BF16" appears only
+    where it has bf16 kernels for this CPU (AVX512_BF16 or AMX). With a bf16 hint on a CPU
+    without them it runs f32, so this, not the kernel's flag list, decides whether bf16 is
+    worth asking for (or measuring)."""
+    if not openvino_available():
+        return frozenset()
+    import openvino as ov
+
+    return frozenset(ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+
+
+def openvino_has_bf16() -> bool:
+    """Whether OpenVINO has bf16 kernels on this CPU (``openvino_capabilities``)."""
+    return "BF16" in openvino_capabilities()
 
 
 def openvino_available() -> bool:
@@ -111,7 +125,8 @@ MAX_COMPILED_SHAPES = 8
 
 class OpenVinoEngine:
     """OpenVINO on the CPU, compiled per input shape (the ``MAX_COMPILED_SHAPES`` most recently
-    used kept, per engine and per thread); precision "bf16" or "fp32".
+    used kept, per engine and per thread); precision "bf16" (where ``openvino_has_bf16``,
+    else an ``InputError``), "fp32" or "auto" (bf16 where OpenVINO has it).
 
     INT8 QDQ graphs run as INT8 whatever the precision (OpenVINO folds the Q/DQ pairs).
     """
@@ -134,7 +149,13 @@ class OpenVinoEngine:
         except Exception as err:  # OpenVINO's own exception types
             raise InputError(f"{self.path}: expected a valid ONNX model, got {err}") from None
         if precision == "auto":
-            precision = "bf16" if has_fast_low_precision() else "fp32"
+            precision = "bf16" if openvino_has_bf16() else "fp32"
+        elif precision == "bf16" and not openvino_has_bf16():
+            # OpenVINO would run f32 under the bf16 hint, and every report would call it bf16.
+            raise InputError(
+                "precision 'bf16': expected a CPU on which OpenVINO has bf16 kernels "
+                "(AVX512_BF16 or AMX), got one whose OpenVINO capabilities are "
+                f"{', '.join(sorted(openvino_capabilities()))}; use fp32 or auto")
         self.precision = precision
         self.config = {"PERFORMANCE_HINT": "LATENCY",
                        "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32"}
