@@ -5,16 +5,18 @@
 # the CPU (cpu_view.py), then each run's BLAS kernels, p50 stage times, the share outside
 # `infer`, the on-demand calls, and the median over the runs (profile_summary.py).
 #
-#   docs/runtime_ab/avx2_ab.sh OUT [CRF_ITERS=10] [PAIRS=2] [ENGINE=onnxruntime]
+#   docs/runtime_ab/avx2_ab.sh OUT [CRF_ITERS=10] [PAIRS=2] [ENGINE=onnxruntime] [MODEL]
 #
 # Run it with the venv active, on a Linux x86-64 machine whose /proc/cpuinfo has cpuid_fault
 # and a C compiler. OPENBLAS_CORETYPE and OPENBLAS_L2_SIZE are unset on both sides, so each
 # takes the kernels OpenBLAS picks for the CPU it sees; GLIBC_TUNABLES hides AVX-512 from
 # glibc's string functions too (glibc reads CPUID before any preload runs). ENGINE=auto
-# measures the engines on each side; its cache goes to OUT/cache_SIDE, one per side.
+# measures the engines on each side; its cache goes to OUT/cache_SIDE, one per side. MODEL:
+# an ONNX file (default: the bundled runtime model).
 set -e
 HERE=$(cd "$(dirname "$0")" && pwd)
-OUT=$1; IT=${2:-10}; N=${3:-2}; ENGINE=${4:-onnxruntime}
+OUT=$1; IT=${2:-10}; N=${3:-2}; ENGINE=${4:-onnxruntime}; MODEL=()
+[ -n "$5" ] && MODEL=(--model "$(realpath "$5")")
 grep -qw cpuid_fault /proc/cpuinfo || { echo "no cpuid_fault in /proc/cpuinfo: cannot emulate"; exit 2; }
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
@@ -32,7 +34,7 @@ for m in native avx2; do
 done
 for r in $(seq 1 "$N"); do
   for m in native avx2; do
-    $(side_env $m) edgeseg profile --resolution 960x540 --frames 150 --no-baselines \
+    $(side_env $m) edgeseg profile "${MODEL[@]}" --resolution 960x540 --frames 150 --no-baselines \
       --engine "$ENGINE" --crf-iters "$IT" --out "${m}_$r" --overwrite > "${m}_$r.log" 2>&1
     echo "$m $r load $(cut -d' ' -f1 /proc/loadavg) engine $(python -c "import json;r=json.load(open('${m}_$r/profile.json'));print(r['engine'],r['precision'])")"
   done
