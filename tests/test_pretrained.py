@@ -65,7 +65,8 @@ def test_default_model_files_are_small_and_carry_their_pipeline() -> None:
                  if isinstance(t, torch.Tensor) and t.is_floating_point())
     stated = re.search(r"([0-9.]+) M parameters", card)
     assert stated and float(stated.group(1)) == pytest.approx(params / 1e6, abs=0.01), params
-    for path in (onnx_path, checkpoint):
+    for path in (onnx_path, checkpoint, default_model_path("runtime"),
+                 default_model_path("runtime_int8")):
         size = re.search(rf"`{re.escape(path.name)}` \| ([0-9.]+) MB", card)
         assert size and float(size.group(1)) == pytest.approx(path.stat().st_size / 1e6, abs=0.01)
 
@@ -121,3 +122,33 @@ def test_checkpoint_and_onnx_default_models_agree() -> None:
         frame = reader[index]
         agreement = np.mean(onnx_model.predict(frame) == torch_model.predict(frame))
         assert agreement > 0.999, agreement
+
+
+def test_the_int8_runtime_graph_is_int8_and_segments_like_its_fp32_parent() -> None:
+    """``edge_rgbh_crf_stage_int8.onnx``: quantised convolutions (read with the onnx library),
+    the FP32 runtime file's pipeline and CRF, and through the runtime the same labels on >= 99 %
+    of the pixels of the bundled frames (measured 0.9958–0.9984), a quarter of the file size."""
+    onnx = pytest.importorskip("onnx")
+    from edgeseg.data.reader import DatasetReader
+    from edgeseg.runtime import RuntimeConfig, Segmenter
+    from edgeseg.runtime.model_file import read_pipeline_metadata
+
+    fp32, int8 = default_model_path("runtime"), default_model_path("runtime_int8")
+    graph = onnx.load(str(int8)).graph
+    ops = [node.op_type for node in graph.node]
+    int8_weights = [t for t in graph.initializer if t.data_type == onnx.TensorProto.INT8]
+    assert ops.count("QuantizeLinear") >= 10 and ops.count("DequantizeLinear") >= 20
+    assert len(int8_weights) >= 10
+    assert int8.stat().st_size < 0.3 * fp32.stat().st_size
+    a, b = read_pipeline_metadata(fp32), read_pipeline_metadata(int8)
+    assert (a.profile, a.class_names, a.train_camera) == (b.profile, b.class_names, b.train_camera)
+    assert b.crf.placement == "stage" and a.crf.config == b.crf.config
+    for name, value in vars(a.crf.parameters).items():
+        np.testing.assert_array_equal(value, getattr(b.crf.parameters, name))
+    reader = DatasetReader(DATA, split="test")
+    config = RuntimeConfig(engine="onnxruntime", threads=1)
+    segment_fp32, segment_int8 = Segmenter.from_onnx(fp32, config), Segmenter.from_onnx(int8, config)
+    for index in range(len(reader)):
+        frame = reader[index]
+        agreement = np.mean(segment_fp32(frame).labels == segment_int8(frame).labels)
+        assert agreement >= 0.99, (index, agreement)

@@ -17,12 +17,17 @@ DEFAULT_MODEL = "edge_rgbh_crf"
 # "runtime": the same weights exported with ``--crf stage`` (FCN graph + trained CRF in the
 # metadata), what ``edgeseg segment`` / ``edgeseg profile`` and ``default_runtime_model_path``
 # use: the runtime's CRF stage is faster than the in-graph CRF and its iterations adjustable.
-_SUFFIX = {"onnx": ".onnx", "checkpoint": ".pt", "runtime": "_stage.onnx"}
+# "runtime_int8": the runtime file's INT8 graph (QDQ, calibrated on synthetic frames): the same
+# labels within 1 % of the pixels at about 1.4–2x the network's speed (MODEL_CARD.md).
+_SUFFIX = {"onnx": ".onnx", "checkpoint": ".pt", "runtime": "_stage.onnx",
+           "runtime_int8": "_stage_int8.onnx"}
 
 
-def default_model_path(kind: Literal["onnx", "checkpoint", "runtime"] = "onnx") -> Path:
+def default_model_path(kind: Literal["onnx", "checkpoint", "runtime", "runtime_int8"] = "onnx"
+                       ) -> Path:
     """Path of the bundled default model: ONNX with the CRF in the graph (``"onnx"``), the
-    checkpoint (``"checkpoint"``) or ONNX with the CRF as a runtime stage (``"runtime"``)."""
+    checkpoint (``"checkpoint"``), ONNX with the CRF as a runtime stage (``"runtime"``) or
+    that file's INT8 graph (``"runtime_int8"``)."""
     if kind not in _SUFFIX:
         raise InputError(f"kind: expected one of {list(_SUFFIX)}, got {kind!r}")
     path = Path(__file__).with_name(DEFAULT_MODEL + _SUFFIX[kind])
