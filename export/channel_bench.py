@@ -35,8 +35,7 @@ def measure_channel_multiples(checkpoint: str | Path, data_dir: str | Path, out_
     from edgeseg.export.onnx_graph import export_onnx
     from edgeseg.export.parity import load_net_frames
     from edgeseg.export.sources import checkpoint_name, dataset_command
-    from edgeseg.reports.report import environment_info
-    from edgeseg.runtime.engines import cpu_flags
+    from edgeseg.reports.report import cpu_flags, environment_info
     from edgeseg.train.checkpoint import load_trained_net
 
     net, profile, _ = load_trained_net(checkpoint)

@@ -612,8 +612,7 @@ class _Run:
 
     def _context(self) -> dict[str, Any]:
         from edgeseg.export.sources import checkpoint_name, dataset_command
-        from edgeseg.reports.report import environment_info
-        from edgeseg.runtime.engines import cpu_flags
+        from edgeseg.reports.report import cpu_flags, environment_info
 
         data = {flag: dataset_command(folder) for flag, folder in (
             ("data", self.o.data_dir), ("calib", self.o.calib_dir), ("eval_data", self.o.eval_dir))

@@ -15,7 +15,7 @@ from edgeseg.pretrained import default_model_path
 from edgeseg.reports.report import cpu_flags
 from edgeseg.runtime import RuntimeConfig, Segmenter
 from edgeseg.runtime import engine_choice as ec
-from edgeseg.runtime.engines import openvino_available
+from edgeseg.runtime.engines import openvino_available, openvino_has_bf16
 
 SCORES = np.random.default_rng(0).normal(0, 1, (1, 6, 12, 16)).astype(np.float32)
 FEEDS = [{"rgb": np.zeros((1, 3, 12, 16), np.float32)}] * 2
@@ -183,12 +183,14 @@ def test_segmenter_auto_measures_once_then_uses_the_cache(monkeypatch, tmp_path)
     model = default_model_path("runtime")
     first = Segmenter.from_onnx(model, RuntimeConfig(threads=2))
     choice = first.engine_choice
-    # bf16 is measured only where the CPU has bf16 instructions (the kernel's flag list, an
-    # independent reading of CPUID: OpenVINO runs f32 under a bf16 hint elsewhere).
-    native_bf16 = bool({"avx512_bf16", "amx_bf16"} & cpu_flags())
+    # bf16 is measured only where OpenVINO has bf16 kernels. A CPU whose flag list (an
+    # independent reading of CPUID) has AVX512_BF16 or AMX has them; OpenVINO also finds them
+    # on some AVX2 CPUs whose extensions the list does not name.
+    if {"avx512_bf16", "amx_bf16"} & cpu_flags():
+        assert openvino_has_bf16()
     assert len(calls) == 1
     assert {(t.engine, t.precision) for t in choice.timings} == {
-        ec.REFERENCE, ("openvino", "fp32")} | ({("openvino", "bf16")} if native_bf16 else set())
+        ec.REFERENCE, ("openvino", "fp32")} | ({("openvino", "bf16")} if openvino_has_bf16() else set())
     kept = next(t for t in choice.timings if (t.engine, t.precision) == (choice.engine,
                                                                          choice.precision))
     reference = next(t for t in choice.timings if (t.engine, t.precision) == ec.REFERENCE)

@@ -15,6 +15,7 @@ import platform
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -26,7 +27,10 @@ SHIM = Path(__file__).resolve().parents[1] / "docs" / "runtime_ab" / "avx2_only.
 
 CHILD = r"""
 import json
-from numpy._core._multiarray_umath import __cpu_features__
+try:  # numpy's own reading of CPUID (numpy 2; numpy 1 keeps it in numpy.core)
+    from numpy._core._multiarray_umath import __cpu_features__
+except ImportError:
+    from numpy.core._multiarray_umath import __cpu_features__
 from edgeseg.errors import InputError
 from edgeseg.pretrained import default_model_path
 from edgeseg.runtime import RuntimeConfig, Segmenter
@@ -65,16 +69,22 @@ def _child(tmp_path: Path, preload: Path | None) -> dict:
         env["LD_PRELOAD"] = str(preload)
     done = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True,
                           text=True, timeout=300)
+    if preload is not None and done.returncode == 3 and "cannot fault CPUID" in done.stderr:
+        pytest.skip("CPUID faulting is refused here (e.g. a seccomp filter on arch_prctl)")
     assert done.returncode == 0, done.stderr[-2000:]
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 @pytest.mark.skipif(bool(_can_mask()), reason=_can_mask() or "runs")
 def test_openvino_bf16_follows_what_openvino_sees_not_the_flag_list(tmp_path) -> None:
-    shim = tmp_path / "avx2_only.so"
-    subprocess.run(["cc", "-O2", "-shared", "-fPIC", "-o", str(shim), str(SHIM), "-ldl"],
-                   check=True, timeout=120)
-    masked = _child(tmp_path, shim)
+    # LD_PRELOAD splits at spaces and colons, which a tmp_path may hold.
+    shim = Path(tempfile.mkdtemp(prefix="avx2_only")) / "avx2_only.so"
+    try:
+        subprocess.run(["cc", "-O2", "-shared", "-fPIC", "-o", str(shim), str(SHIM), "-ldl"],
+                       check=True, timeout=120)
+        masked = _child(tmp_path, shim)
+    finally:
+        shutil.rmtree(shim.parent, ignore_errors=True)
     # The shim took effect: numpy's own CPUID reading lost AVX-512, and so did OpenVINO's.
     assert masked["numpy_avx512f"] is False
     assert "BF16" not in masked["capabilities"] and "FP32" in masked["capabilities"]
@@ -83,9 +93,13 @@ def test_openvino_bf16_follows_what_openvino_sees_not_the_flag_list(tmp_path) ->
     assert masked["precision"] == "fp32"
     assert "expected a CPU on which OpenVINO has bf16 kernels" in masked["bf16"]
     assert "FP32" in masked["bf16"]
-    # The same process unmasked, on this CPU: bf16 where the CPU has bf16 instructions.
+    # The same child unmasked, on this CPU: bf16 measured and accepted exactly where OpenVINO
+    # lists it, which it must where the flag list has AVX512_BF16 or AMX (OpenVINO also finds
+    # bf16 kernels on some AVX2 CPUs whose extensions the list does not name).
     native = _child(tmp_path, None)
-    has_bf16 = bool({"avx512_bf16", "amx_bf16"} & cpu_flags())
+    listed = "BF16" in native["capabilities"]
     assert native["numpy_avx512f"] is ("avx512f" in cpu_flags())
-    assert (["openvino", "bf16"] in native["measured"]) is has_bf16
-    assert (native["bf16"] == "opened") is has_bf16
+    if {"avx512_bf16", "amx_bf16"} & cpu_flags():
+        assert listed
+    assert (["openvino", "bf16"] in native["measured"]) is listed
+    assert (native["bf16"] == "opened") is listed

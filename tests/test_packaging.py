@@ -45,7 +45,8 @@ def test_wheel_has_no_top_level_export_or_compress(wheel):
     assert tops == {"edgeseg", next(t for t in tops if t.endswith(".dist-info"))}
     assert "edgeseg/export/__init__.py" in names and "edgeseg/compress/pruning.py" in names
     assert "edgeseg/profiles/thesis.yaml" in names
-    for name in ("edge_rgbh_crf.onnx", "edge_rgbh_crf.pt", "MODEL_CARD.md"):
+    for name in ("edge_rgbh_crf.onnx", "edge_rgbh_crf.pt", "edge_rgbh_crf_stage.onnx",
+                 "edge_rgbh_crf_stage_int8.onnx", "MODEL_CARD.md"):
         assert f"edgeseg/pretrained/{name}" in names
 
 

@@ -124,21 +124,15 @@ def test_checkpoint_and_onnx_default_models_agree() -> None:
         assert agreement > 0.999, agreement
 
 
-def test_the_int8_runtime_graph_is_int8_and_segments_like_its_fp32_parent() -> None:
-    """``edge_rgbh_crf_stage_int8.onnx``: quantised convolutions (read with the onnx library),
-    the FP32 runtime file's pipeline and CRF, and through the runtime the same labels on >= 99 %
-    of the pixels of the bundled frames (measured 0.9958–0.9984), a quarter of the file size."""
-    onnx = pytest.importorskip("onnx")
+def test_the_int8_runtime_graph_carries_its_parents_pipeline_and_segments_like_it() -> None:
+    """``edge_rgbh_crf_stage_int8.onnx``: the FP32 runtime file's pipeline and CRF, and through
+    the runtime the same labels on >= 99 % of the pixels of the bundled frames (measured
+    0.9958–0.9984), in a quarter of the file size."""
     from edgeseg.data.reader import DatasetReader
     from edgeseg.runtime import RuntimeConfig, Segmenter
     from edgeseg.runtime.model_file import read_pipeline_metadata
 
     fp32, int8 = default_model_path("runtime"), default_model_path("runtime_int8")
-    graph = onnx.load(str(int8)).graph
-    ops = [node.op_type for node in graph.node]
-    int8_weights = [t for t in graph.initializer if t.data_type == onnx.TensorProto.INT8]
-    assert ops.count("QuantizeLinear") >= 10 and ops.count("DequantizeLinear") >= 20
-    assert len(int8_weights) >= 10
     assert int8.stat().st_size < 0.3 * fp32.stat().st_size
     a, b = read_pipeline_metadata(fp32), read_pipeline_metadata(int8)
     assert (a.profile, a.class_names, a.train_camera) == (b.profile, b.class_names, b.train_camera)
@@ -152,3 +146,18 @@ def test_the_int8_runtime_graph_is_int8_and_segments_like_its_fp32_parent() -> N
         frame = reader[index]
         agreement = np.mean(segment_fp32(frame).labels == segment_int8(frame).labels)
         assert agreement >= 0.99, (index, agreement)
+
+
+def test_the_int8_runtime_graph_has_int8_convolutions() -> None:
+    """Read with the onnx library: 14 convolutions take int8 weights (4-D int8 tensors through
+    DequantizeLinear); the first layer, the classifiers and the score upsamplers stay FP32."""
+    onnx = pytest.importorskip("onnx")
+    graph = onnx.load(str(default_model_path("runtime_int8"))).graph
+    int8_kernels = {t.name for t in graph.initializer
+                    if t.data_type == onnx.TensorProto.INT8 and len(t.dims) == 4}
+    dequantised = {node.output[0] for node in graph.node
+                   if node.op_type == "DequantizeLinear" and node.input[0] in int8_kernels}
+    convs = [node for node in graph.node if node.op_type == "Conv"]
+    int8_convs = [node for node in convs if node.input[1] in dequantised]
+    assert len(int8_kernels) == 14 and len(int8_convs) == 14
+    assert 0 < len(convs) - len(int8_convs) < len(int8_convs)

@@ -23,18 +23,26 @@ for f in "${@:5}"; do MODELS+=("$(realpath "$f")"); done
 grep -qw cpuid_fault /proc/cpuinfo || { echo "no cpuid_fault in /proc/cpuinfo: cannot emulate"; exit 2; }
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
-cc -O2 -shared -fPIC -o "$OUT/avx2_only.so" "$HERE/avx2_only.c" -ldl
-HIDE="-AVX512F,-AVX512CD,-AVX512BW,-AVX512DQ,-AVX512VL,-AVX512_BF16,-AVX512_VNNI,-AVX_VNNI"
-side_env() {  # the environment of CPU $1 (native or avx2)
-  local e=(env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "EDGESEG_CACHE_DIR=$OUT/cache_$1")
-  if [ "$1" = avx2 ]; then e+=("LD_PRELOAD=$OUT/avx2_only.so" "GLIBC_TUNABLES=glibc.cpu.hwcaps=$HIDE"); fi
-  echo "${e[@]}"
+# LD_PRELOAD splits its value at spaces and colons: the shim goes where no path has them.
+SHIM_DIR=$(mktemp -d /tmp/avx2_only.XXXXXX)
+trap 'rm -rf "$SHIM_DIR"' EXIT
+cc -O2 -shared -fPIC -o "$SHIM_DIR/avx2_only.so" "$HERE/avx2_only.c" -ldl
+# The names glibc 2.36's hwcaps tunable knows (it ignores others, e.g. AVX512_BF16).
+HIDE="glibc.cpu.hwcaps=-AVX512F,-AVX512CD,-AVX512BW,-AVX512DQ,-AVX512VL"
+run_on() {  # run_on native|avx2 COMMAND...: the command with that CPU's view
+  local cpu=$1; shift
+  local e=(-u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE "EDGESEG_CACHE_DIR=$OUT/cache_$cpu")
+  if [ "$cpu" = avx2 ]; then
+    e+=("LD_PRELOAD=$SHIM_DIR/avx2_only.so" "GLIBC_TUNABLES=${GLIBC_TUNABLES:+$GLIBC_TUNABLES:}$HIDE")
+  fi
+  env "${e[@]}" "$@"
 }
 cd "$OUT"
 for m in native avx2; do
   echo "== $m: what the libraries see"
-  $(side_env $m) python "$HERE/cpu_view.py"
+  run_on $m python "$HERE/cpu_view.py" | tee "cpu_view_$m.txt"
 done
+grep -q "AVX512F=no" cpu_view_avx2.txt || { echo "the shim did not hide AVX-512: stopping"; exit 3; }
 SIDES=()
 for r in $(seq 1 "$N"); do
   for k in "${!MODELS[@]}"; do
@@ -42,7 +50,7 @@ for r in $(seq 1 "$N"); do
     for m in native avx2; do
       side=$m; [ ${#MODELS[@]} -gt 1 ] && side=${m}_$((k + 1))
       [ "$r" = 1 ] && SIDES+=("$side")
-      $(side_env $m) edgeseg profile "${M[@]}" --resolution 960x540 --frames 150 --no-baselines \
+      run_on $m edgeseg profile "${M[@]}" --resolution 960x540 --frames 150 --no-baselines \
         --engine "$ENGINE" --crf-iters "$IT" --out "${side}_$r" --overwrite > "${side}_$r.log" 2>&1
       echo "$side $r load $(cut -d' ' -f1 /proc/loadavg) engine $(python -c "import json;r=json.load(open('${side}_$r/profile.json'));print(r['engine'],r['precision'],r['model'])")"
     done

@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from numpy._core._multiarray_umath import __cpu_features__  # numpy's runtime dispatch view
+
+try:  # numpy's runtime dispatch view (numpy 2; numpy 1 keeps it in numpy.core)
+    from numpy._core._multiarray_umath import __cpu_features__
+except ImportError:
+    from numpy.core._multiarray_umath import __cpu_features__
 
 from edgeseg.blas import blas_info
 

@@ -35,7 +35,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=2, help="engine threads (default 2)")
     p.add_argument("--engine", choices=("auto", "onnxruntime", "openvino"), default="auto")
     p.add_argument("--precision", choices=("auto", "fp32", "bf16"), default="auto",
-                   help="OpenVINO inference precision (default auto)")
+                   help="OpenVINO inference precision (default auto: measured); bf16 only "
+                        "where OpenVINO has bf16 kernels for this CPU")
     p.add_argument("--data", type=Path, default=None,
                    help="dataset folder: frames to time (optional) / labelled frames (--accuracy)")
     p.add_argument("--split", default="test", help="--accuracy: split of --data (default test)")

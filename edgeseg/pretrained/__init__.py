@@ -18,7 +18,7 @@ DEFAULT_MODEL = "edge_rgbh_crf"
 # metadata), what ``edgeseg segment`` / ``edgeseg profile`` and ``default_runtime_model_path``
 # use: the runtime's CRF stage is faster than the in-graph CRF and its iterations adjustable.
 # "runtime_int8": the runtime file's INT8 graph (QDQ, calibrated on synthetic frames): the same
-# labels within 1 % of the pixels at about 1.4–2x the network's speed (MODEL_CARD.md).
+# labels within 1 % of the pixels at 1.1–1.6x the network's speed (MODEL_CARD.md).
 _SUFFIX = {"onnx": ".onnx", "checkpoint": ".pt", "runtime": "_stage.onnx",
            "runtime_int8": "_stage_int8.onnx"}
 

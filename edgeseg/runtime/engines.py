@@ -35,17 +35,21 @@ class Engine(Protocol):
 @functools.lru_cache(maxsize=1)
 def openvino_capabilities() -> frozenset[str]:
     """OpenVINO's CPU plugin's ``OPTIMIZATION_CAPABILITIES`` (e.g. FP32, INT8, BF16), empty
-    where the ``openvino`` package is not installed.
+    where the ``openvino`` package is not installed or its CPU plugin cannot be queried.
 
     The plugin reads them from the CPUID instruction, as its kernels do: "BF16" appears only
-    where it has bf16 kernels for this CPU (AVX512_BF16 or AMX). With a bf16 hint on a CPU
-    without them it runs f32, so this, not the kernel's flag list, decides whether bf16 is
-    worth asking for (or measuring)."""
+    where it has bf16 kernels for this CPU (AVX512_BF16 or AMX, and on some newer AVX2 CPUs
+    AVX-NE-CONVERT). Under a bf16 hint on a CPU without them it runs f32, so this, not the
+    kernel's flag list, decides whether bf16 is worth asking for (or measuring). Read once
+    per process (``openvino_capabilities.cache_clear()`` reads again)."""
     if not openvino_available():
         return frozenset()
-    import openvino as ov
+    try:
+        import openvino as ov
 
-    return frozenset(ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+        return frozenset(ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+    except Exception:  # a broken plugin install: no capabilities, so no bf16 (OpenVINO's own types)
+        return frozenset()
 
 
 def openvino_has_bf16() -> bool:
@@ -153,9 +157,9 @@ class OpenVinoEngine:
         elif precision == "bf16" and not openvino_has_bf16():
             # OpenVINO would run f32 under the bf16 hint, and every report would call it bf16.
             raise InputError(
-                "precision 'bf16': expected a CPU on which OpenVINO has bf16 kernels "
-                "(AVX512_BF16 or AMX), got one whose OpenVINO capabilities are "
-                f"{', '.join(sorted(openvino_capabilities()))}; use fp32 or auto")
+                "precision 'bf16': expected a CPU on which OpenVINO has bf16 kernels (BF16 among "
+                "its CPU capabilities), got one whose capabilities are "
+                f"{', '.join(sorted(openvino_capabilities())) or 'unreadable'}; use fp32 or auto")
         self.precision = precision
         self.config = {"PERFORMANCE_HINT": "LATENCY",
                        "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32"}
