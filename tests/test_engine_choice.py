@@ -154,6 +154,20 @@ def test_cache_key_changes_with_the_file_and_threads(tmp_path) -> None:
     assert ec.cache_key(a, 2, candidates) != ec.cache_key(a, 2, candidates, False)
 
 
+def test_cache_key_changes_with_what_openvino_sees_of_the_cpu(tmp_path, monkeypatch) -> None:
+    # The same kernel flag list with bf16 hidden from CPUID (docs/runtime_ab/avx2_only.c): a
+    # choice measured natively must not be reused there.
+    model = tmp_path / "a.onnx"
+    model.write_bytes(b"model a")
+    candidates = [ec.REFERENCE, ("openvino", "fp32")]
+    monkeypatch.setattr(ec, "openvino_capabilities", lambda: frozenset({"FP32", "INT8", "BF16"}))
+    native = ec.cache_key(model, 2, candidates)
+    monkeypatch.setattr(ec, "openvino_capabilities", lambda: frozenset({"FP32", "INT8"}))
+    assert ec.cache_key(model, 2, candidates) != native
+    monkeypatch.setattr(ec, "openvino_capabilities", lambda: frozenset({"INT8", "BF16", "FP32"}))
+    assert ec.cache_key(model, 2, candidates) == native
+
+
 def test_spin_wait_reaches_onnx_runtime_session_options() -> None:
     """Read back from ONNX Runtime's own session: off sets allow_spinning 0 for both pools;
     on leaves ORT's default (no entry)."""
