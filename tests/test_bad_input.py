@@ -303,6 +303,10 @@ CLI_CASES: dict[str, Callable[[Path], tuple[list[str], str]]] = {
                                             "--out", str(t / "o")], "--depth-scale"),
     "export_out_read_only": lambda t: (["export", "--model", str(default_model_path("checkpoint")),
                                         "--out", str(_read_only(t) / "m.onnx")], "--out"),
+    # ONNX Runtime runs the graph as stored: a bf16 request to it is refused, before --out.
+    "runtime_bf16_on_onnxruntime": lambda t: (["profile", "--engine", "onnxruntime",
+                                               "--precision", "bf16", "--out", str(t / "p")],
+                                              "with engine 'onnxruntime'"),
 }
 
 ESANET_INTRINSICS = "365.5,365.5,255.5,211.5"

@@ -593,7 +593,7 @@ def test_runtime_config_checks_its_values():
     for bad in (dict(engine="tensorrt"), dict(threads=0), dict(crf_iterations=-1),
                 dict(upsample="cubic"), dict(precision="fp8"), dict(intrinsics=(1, 2, 3)),
                 dict(zoom=0.0), dict(plane_policy="per_hour"), dict(spin_wait="no"),
-                dict(spin_wait=None)):
+                dict(spin_wait=None), dict(engine="onnxruntime", precision="bf16")):
         with pytest.raises(ConfigError, match="expected"):
             RuntimeConfig(**bad)
     with pytest.raises(InputError, match="expected a RuntimeConfig"):

@@ -79,8 +79,11 @@ def run(args: argparse.Namespace) -> int:
     from edgeseg.cli.common import parse_floats, prepare_out_dir
     from edgeseg.errors import InputError
     from edgeseg.pretrained import default_model_path
+    from edgeseg.runtime.config import RuntimeConfig
 
     model = args.model or default_model_path("runtime")
+    # The engine options checked before --out is made (a bf16 request to ONNX Runtime, …).
+    RuntimeConfig(engine=args.engine, precision=args.precision, threads=args.threads)
     # None: the model's own iterations (Segmenter.crf_iterations), what the runtime runs.
     iterations: list[int | None] = [None] if args.crf_iters is None else [
         int(v) for v in parse_floats(args.crf_iters, len(args.crf_iters.split(",")), "--crf-iters")]

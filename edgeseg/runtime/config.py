@@ -34,7 +34,8 @@ class RuntimeConfig:
         paths that stream (``onnx_segmenter``: ``edgeseg run``, the live worker) and
         ``edgeseg profile --stream`` turn it off.
     precision: OpenVINO's inference precision: "bf16", "fp32" or "auto" (measured like the
-        engine). ONNX Runtime runs the graph as stored (INT8 QDQ files as INT8 on both).
+        engine). ONNX Runtime runs the graph as stored (INT8 QDQ files as INT8 on both), so
+        "bf16" with engine "onnxruntime" is an error.
     crf_iterations: mean-field iterations of the CRF stage (None: the iterations the model's
         CRF was trained with, ``iterations_train``, at most its ``iterations_infer``: 5 for
         the bundled model; 0 skips the stage). Ignored when the CRF is inside the graph.
@@ -73,6 +74,10 @@ class RuntimeConfig:
         if self.precision not in PRECISIONS:
             raise ConfigError(f"precision: expected one of {list(PRECISIONS)}, got "
                               f"{self.precision!r}")
+        if self.engine == "onnxruntime" and self.precision == "bf16":
+            # ONNX Runtime runs the graph as stored: the request would be dropped unseen.
+            raise ConfigError("precision: expected 'auto' or 'fp32' with engine 'onnxruntime' "
+                              "(it runs the graph as stored; bf16 is OpenVINO's), got 'bf16'")
         if self.threads is not None and (not isinstance(self.threads, int)
                                          or isinstance(self.threads, bool)
                                          or not 1 <= self.threads <= 1024):
