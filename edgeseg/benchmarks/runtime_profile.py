@@ -42,7 +42,7 @@ from edgeseg.runtime.engines import (
     OpenVinoEngine,
     openvino_available,
     openvino_capabilities,
-    openvino_has_bf16,
+    openvino_precisions,
 )
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB
 from edgeseg.runtime.result import STAGES, summarize_timings
@@ -139,13 +139,13 @@ def baselines(model: Path, frame: Frame, *, threads: int | None, crf_iterations:
     add("FCN, ONNX Runtime FP32, model scale", small["size"],
         _time(lambda: ort.run(small["feed"]), repeats))
     if openvino_available():
-        bf16 = openvino_has_bf16()
-        for precision in ("fp32", "bf16") if bf16 else ("fp32",):
+        precisions = openvino_precisions()
+        for precision in precisions:
             ov = OpenVinoEngine(model, threads, precision)
             add(f"FCN, OpenVINO {precision}, model scale", small["size"],
                 _time(lambda ov=ov: ov.run(small["feed"]), repeats),
-                "" if bf16 else "no bf16 row: OpenVINO has no bf16 kernels on this CPU "
-                f"(capabilities {', '.join(sorted(openvino_capabilities()))})")
+                "" if "bf16" in precisions else "no bf16 row: OpenVINO has no bf16 kernels on "
+                f"this CPU (capabilities {', '.join(sorted(openvino_capabilities()))})")
     if seg.metadata.crf.placement == "stage" and crf_iterations > 0:
         crf = seg.crf_stage(crf_iterations)
         scores = ort.run(small["feed"])[0]

@@ -33,7 +33,7 @@ import numpy as np
 from edgeseg.atomic import atomic_write_text
 from edgeseg.errors import InputError
 from edgeseg.reports.report import cpu_flags
-from edgeseg.runtime.engines import Engine, openvino_capabilities, openvino_has_bf16
+from edgeseg.runtime.engines import Engine, openvino_capabilities, openvino_precisions
 from edgeseg.runtime.model_file import INPUT_DEPTH, INPUT_RGB, PipelineMetadata
 
 MIN_AGREEMENT = 0.99
@@ -256,10 +256,7 @@ def measured_engine(path: str | Path, metadata: PipelineMetadata, reference: Eng
         choice = EngineChoice("onnxruntime", REFERENCE[1], "onnxruntime (auto: openvino is not "
                               "installed, nothing to measure against)", ())
         return reference, choice
-    # bf16 only where OpenVINO has bf16 kernels: elsewhere it runs f32 under the bf16 hint,
-    # a second fp32 candidate under another name.
-    precisions = (("fp32", "bf16") if openvino_has_bf16() else ("fp32",)) if precision == "auto" \
-        else (precision,)
+    precisions = openvino_precisions() if precision == "auto" else (precision,)
     if precision == "auto" and metadata.crf.placement == "graph":
         # The in-graph CRF's mean-field softmaxes overflow in bf16: the bundled model gave NaN
         # scores on real frames (OpenVINO 2026.5, AVX512-BF16) while finite on the probe's.

@@ -57,6 +57,12 @@ def openvino_has_bf16() -> bool:
     return "BF16" in openvino_capabilities()
 
 
+def openvino_precisions() -> tuple[str, ...]:
+    """The precisions worth running on OpenVINO here: fp32, and bf16 where it has bf16
+    kernels (elsewhere it runs f32 under the bf16 hint: a second fp32 under another name)."""
+    return ("fp32", "bf16") if openvino_has_bf16() else ("fp32",)
+
+
 def openvino_available() -> bool:
     """Whether the ``openvino`` package is importable (the ``[openvino]`` extra)."""
     return importlib.util.find_spec("openvino") is not None
